@@ -1,0 +1,62 @@
+"""The fixed scene camera and CPU rendering with PyBullet's TinyRenderer (deterministic, no GL needed)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+DEFAULT_IMAGE_SIZE = 128
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A pinhole camera looking from ``eye`` at ``target``; square images of ``image_size`` pixels.
+
+    The default sits on the far side of the table from the robot, raised, looking back at the workspace, so the
+    task objects are in front of the arm.
+
+    Attributes:
+        eye: camera position ``(3,)`` in metres.
+        target: point looked at ``(3,)`` in metres.
+        up: up vector ``(3,)``.
+        fov_deg: vertical field of view in degrees.
+        image_size: width = height in pixels.
+        near: near clipping distance (m).
+        far: far clipping distance (m).
+        light_direction: direction ``(3,)`` towards the light, for TinyRenderer's diffuse shading.
+    """
+
+    eye: tuple[float, float, float] = (2.2, 0.0, 2.0)
+    target: tuple[float, float, float] = (0.5, 0.0, 0.85)
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    fov_deg: float = 45.0
+    image_size: int = DEFAULT_IMAGE_SIZE
+    near: float = 0.1
+    far: float = 5.0
+    light_direction: tuple[float, float, float] = (0.6, 0.3, 1.0)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable settings (for dataset metadata)."""
+        return asdict(self)
+
+
+def render(client, camera: CameraConfig) -> np.ndarray:
+    """Render the current state of ``client``'s world: an ``(H, W, 3)`` uint8 RGB image, H = W = image_size.
+
+    TinyRenderer runs on the CPU and is deterministic: the same world state gives the same bytes.
+    """
+    view = client.computeViewMatrix(camera.eye, camera.target, camera.up)
+    projection = client.computeProjectionMatrixFOV(camera.fov_deg, 1.0, camera.near, camera.far)
+    size = camera.image_size
+    _, _, rgba, _, _ = client.getCameraImage(
+        size,
+        size,
+        viewMatrix=view,
+        projectionMatrix=projection,
+        renderer=client.ER_TINY_RENDERER,
+        lightDirection=list(camera.light_direction),
+        shadow=0,
+        flags=client.ER_NO_SEGMENTATION_MASK,
+    )
+    return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3].copy()

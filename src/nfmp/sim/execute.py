@@ -1,0 +1,217 @@
+"""Replaying joint trajectories on the simulated robot and judging success per scene.
+
+A trajectory ``(T, 6)`` on normalised time [0, 1] is stretched over :data:`EXECUTION_TIME` seconds. The robot
+is first placed at the trajectory's first configuration; then, at every physics step, the joint targets are the
+linear interpolation of the trajectory at that time (with its slope as feed-forward velocity) for PyBullet's
+position motors, followed by :data:`SETTLE_TIME` seconds holding the last configuration. Contacts between the
+robot (including the gripper and a held peg) and each task object are recorded at every step; the task judges
+the log.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from nfmp.errors import ConfigError
+from nfmp.sim.tasks import Scene, Task, get_task
+from nfmp.sim.tasks.base import ReplayLog
+from nfmp.sim.world import TIME_STEP, World
+
+EXECUTION_TIME = 5.0
+"""Seconds of simulated time over which a whole trajectory (t from 0 to 1) is replayed."""
+SETTLE_TIME = 0.5
+"""Seconds the last configuration is held before the end state is judged."""
+CONTACT_DISTANCE = 0.0
+"""A contact point counts as touching when its signed distance (m) is at most this (penetration is negative)."""
+
+
+@dataclass
+class SceneResult:
+    """The outcome for one scene: its demo name, task parameters, ``success``, failure ``reasons`` and measurements."""
+
+    name: str
+    parameters: dict[str, float]
+    success: bool
+    reasons: list[str]
+    details: dict[str, float]
+
+
+@dataclass
+class ExecutionReport:
+    """Per-scene results and the overall success rate of one batch of trajectories."""
+
+    task: str
+    scenes: list[SceneResult]
+    thresholds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean([s.success for s in self.scenes])) if self.scenes else 0.0
+
+    def to_dict(self) -> dict:
+        """A JSON-serialisable dict: ``task``, ``success_rate``, ``num_success``, ``num_scenes``, ``thresholds``, ``scenes``."""
+        return {
+            "task": self.task,
+            "success_rate": self.success_rate,
+            "num_success": int(sum(s.success for s in self.scenes)),
+            "num_scenes": len(self.scenes),
+            "thresholds": dict(self.thresholds),
+            "scenes": [asdict(s) for s in self.scenes],
+        }
+
+    def format_table(self) -> str:
+        """A plain-text table, one row per scene, and the overall rate."""
+        names = list(self.scenes[0].parameters) if self.scenes else []
+        header = ["scene", *names, "result", "reasons"]
+        rows = [
+            [s.name, *(f"{s.parameters[n]:.3f}" for n in names), "ok" if s.success else "FAIL", "; ".join(s.reasons)]
+            for s in self.scenes
+        ]
+        widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header) - 1)]
+        lines = ["  ".join(str(c).ljust(w) for c, w in zip(r[:-1], widths)) + "  " + r[-1] for r in [header, *rows]]
+        total = sum(s.success for s in self.scenes)
+        lines.append(f"success: {total}/{len(self.scenes)} = {100 * self.success_rate:.1f} %")
+        return "\n".join(lines)
+
+
+def replay(world: World, scene: Scene, trajectory: np.ndarray) -> ReplayLog:
+    """Replay ``trajectory`` ``(T, 6)`` rad (times ``linspace(0, 1, T)``) in the built ``scene``; return the log."""
+    robot, client = world.robot, world.client
+    trajectory = np.asarray(trajectory, dtype=np.float64)
+    targets, velocities = _step_targets(trajectory)
+    robot.reset(trajectory[0])
+    max_force = dict.fromkeys(scene.bodies, 0.0)
+    contact_steps = dict.fromkeys(scene.bodies, 0)
+    contact_links: dict[str, set[str]] = {name: set() for name in scene.bodies}
+    max_tracking = 0.0
+    for target, velocity in zip(targets, velocities):
+        robot.command(target, velocity)
+        world.step()
+        max_tracking = max(max_tracking, float(np.max(np.abs(robot.joint_positions() - target))))
+        for name, body in scene.bodies.items():
+            points = [pt for pt in client.getContactPoints(bodyA=robot.body, bodyB=body) if pt[8] <= CONTACT_DISTANCE]
+            if points:
+                contact_steps[name] += 1
+                max_force[name] = max(max_force[name], float(sum(pt[9] for pt in points)))
+                contact_links[name].update(robot.link_names[pt[3]] for pt in points)
+    return ReplayLog(
+        max_force=max_force,
+        contact_steps=contact_steps,
+        contact_links={name: sorted(links) for name, links in contact_links.items()},
+        final_tcp=robot.tcp_pose()[0],
+        max_tracking_error=max_tracking,
+    )
+
+
+def _step_targets(trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-physics-step joint targets and feed-forward velocities, both ``(steps, 6)``, for a ``(T, 6)`` trajectory.
+
+    Linear interpolation over :data:`EXECUTION_TIME`, then :data:`SETTLE_TIME` holding the last row at rest.
+    """
+    times = np.linspace(0.0, 1.0, len(trajectory))
+    moving = int(round(EXECUTION_TIME / TIME_STEP))
+    settle = int(round(SETTLE_TIME / TIME_STEP))
+    t = np.arange(1, moving + 1) / moving
+    targets = np.stack([np.interp(t, times, column) for column in trajectory.T], axis=1)
+    slopes = np.diff(trajectory, axis=0) / np.diff(times)[:, None] / EXECUTION_TIME
+    segment = np.minimum(np.searchsorted(times, t, side="right") - 1, len(trajectory) - 2)
+    velocities = slopes[segment]
+    targets = np.vstack([targets, np.repeat(trajectory[-1:], settle, axis=0)])
+    velocities = np.vstack([velocities, np.zeros((settle, trajectory.shape[1]))])
+    return targets, velocities
+
+
+def execute_scene(task: Task, world: World, name: str, parameters: dict[str, float], trajectory: np.ndarray) -> SceneResult:
+    """Build the scene for ``parameters``, replay ``trajectory`` ``(T, 6)`` and judge it."""
+    scene = task.build(world, task.validate(parameters))
+    log = replay(world, scene, trajectory)
+    verdict = task.judge(scene, log)
+    details = verdict.details | {"max_tracking_error_deg": float(np.degrees(log.max_tracking_error))}
+    return SceneResult(name, dict(scene.parameters), verdict.success, verdict.reasons, details)
+
+
+def execute_trajectories(
+    task_name: str,
+    dataset,
+    trajectories: np.ndarray | None = None,
+    *,
+    world: World | None = None,
+    progress: bool = False,
+) -> ExecutionReport:
+    """Replay one trajectory per scene of ``dataset`` and report success.
+
+    Args:
+        task_name: ``peg-in-hole`` or ``wall-avoidance``; must match ``dataset.task``.
+        dataset: a :class:`nfmp.data.DemonstrationSet` whose demos carry the task parameters of their scenes.
+        trajectories: ``(S, T, 6)`` joint angles in rad, one per demo in dataset order, on ``linspace(0, 1, T)``;
+            ``None`` replays the dataset's own (expert) trajectories.
+        world: a world built for this task to reuse (otherwise one is made and closed).
+        progress: show a progress bar.
+
+    Returns:
+        An :class:`ExecutionReport`; ``report.to_dict()`` is JSON-serialisable.
+    """
+    task = get_task(task_name)
+    if dataset.task != task.name:
+        raise ConfigError(f"the dataset is for task {dataset.task!r}, not {task.name!r}")
+    if trajectories is None:
+        trajectories = dataset.trajectories(len(dataset.demos[0].times))
+    trajectories = check_trajectories(trajectories, len(dataset))
+    own_world = world is None
+    world = world or World(task.robot_config())
+    try:
+        demos = dataset.demos
+        if progress:
+            from tqdm import tqdm
+
+            demos = tqdm(demos, desc=f"execute {task.name}", unit="scene")
+        scenes = [
+            execute_scene(task, world, demo.name, demo.task_parameters, trajectory)
+            for demo, trajectory in zip(demos, trajectories)
+        ]
+    finally:
+        if own_world:
+            world.close()
+    return ExecutionReport(task.name, scenes, thresholds=thresholds(task))
+
+
+def thresholds(task: Task) -> dict[str, float]:
+    """The success thresholds and replay settings of ``task``, for reports."""
+    config = {k: v for k, v in vars(task.config).items() if k in ("force_limit", "min_depth", "goal_tolerance")}
+    return config | {"execution_time_s": EXECUTION_TIME, "settle_time_s": SETTLE_TIME, "contact_distance_m": CONTACT_DISTANCE}
+
+
+def check_trajectories(trajectories: np.ndarray, num_scenes: int) -> np.ndarray:
+    """Validate an ``(S, T, 6)`` array of finite joint angles for ``num_scenes`` scenes; raise :class:`ConfigError`."""
+    array = np.asarray(trajectories, dtype=np.float64)
+    if array.ndim != 3 or array.shape[2] != 6 or array.shape[1] < 2:
+        raise ConfigError(f"trajectories must have shape (S, T, 6) with T >= 2, got {array.shape}")
+    if array.shape[0] != num_scenes:
+        raise ConfigError(f"got {array.shape[0]} trajectories for a dataset of {num_scenes} scenes")
+    if not np.isfinite(array).all():
+        raise ConfigError("trajectories contain NaN or infinite values")
+    return array
+
+
+def load_trajectories(path: str | os.PathLike) -> np.ndarray:
+    """Read ``(S, T, 6)`` trajectories from ``.npy`` or ``.json`` (``{"trajectories": [[[...]]]}``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: trajectories file does not exist")
+    if path.suffix.lower() == ".npy":
+        try:
+            return np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as err:
+            raise ConfigError(f"{path}: not a readable .npy array ({err})") from None
+    if path.suffix.lower() == ".json":
+        try:
+            content = json.loads(path.read_text())
+            return np.asarray(content["trajectories"], dtype=np.float64)
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as err:
+            raise ConfigError(f"{path}: expected JSON {{\"trajectories\": [[[...]]]}} of numbers ({err})") from None
+    raise ConfigError(f"{path}: unsupported trajectories file type {path.suffix!r}; use .npy or .json")

@@ -1,0 +1,32 @@
+"""The simulated tasks, by name: ``peg-in-hole`` (paper's A) and ``wall-avoidance`` (paper's B)."""
+
+from __future__ import annotations
+
+from nfmp.errors import ConfigError
+from nfmp.sim.tasks.base import ReplayLog, Scene, Task, TaskParameter, Verdict
+from nfmp.sim.tasks.peg_in_hole import PegInHole, PegInHoleConfig
+from nfmp.sim.tasks.wall_avoidance import WallAvoidance, WallAvoidanceConfig
+
+TASKS: dict[str, type[Task]] = {PegInHole.name: PegInHole, WallAvoidance.name: WallAvoidance}
+
+
+def get_task(name: str) -> Task:
+    """The task called ``name`` with its default configuration; :class:`ConfigError` for an unknown name."""
+    if name not in TASKS:
+        raise ConfigError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
+    return TASKS[name]()
+
+
+__all__ = [
+    "TASKS",
+    "PegInHole",
+    "PegInHoleConfig",
+    "ReplayLog",
+    "Scene",
+    "Task",
+    "TaskParameter",
+    "Verdict",
+    "WallAvoidance",
+    "WallAvoidanceConfig",
+    "get_task",
+]

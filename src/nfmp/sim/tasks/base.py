@@ -1,0 +1,172 @@
+"""What every simulated task shares: parameters and bounds, grids, validation, scenes, replay logs, verdicts.
+
+A task turns task parameters into a scene (static objects in a :class:`~nfmp.sim.world.World`), into the
+Cartesian waypoints of its scripted expert, and judges a replayed motion from its :class:`ReplayLog`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nfmp.errors import ConfigError
+from nfmp.sim.robot import RobotConfig
+
+HOME_SEED = (0.0, -1.2, 1.8, -2.17, -1.5708, 0.0)
+"""Joint angles (rad) that seed the IK of every task's home pose: elbow up, tool pointing down."""
+TOOL_DOWN = (-0.7071067811865476, 0.7071067811865476, 0.0, 0.0)
+"""Tool orientation (xyzw) kept along every expert path: approach axis straight down, the gripper's wide side
+(and finger opening) along world y, its narrow side (84 mm) along x, the direction the wall task moves in."""
+MAX_GRID = 20
+
+
+@dataclass(frozen=True)
+class TaskParameter:
+    """One named scalar that describes a scene.
+
+    Attributes:
+        name: key in ``Demonstration.task_parameters``.
+        low: lower bound (inclusive).
+        high: upper bound (inclusive).
+        unit: unit of the value.
+        description: what it is, for help texts and docs.
+    """
+
+    name: str
+    low: float
+    high: float
+    unit: str
+    description: str
+
+
+@dataclass
+class Scene:
+    """A built scene.
+
+    Attributes:
+        parameters: the task parameters it was built from.
+        bodies: ``{object name: PyBullet body id}`` of the task's objects (checked for contacts).
+    """
+
+    parameters: dict[str, float]
+    bodies: dict[str, int]
+
+
+@dataclass
+class ReplayLog:
+    """What happened while a joint trajectory was replayed in a scene.
+
+    Attributes:
+        max_force: ``{object name: largest total normal force (N) between the robot and it at any step}``.
+        contact_steps: ``{object name: number of physics steps with at least one touching contact point}``.
+        contact_links: ``{object name: sorted robot link names that touched it}``.
+        final_tcp: tool centre point position ``(3,)`` m after the settle time.
+        max_tracking_error: largest joint error (rad) between the commanded and the simulated arm.
+    """
+
+    max_force: dict[str, float]
+    contact_steps: dict[str, int]
+    contact_links: dict[str, list[str]]
+    final_tcp: np.ndarray
+    max_tracking_error: float
+
+
+@dataclass
+class Verdict:
+    """A task's judgement of one replay: ``success`` and, when it failed, human-readable ``reasons``."""
+
+    success: bool
+    reasons: list[str] = field(default_factory=list)
+    details: dict[str, float] = field(default_factory=dict)
+
+
+class Task(ABC):
+    """A simulated benchmark task. Subclasses define the scene, the expert's waypoints and the success check."""
+
+    name: str
+    parameters: tuple[TaskParameter, ...]
+
+    @abstractmethod
+    def robot_config(self) -> RobotConfig:
+        """How the robot is assembled for this task (held objects, tool centre point, finger angle)."""
+
+    @abstractmethod
+    def start_position(self) -> np.ndarray:
+        """The tool centre point ``(3,)`` m of the home pose, where every motion starts (also the scene image pose)."""
+
+    @abstractmethod
+    def build(self, world, parameters: dict[str, float]) -> Scene:
+        """Add the scene's objects for (validated) ``parameters`` to ``world``, whose old objects are cleared."""
+
+    @abstractmethod
+    def waypoints(self, parameters: dict[str, float]) -> np.ndarray:
+        """The expert's Cartesian tool-centre-point waypoints ``(K, 3)`` m, from the start to the end."""
+
+    @abstractmethod
+    def judge(self, scene: Scene, log: ReplayLog) -> Verdict:
+        """Decide success of a replay from its log."""
+
+    def contact_failures(self, log: ReplayLog, objects: list[str], force_limit: float | None) -> list[str]:
+        """Reasons a replay broke a contact rule: with ``force_limit`` None any touch of ``objects`` fails,
+        otherwise a total normal force above ``force_limit`` N in some step."""
+        reasons = []
+        for name in objects:
+            links = ", ".join(log.contact_links[name])
+            if force_limit is None and log.contact_steps[name] > 0:
+                reasons.append(f"touched {name} ({links}) in {log.contact_steps[name]} steps")
+            elif force_limit is not None and log.max_force[name] > force_limit:
+                reasons.append(f"pressed on {name} with {log.max_force[name]:.1f} N > {force_limit} N ({links})")
+        return reasons
+
+    @property
+    def parameter_names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    def bounds(self) -> dict[str, tuple[float, float]]:
+        """``{name: (low, high)}`` of every task parameter."""
+        return {p.name: (p.low, p.high) for p in self.parameters}
+
+    def validate(self, parameters: dict[str, float]) -> dict[str, float]:
+        """Check names and bounds; return the parameters as floats in declared order, or raise :class:`ConfigError`."""
+        names = self.parameter_names
+        given = set(parameters)
+        if given != set(names):
+            missing = sorted(set(names) - given)
+            unknown = sorted(given - set(names))
+            raise ConfigError(
+                f"task {self.name!r} takes parameters {names}; missing {missing}, unknown {unknown}"
+            )
+        checked = {}
+        for p in self.parameters:
+            value = float(parameters[p.name])
+            tolerance = 1e-9 * max(1.0, abs(p.high - p.low))
+            if not np.isfinite(value) or value < p.low - tolerance or value > p.high + tolerance:
+                raise ConfigError(
+                    f"task {self.name!r}: parameter {p.name} = {value} {p.unit} is outside its bounds "
+                    f"[{p.low}, {p.high}] {p.unit}"
+                )
+            checked[p.name] = value
+        return checked
+
+    def grid(self, size: int) -> list[dict[str, float]]:
+        """Every combination of ``size`` evenly spaced values per parameter, bounds included: ``size**m`` scenes.
+
+        Ordered with the last parameter varying fastest. ``size`` 3 is the training grid, 4 and 5 test grids.
+        """
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 2 <= size <= MAX_GRID:
+            raise ConfigError(f"grid size must be an integer from 2 to {MAX_GRID}, got {size!r}")
+        axes = [np.linspace(p.low, p.high, int(size)) for p in self.parameters]
+        return [dict(zip(self.parameter_names, map(float, values))) for values in itertools.product(*axes)]
+
+    def sample(self, count: int, seed: int) -> list[dict[str, float]]:
+        """``count`` scenes drawn uniformly inside the bounds with ``numpy.random.default_rng(seed)``."""
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ConfigError(f"the number of random scenes must be a positive integer, got {count!r}")
+        rng = np.random.default_rng(seed)
+        lows = np.array([p.low for p in self.parameters])
+        highs = np.array([p.high for p in self.parameters])
+        draws = rng.uniform(lows, highs, size=(int(count), len(lows)))
+        return [dict(zip(self.parameter_names, map(float, row))) for row in draws]
