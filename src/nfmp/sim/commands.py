@@ -1,0 +1,102 @@
+"""The ``nfmp generate`` and ``nfmp execute`` subcommands; :func:`register` adds them to an argparse CLI.
+
+Nothing here imports PyBullet until a command runs, so ``import nfmp.sim.commands`` works without the ``sim``
+extra; running a command without it prints the install hint and returns exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from nfmp.errors import NfmpError
+
+TASK_NAMES = ("peg-in-hole", "wall-avoidance")
+
+
+def register(subparsers) -> None:
+    """Add the ``generate`` and ``execute`` parsers to an ``argparse`` subparsers object.
+
+    Each parser's ``func`` default takes the parsed arguments and returns an exit code.
+    """
+    generate = subparsers.add_parser(
+        "generate",
+        help="generate a simulated dataset of expert demonstrations",
+        description=(
+            "Build scenes of a simulated task on a grid (each task parameter at G evenly spaced values between its "
+            "bounds; G=3 is the training grid, 4 and 5 test grids) or at random, render the scene camera, plan the "
+            "scripted expert and check it succeeds, and write an nfmp dataset folder."
+        ),
+    )
+    generate.add_argument("task", choices=TASK_NAMES, help="the task")
+    generate.add_argument("--grid", type=int, default=3, help="values per task parameter (default 3)")
+    generate.add_argument("--random", type=int, metavar="N", help="instead of a grid, N scenes drawn uniformly in the bounds")
+    generate.add_argument("--out", required=True, type=Path, help="dataset folder to write")
+    generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
+    generate.add_argument("--image-size", type=int, default=128, help="scene image side in pixels (default 128)")
+    generate.set_defaults(func=_run_generate)
+
+    execute = subparsers.add_parser(
+        "execute",
+        help="replay joint trajectories in simulation and report task success",
+        description=(
+            "Rebuild each scene of a simulated dataset from its task parameters, replay one joint trajectory per "
+            "scene with position control and report per-scene success and the overall rate. Without "
+            "--trajectories the dataset's own expert trajectories are replayed."
+        ),
+    )
+    execute.add_argument("task", choices=TASK_NAMES, help="the task")
+    execute.add_argument("--data", required=True, type=Path, help="dataset folder (made by nfmp generate)")
+    execute.add_argument(
+        "--trajectories",
+        type=Path,
+        help='.npy (S, T, 6) or .json {"trajectories": [[[...]]]} joint angles in rad, in the dataset\'s demo order',
+    )
+    execute.add_argument("--json", type=Path, metavar="OUT", help="also write the report as JSON")
+    execute.set_defaults(func=_run_execute)
+
+
+def _run_generate(args: argparse.Namespace) -> int:
+    def run() -> int:
+        from nfmp.sim.generate import generate
+
+        grid = None if args.random is not None else args.grid
+        dataset = generate(
+            args.task, args.out, grid=grid, random=args.random, seed=args.seed, image_size=args.image_size, progress=True
+        )
+        print(f"wrote {len(dataset)} {args.task} demonstrations to {args.out}")
+        return 0
+
+    return _guarded(run)
+
+
+def _run_execute(args: argparse.Namespace) -> int:
+    def run() -> int:
+        from nfmp.data import load_dataset
+        from nfmp.sim.execute import execute_trajectories, load_trajectories
+
+        dataset = load_dataset(args.data)
+        trajectories = load_trajectories(args.trajectories) if args.trajectories else None
+        report = execute_trajectories(args.task, dataset, trajectories, progress=True)
+        print(report.format_table())
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
+            print(f"wrote {args.json}")
+        return 0
+
+    return _guarded(run)
+
+
+def _guarded(run) -> int:
+    """Run a command; print nfmp errors (including the missing-``sim``-extra hint) as one line, exit code 2."""
+    try:
+        return run()
+    except ImportError as err:
+        print(f"error: the simulator is not installed ({err.name or err}); run: pip install 'nfmp[sim]'", file=sys.stderr)
+        return 2
+    except NfmpError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2

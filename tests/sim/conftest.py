@@ -1,0 +1,27 @@
+"""Shared simulator fixtures: one world per task for the whole session (loading the robot takes ~0.5 s)."""
+
+import pytest
+
+
+def _world(task_name):
+    from nfmp.sim.tasks import get_task
+    from nfmp.sim.world import World
+
+    task = get_task(task_name)
+    world = World(task.robot_config())
+    yield task, world
+    world.close()
+
+
+@pytest.fixture(scope="session")
+def peg():
+    """``(task, world)`` for peg-in-hole."""
+    pytest.importorskip("pybullet")
+    yield from _world("peg-in-hole")
+
+
+@pytest.fixture(scope="session")
+def walls():
+    """``(task, world)`` for wall avoidance."""
+    pytest.importorskip("pybullet")
+    yield from _world("wall-avoidance")

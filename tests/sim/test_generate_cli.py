@@ -1,0 +1,105 @@
+import pytest
+
+pybullet = pytest.importorskip("pybullet")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from nfmp.data import load_dataset  # noqa: E402
+from nfmp.errors import ConfigError  # noqa: E402
+from nfmp.sim.commands import register  # noqa: E402
+from nfmp.sim.execute import execute_trajectories  # noqa: E402
+from nfmp.sim.generate import generate_dataset  # noqa: E402
+from nfmp.sim.tasks import get_task  # noqa: E402
+
+
+def _cli(*argv):
+    parser = argparse.ArgumentParser(prog="nfmp")
+    register(parser.add_subparsers(required=True))
+    args = parser.parse_args([str(a) for a in argv])
+    return args.func(args)
+
+
+@pytest.fixture(scope="module")
+def peg_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("peg2")
+    assert _cli("generate", "peg-in-hole", "--grid", 2, "--out", out, "--image-size", 32) == 0
+    return out
+
+
+def test_generated_dataset_round_trips(peg_dir):
+    dataset = load_dataset(peg_dir)
+    assert dataset.task == "peg-in-hole" and len(dataset) == 4
+    assert dataset.scenes().shape == (4, 32, 32, 3)
+    assert dataset.trajectories(100).shape == (4, 100, 6)
+    assert dataset.units == "rad" and dataset.joint_names[0] == "shoulder_pan_joint"
+    assert dataset.task_parameter_bounds == {"x": (0.55, 0.85), "y": (-0.2, 0.2)}
+    assert dataset.task_parameter_matrix().tolist() == [[0.55, -0.2], [0.55, 0.2], [0.85, -0.2], [0.85, 0.2]]
+    assert dataset.metadata["grid"] == 2 and dataset.metadata["camera"]["image_size"] == 32
+    assert "pybullet" in dataset.metadata["versions"]
+
+
+def test_random_scenes_are_seeded_and_inside_bounds(walls):
+    task, world = walls
+    first = generate_dataset("wall-avoidance", grid=None, random=2, seed=7, image_size=16, world=world)
+    again = task.sample(2, 7)
+    assert [d.task_parameters for d in first.demos] == again
+    for parameters in again:
+        task.validate(parameters)
+
+
+def test_execute_cli_with_npy_and_json(peg_dir, tmp_path, capsys):
+    dataset = load_dataset(peg_dir)
+    wrong = dataset.trajectories(100)[::-1].copy()  # every scene gets another scene's expert
+    np.save(tmp_path / "wrong.npy", wrong)
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "wrong.npy", "--json", tmp_path / "r.json") == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["num_scenes"] == 4 and report["success_rate"] == 0.0
+    assert all(scene["reasons"] for scene in report["scenes"])
+    (tmp_path / "own.json").write_text(json.dumps({"trajectories": dataset.trajectories(50).tolist()}))
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "own.json") == 0
+    assert "success: 4/4 = 100.0 %" in capsys.readouterr().out
+
+
+def test_execute_without_trajectories_replays_the_experts(peg, peg_dir):
+    task, world = peg
+    report = execute_trajectories("peg-in-hole", load_dataset(peg_dir), world=world)
+    assert report.success_rate == 1.0
+    json.dumps(report.to_dict())
+
+
+def test_bad_inputs_are_refused_with_clear_messages(peg, peg_dir, capsys):
+    task, world = peg
+    with pytest.raises(ConfigError, match="unknown task 'pick'; known tasks: peg-in-hole, wall-avoidance"):
+        get_task("pick")
+    with pytest.raises(ConfigError, match="grid size must be an integer from 2 to 20, got 1"):
+        task.grid(1)
+    with pytest.raises(ConfigError, match=r"parameter x = 1.2 m is outside its bounds \[0.55, 0.85\] m"):
+        task.validate({"x": 1.2, "y": 0.0})
+    with pytest.raises(ConfigError, match="missing \\['y'\\]"):
+        task.validate({"x": 0.7})
+    with pytest.raises(ConfigError, match="got 3 trajectories for a dataset of 4 scenes"):
+        execute_trajectories("peg-in-hole", load_dataset(peg_dir), np.zeros((3, 100, 6)), world=world)
+    with pytest.raises(ConfigError, match="the dataset is for task 'peg-in-hole', not 'wall-avoidance'"):
+        execute_trajectories("wall-avoidance", load_dataset(peg_dir))
+    assert _cli("generate", "peg-in-hole", "--grid", 0, "--out", peg_dir / "never") == 2
+    assert "grid size must be an integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _cli("generate", "juggling", "--out", peg_dir / "never")
+
+
+def test_commands_import_without_pybullet_and_print_the_install_hint(tmp_path):
+    script = (
+        "import sys; sys.modules['pybullet'] = None\n"
+        "import argparse, nfmp.sim.commands as c\n"
+        "p = argparse.ArgumentParser(); c.register(p.add_subparsers())\n"
+        f"a = p.parse_args(['generate', 'peg-in-hole', '--out', {str(tmp_path / 'x')!r}])\n"
+        "sys.exit(a.func(a))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "pip install 'nfmp[sim]'" in done.stderr

@@ -1,0 +1,67 @@
+import pytest
+
+pybullet = pytest.importorskip("pybullet")
+
+import numpy as np  # noqa: E402
+
+from nfmp.sim.execute import execute_scene  # noqa: E402
+from nfmp.sim.experts import plan_expert  # noqa: E402
+
+GRIDS = [("peg", 3), ("peg", 4), ("peg", 5), ("walls", 3), ("walls", 4), ("walls", 5)]
+
+
+@pytest.mark.parametrize(("fixture", "grid"), GRIDS)
+def test_expert_succeeds_on_every_grid_scene(fixture, grid, request):
+    task, world = request.getfixturevalue(fixture)
+    failures = []
+    for index, parameters in enumerate(task.grid(grid)):
+        motion = plan_expert(task, world.robot, parameters)
+        result = execute_scene(task, world, f"s{index}", parameters, motion.trajectory)
+        if not result.success:
+            failures.append((parameters, result.reasons))
+    assert not failures
+
+
+def _replay_other(task, world, planned_for, executed_in):
+    trajectory = plan_expert(task, world.robot, planned_for).trajectory
+    return execute_scene(task, world, "wrong", executed_in, trajectory)
+
+
+@pytest.mark.parametrize(
+    ("planned_for", "executed_in", "expected"),
+    [
+        ({"x": 0.55, "y": -0.2}, {"x": 0.85, "y": 0.2}, "outside the slot"),
+        ({"x": 0.7, "y": 0.0}, {"x": 0.7, "y": 0.2}, "outside the slot"),
+        ({"x": 0.7, "y": 0.0}, {"x": 0.75, "y": 0.0}, "pressed on box"),
+    ],
+)
+def test_peg_wrong_trajectory_fails(peg, planned_for, executed_in, expected):
+    task, world = peg
+    result = _replay_other(task, world, planned_for, executed_in)
+    assert not result.success
+    assert any(expected in reason for reason in result.reasons), result.reasons
+
+
+@pytest.mark.parametrize(
+    ("planned_for", "executed_in", "wall"),
+    [
+        ({"wall_1_height": 0.05, "gap_y": 0.0, "wall_3_height": 0.155}, {"wall_1_height": 0.26, "gap_y": 0.0, "wall_3_height": 0.155}, "wall_1"),
+        ({"wall_1_height": 0.155, "gap_y": -0.15, "wall_3_height": 0.155}, {"wall_1_height": 0.155, "gap_y": 0.0, "wall_3_height": 0.155}, "wall_2"),
+        ({"wall_1_height": 0.155, "gap_y": 0.0, "wall_3_height": 0.05}, {"wall_1_height": 0.155, "gap_y": 0.0, "wall_3_height": 0.155}, "wall_3"),
+    ],
+)
+def test_walls_wrong_trajectory_fails(walls, planned_for, executed_in, wall):
+    task, world = walls
+    result = _replay_other(task, world, planned_for, executed_in)
+    assert not result.success
+    assert any(f"touched {wall}" in reason for reason in result.reasons), result.reasons
+
+
+def test_walls_missing_the_goal_fails(walls):
+    task, world = walls
+    parameters = {"wall_1_height": 0.155, "gap_y": 0.0, "wall_3_height": 0.155}
+    trajectory = plan_expert(task, world.robot, parameters).trajectory
+    short = trajectory[: int(0.9 * len(trajectory))]
+    result = execute_scene(task, world, "short", parameters, short)
+    assert not result.success and any("from the goal" in r for r in result.reasons)
+    assert np.isfinite(result.details["goal_error_mm"])
