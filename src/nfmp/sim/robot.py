@@ -184,7 +184,6 @@ class Robot:
         self._finger_targets = self._finger_targets_from_mimic(config.finger_angle)
         self._movable = [info[0] for info in joints if info[2] != client.JOINT_FIXED]
         self._arm_slots = [self._movable.index(j) for j in self.arm_joints]
-        self._ik_rest = [0.0] * len(self._movable)
         held = {h.name for h in config.held}
         for link, name in self.link_names.items():
             if name not in held:
