@@ -1,0 +1,205 @@
+"""Typed configuration with presets: ``demo`` (fast on a laptop CPU), ``paper`` (the paper's sizes) and
+``official`` (the sizes of the authors' code).
+
+Every number the model, training and test-time optimisation use lives here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from nfmp.errors import ConfigError
+from nfmp.fields.hyper import HYPER_FORMS
+
+
+@dataclass(frozen=True)
+class FieldConfig:
+    """A coordinate MLP on a Fourier encoding: ``hidden_layers`` ReLU layers of ``hidden_width``, ``bands`` bands."""
+
+    hidden_width: int
+    hidden_layers: int
+    bands: int
+
+
+@dataclass(frozen=True)
+class HyperConfig:
+    """A hypernetwork: ``form`` is ``fused`` (one shared trunk) or ``per-tensor`` (one MLP per tensor)."""
+
+    form: str = "fused"
+    hidden_width: int = 64
+    hidden_layers: int = 2
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the NFMP model.
+
+    ``open_bands_at`` is the training-progress fraction at which every band of the coarse-to-fine schedule is
+    open. All fields share one schedule in absolute frequency: band j of any field opens when band j of the
+    template does (the template has the most bands), so the deformation's few bands open early.
+    """
+
+    embedding_dim: int = 128
+    template: FieldConfig = FieldConfig(128, 3, 8)
+    deformation: FieldConfig = FieldConfig(128, 3, 2)
+    motion: FieldConfig = FieldConfig(128, 3, 8)
+    hyper: HyperConfig = HyperConfig()
+    open_bands_at: float = 1.0 / 3.0
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """``w1·motion + w2·scene + w3·deformation + w4·embedding``.
+
+    Terms: motion = MSE of standardised motion values (each joint divided by its spread in the training data);
+    scene = MSE of scene values (RGB in [-0.5, 0.5]); deformation = mean squared norm of the deformation
+    (normalised coordinates); embedding = mean over demos of ``‖z‖²``.
+    """
+
+    motion: float = 1.0
+    scene: float = 1.0
+    deformation: float = 1e-2
+    embedding: float = 1e-2
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training schedule. ``demos_per_step = 0`` uses every demo in every step."""
+
+    steps: int = 3000
+    demos_per_step: int = 0
+    pixels_per_scene: int = 4096
+    trajectory_steps: int = 100
+    lr_networks: float = 1e-3
+    lr_embeddings: float = 1e-4
+    weights: LossWeights = LossWeights()
+    checkpoint_every: int = 500
+    seed: int = 0
+
+
+TTO_INITS = ("uniform", "best-demo")
+
+
+@dataclass(frozen=True)
+class TTOConfig:
+    """Test-time optimisation of convex-hull weights over the training embeddings (scene loss only).
+
+    ``init`` is ``uniform`` (the authors' choice: start at the mean of the training embeddings) or ``best-demo``:
+    score every training embedding on the scene and start from the ``starts`` best ones (logit ``init_logit``
+    on that demo, 0 elsewhere), keeping the start with the lowest final reconstruction error.
+    ``anneal_until`` replays the coarse-to-fine schedule during the first fraction of the steps (0: all bands
+    open from the start).
+    """
+
+    steps: int = 200
+    lr: float = 0.05
+    pixels_per_scene: int = 4096
+    anneal_until: float = 0.0
+    init: str = "best-demo"
+    starts: int = 1
+    init_logit: float = 2.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a run needs; ``preset`` records where it came from."""
+
+    preset: str = "paper"
+    model: ModelConfig = ModelConfig()
+    train: TrainConfig = TrainConfig()
+    tto: TTOConfig = TTOConfig()
+
+    def replace(self, **sections: object) -> Config:
+        return dataclasses.replace(self, **sections)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(data: dict) -> Config:
+        """Rebuild a config from :meth:`to_dict` output; raise :class:`ConfigError` on unknown or missing keys."""
+        return _build(Config, data, "config")
+
+    def validate(self) -> None:
+        m, t, o = self.model, self.train, self.tto
+        checks = [
+            (m.embedding_dim >= 1, "model.embedding_dim must be >= 1"),
+            (m.hyper.form in HYPER_FORMS, f"model.hyper.form must be one of {HYPER_FORMS}, got {m.hyper.form!r}"),
+            (0.0 < m.open_bands_at <= 1.0, "model.open_bands_at must be in (0, 1]"),
+            (t.steps >= 1, "train.steps must be >= 1"),
+            (t.pixels_per_scene >= 1, "train.pixels_per_scene must be >= 1"),
+            (t.trajectory_steps >= 2, "train.trajectory_steps must be >= 2"),
+            (t.demos_per_step >= 0, "train.demos_per_step must be >= 0"),
+            (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
+            (o.steps >= 1 and o.pixels_per_scene >= 1 and o.lr > 0, "tto.steps, tto.pixels_per_scene, tto.lr must be positive"),
+            (0.0 <= o.anneal_until <= 1.0, "tto.anneal_until must be in [0, 1]"),
+            (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
+            (o.starts >= 1, "tto.starts must be >= 1"),
+        ]
+        for section in (m.template, m.deformation, m.motion):
+            checks.append((section.hidden_width >= 1 and section.hidden_layers >= 1 and section.bands >= 0, f"invalid field {section}"))
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+
+
+def _build(cls: type, data: object, where: str) -> object:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where} must be an object, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown option(s) {', '.join(unknown)}")
+    kwargs = {}
+    for name, value in data.items():
+        nested = fields[name].type
+        nested_cls = _NESTED.get(nested) if isinstance(nested, str) else None
+        kwargs[name] = _build(nested_cls, value, f"{where}.{name}") if nested_cls else value
+    return cls(**kwargs)
+
+
+_NESTED = {
+    "FieldConfig": FieldConfig,
+    "HyperConfig": HyperConfig,
+    "ModelConfig": ModelConfig,
+    "LossWeights": LossWeights,
+    "TrainConfig": TrainConfig,
+    "TTOConfig": TTOConfig,
+}
+
+PRESETS: dict[str, Config] = {
+    "demo": Config(
+        preset="demo",
+        model=ModelConfig(
+            embedding_dim=32,
+            template=FieldConfig(64, 3, 8),
+            deformation=FieldConfig(64, 2, 2),
+            motion=FieldConfig(64, 3, 8),
+            hyper=HyperConfig("fused", 64, 2),
+        ),
+        train=TrainConfig(steps=1500, pixels_per_scene=2048, checkpoint_every=250),
+        tto=TTOConfig(steps=150, pixels_per_scene=2048),
+    ),
+    "paper": Config(preset="paper"),
+    "official": Config(
+        preset="official",
+        model=ModelConfig(
+            embedding_dim=128,
+            template=FieldConfig(256, 4, 8),
+            deformation=FieldConfig(256, 4, 2),
+            motion=FieldConfig(256, 4, 8),
+            hyper=HyperConfig("per-tensor", 64, 3),
+        ),
+        train=TrainConfig(steps=4500, demos_per_step=3, pixels_per_scene=8192),
+        tto=TTOConfig(steps=200, lr=0.1, pixels_per_scene=8192),
+    ),
+}
+
+
+def preset(name: str) -> Config:
+    """The named preset; raise :class:`ConfigError` listing the known ones otherwise."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]

@@ -1,0 +1,260 @@
+"""The on-disk dataset format: a folder a person can read.
+
+Layout::
+
+    DATA_DIR/
+      manifest.json
+      <demo name>/scene.png            RGB image (8-bit RGB; RGBA and grey are converted)
+      <demo name>/trajectory.csv       header row; optional first column ``t``; one column per joint
+                  (or trajectory.npy)  (T, n) float array, time stamps evenly spaced
+
+``manifest.json``::
+
+    {"format": "nfmp-dataset", "version": 1,
+     "task": "peg-in-hole", "scene_modality": "rgb",
+     "joint_names": ["shoulder_pan", ...], "units": "rad",
+     "task_parameter_bounds": {"x": [0.5, 0.8], ...},      # optional
+     "metadata": {...},                                    # optional, free-form
+     "demos": [{"name": "demo_000", "scene": "demo_000/scene.png",
+                "trajectory": "demo_000/trajectory.csv",
+                "task_parameters": {"x": 0.5, ...}}, ...]}
+
+Time stamps in a CSV ``t`` column may be in any unit; they are normalised to [0, 1]. Trajectories may have any
+number of rows; :meth:`DemonstrationSet.trajectories` resamples them onto a common grid. Writing then reading a
+dataset gives back identical arrays.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from nfmp.data.demonstration import Demonstration, DemonstrationSet, normalise_times
+from nfmp.errors import DatasetError
+
+MANIFEST_NAME = "manifest.json"
+FORMAT_NAME = "nfmp-dataset"
+FORMAT_VERSION = 1
+_REQUIRED_KEYS = ("task", "scene_modality", "joint_names", "units", "demos")
+
+
+def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
+    """Read and validate a dataset folder; raise :class:`DatasetError` naming the file and problem."""
+    root = Path(path)
+    if not root.is_dir():
+        raise DatasetError(root, "dataset folder does not exist" if not root.exists() else "is not a folder")
+    manifest_path = root / MANIFEST_NAME
+    manifest = _read_manifest(manifest_path)
+    joint_names = [str(n) for n in manifest["joint_names"]]
+    bounds = _parse_bounds(manifest.get("task_parameter_bounds", {}), manifest_path)
+    demos = []
+    for index, entry in enumerate(manifest["demos"]):
+        demos.append(_read_demo(root, entry, index, manifest["scene_modality"], len(joint_names), manifest_path))
+    dataset = DemonstrationSet(
+        task=str(manifest["task"]),
+        scene_modality=str(manifest["scene_modality"]),
+        joint_names=joint_names,
+        units=str(manifest["units"]),
+        demos=demos,
+        task_parameter_bounds=bounds,
+        metadata=dict(manifest.get("metadata", {})),
+    )
+    dataset.validate(str(manifest_path))
+    return dataset
+
+
+def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory_format: str = "csv") -> Path:
+    """Write ``dataset`` to the folder ``path`` (created if needed) and return the manifest path.
+
+    ``trajectory_format`` is ``csv`` (with a ``t`` column) or ``npy`` (evenly spaced demos only).
+    """
+    if trajectory_format not in ("csv", "npy"):
+        raise ValueError(f"trajectory_format must be 'csv' or 'npy', got {trajectory_format!r}")
+    dataset.validate("dataset to write")
+    root = Path(path)
+    root.mkdir(parents=True, exist_ok=True)
+    entries = []
+    for demo in dataset.demos:
+        folder = root / demo.name
+        folder.mkdir(parents=True, exist_ok=True)
+        scene_file = f"{demo.name}/scene.png"
+        Image.fromarray(demo.scene, mode="RGB").save(root / scene_file)
+        trajectory_file = f"{demo.name}/trajectory.{trajectory_format}"
+        if trajectory_format == "csv":
+            _write_trajectory_csv(root / trajectory_file, demo, dataset.joint_names)
+        else:
+            if not np.array_equal(demo.times, np.linspace(0.0, 1.0, len(demo.times))):
+                raise ValueError(f"demo {demo.name!r} has uneven time stamps; write it as csv")
+            np.save(root / trajectory_file, demo.trajectory, allow_pickle=False)
+        entries.append(
+            {"name": demo.name, "scene": scene_file, "trajectory": trajectory_file, "task_parameters": demo.task_parameters}
+        )
+    manifest = {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "task": dataset.task,
+        "scene_modality": dataset.scene_modality,
+        "joint_names": dataset.joint_names,
+        "units": dataset.units,
+        "task_parameter_bounds": {k: [float(lo), float(hi)] for k, (lo, hi) in dataset.task_parameter_bounds.items()},
+        "metadata": dataset.metadata,
+        "demos": entries,
+    }
+    manifest_path = root / MANIFEST_NAME
+    tmp = manifest_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
+    os.replace(tmp, manifest_path)
+    return manifest_path
+
+
+def read_scene_file(path: str | os.PathLike, modality: str = "rgb") -> np.ndarray:
+    """Read one scene file: for ``rgb`` a PNG/JPEG as an ``(H, W, 3)`` uint8 array."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(path, "scene file does not exist")
+    if modality != "rgb":
+        raise DatasetError(path, f"unknown scene modality {modality!r}")
+    try:
+        with Image.open(path) as image:
+            image.load()
+            if image.mode not in ("RGB", "RGBA", "L", "P"):
+                raise DatasetError(path, f"unsupported image mode {image.mode!r}; expected 8-bit RGB")
+            return np.asarray(image.convert("RGB"), dtype=np.uint8).copy()
+    except (UnidentifiedImageError, OSError, SyntaxError) as err:
+        raise DatasetError(path, f"unreadable image ({err})") from None
+
+
+def read_trajectory_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, list[str] | None]:
+    """Read a trajectory file: returns ``(times (T,), values (T, n), column names or None)``.
+
+    CSV files have a header; a first column named ``t`` gives time stamps, otherwise they are evenly spaced.
+    NPY files hold a float ``(T, n)`` array and are never unpickled.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(path, "trajectory file does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return _read_trajectory_csv(path)
+    if suffix == ".npy":
+        try:
+            values = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as err:
+            raise DatasetError(path, f"not a readable .npy array ({err})") from None
+        if values.dtype.kind not in "fiu":
+            raise DatasetError(path, f"expected a numeric array, got dtype {values.dtype}")
+        if values.ndim != 2:
+            raise DatasetError(path, f"expected a 2-D array (T, n), got shape {values.shape}")
+        values = values.astype(np.float64)
+        return np.linspace(0.0, 1.0, len(values)), values, None
+    raise DatasetError(path, f"unsupported trajectory file type {suffix!r}; use .csv or .npy")
+
+
+def _read_manifest(path: Path) -> dict:
+    if not path.is_file():
+        raise DatasetError(path, "manifest.json is missing; every dataset folder needs one")
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetError(path, f"not valid JSON ({err})") from None
+    if not isinstance(manifest, dict):
+        raise DatasetError(path, "the manifest must be a JSON object")
+    if manifest.get("format", FORMAT_NAME) != FORMAT_NAME:
+        raise DatasetError(path, f"format is {manifest.get('format')!r}, expected {FORMAT_NAME!r}")
+    if manifest.get("version", FORMAT_VERSION) != FORMAT_VERSION:
+        raise DatasetError(path, f"unsupported format version {manifest.get('version')!r}; this nfmp reads {FORMAT_VERSION}")
+    missing = [k for k in _REQUIRED_KEYS if k not in manifest]
+    if missing:
+        raise DatasetError(path, f"missing required key(s): {', '.join(missing)}")
+    if not isinstance(manifest["joint_names"], list):
+        raise DatasetError(path, "joint_names must be a list of strings")
+    if not isinstance(manifest["demos"], list):
+        raise DatasetError(path, "demos must be a list")
+    return manifest
+
+
+def _parse_bounds(raw: object, manifest_path: Path) -> dict[str, tuple[float, float]]:
+    if not isinstance(raw, dict):
+        raise DatasetError(manifest_path, "task_parameter_bounds must be an object {name: [low, high]}")
+    bounds = {}
+    for name, value in raw.items():
+        if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value)):
+            raise DatasetError(manifest_path, f"task_parameter_bounds[{name!r}] must be [low, high], got {value!r}")
+        bounds[str(name)] = (float(value[0]), float(value[1]))
+    return bounds
+
+
+def _read_demo(root: Path, entry: object, index: int, modality: str, num_joints: int, manifest_path: Path) -> Demonstration:
+    where = f"{manifest_path}: demos[{index}]"
+    if not isinstance(entry, dict):
+        raise DatasetError(where, "each demo must be an object with name, scene and trajectory")
+    for key in ("name", "scene", "trajectory"):
+        if key not in entry:
+            raise DatasetError(where, f"missing key {key!r}")
+    scene = read_scene_file(_inside(root, entry["scene"], where), modality)
+    trajectory_path = _inside(root, entry["trajectory"], where)
+    times, values, columns = read_trajectory_file(trajectory_path)
+    if columns is not None and len(columns) != num_joints:
+        raise DatasetError(trajectory_path, f"has {len(columns)} joint columns but the manifest declares {num_joints} joints")
+    if values.shape[1] != num_joints:
+        raise DatasetError(trajectory_path, f"has {values.shape[1]} columns but the manifest declares {num_joints} joints")
+    bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad_rows.size:
+        raise DatasetError(trajectory_path, f"NaN or infinite values in data row(s) {(bad_rows[:5] + 1).tolist()}")
+    parameters = entry.get("task_parameters", {})
+    if not isinstance(parameters, dict):
+        raise DatasetError(where, "task_parameters must be an object {name: value}")
+    return Demonstration(name=str(entry["name"]), scene=scene, trajectory=values, times=times, task_parameters=parameters)
+
+
+def _inside(root: Path, relative: object, where: str) -> Path:
+    if not isinstance(relative, str) or not relative:
+        raise DatasetError(where, f"file path must be a non-empty string, got {relative!r}")
+    path = (root / relative).resolve()
+    if root.resolve() not in path.parents:
+        raise DatasetError(where, f"file path {relative!r} points outside the dataset folder")
+    return path
+
+
+def _read_trajectory_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise DatasetError(path, "not a text CSV file") from None
+    rows = [row for row in csv.reader(io.StringIO(text)) if row]
+    if len(rows) < 2:
+        raise DatasetError(path, "needs a header row and at least one data row")
+    header = [h.strip() for h in rows[0]]
+    data = []
+    for line_number, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise DatasetError(path, f"line {line_number} has {len(row)} values, the header has {len(header)}")
+        try:
+            data.append([float(v) for v in row])
+        except ValueError:
+            raise DatasetError(path, f"line {line_number} has a non-numeric value: {row}") from None
+    values = np.array(data, dtype=np.float64)
+    if header[0].lower() == "t":
+        stamps, values, header = values[:, 0], values[:, 1:], header[1:]
+        if not np.isfinite(stamps).all():
+            raise DatasetError(path, "the t column has NaN or infinite values")
+        if np.any(np.diff(stamps) <= 0):
+            raise DatasetError(path, "the t column must be strictly increasing")
+        times = normalise_times(stamps)
+    else:
+        times = np.linspace(0.0, 1.0, len(values))
+    return times, values, header
+
+
+def _write_trajectory_csv(path: Path, demo: Demonstration, joint_names: list[str]) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["t", *joint_names])
+        for stamp, row in zip(demo.times, demo.trajectory):
+            writer.writerow([repr(float(stamp)), *(repr(float(v)) for v in row)])

@@ -1,0 +1,71 @@
+"""A small synthetic task that needs no simulator: a coloured box at (x, y) in an image, and a 3-joint reaching
+motion whose shape depends smoothly (and non-linearly) on that position.
+
+Used by tests and as a quick sanity check of the whole pipeline. Task parameters are ``x`` and ``y`` in [0, 1].
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from nfmp.data.demonstration import Demonstration, DemonstrationSet
+
+JOINT_NAMES = ["joint_1", "joint_2", "joint_3"]
+BOUNDS = {"x": (0.0, 1.0), "y": (0.0, 1.0)}
+
+
+def render_scene(x: float, y: float, size: int = 32) -> np.ndarray:
+    """An ``(size, size, 3)`` uint8 image: a shaded table, a fixed dark base, a red box centred by (x, y)."""
+    rows, cols = np.mgrid[0:size, 0:size] / (size - 1)
+    image = np.empty((size, size, 3))
+    image[..., 0] = 0.55 + 0.15 * rows
+    image[..., 1] = 0.55 + 0.10 * cols
+    image[..., 2] = 0.60
+    base = (rows - 0.85) ** 2 + (cols - 0.15) ** 2 < 0.012
+    image[base] = (0.15, 0.15, 0.2)
+    centre_row, centre_col = 0.2 + 0.5 * y, 0.25 + 0.5 * x
+    half = 0.12
+    box = (np.abs(rows - centre_row) < half) & (np.abs(cols - centre_col) < half)
+    image[box] = (0.85, 0.2, 0.15)
+    return np.clip(np.round(image * 255), 0, 255).astype(np.uint8)
+
+
+def expert_motion(x: float, y: float, steps: int = 100) -> np.ndarray:
+    """The ``(steps, 3)`` joint trajectory (radians) that reaches the box at (x, y)."""
+    t = np.linspace(0.0, 1.0, steps)
+    s = 10 * t**3 - 15 * t**4 + 6 * t**5
+    bump = np.sin(np.pi * t)
+    q1 = 0.2 + s * (0.9 * x - 0.3)
+    q2 = -0.5 + s * 0.7 * y + 0.35 * bump * x * y
+    q3 = 0.1 + 0.5 * bump * (1.0 - x) + s * 0.5 * y**2
+    return np.stack([q1, q2, q3], axis=1)
+
+
+def grid_points(grid: int) -> list[tuple[float, float]]:
+    """``grid x grid`` evenly spaced (x, y) over the bounds, bounds included."""
+    values = np.linspace(0.0, 1.0, grid)
+    return [(float(x), float(y)) for y, x in itertools.product(values, values)]
+
+
+def make_dataset(points: list[tuple[float, float]], size: int = 32, steps: int = 100, prefix: str = "demo") -> DemonstrationSet:
+    """A dataset with one demo per (x, y) point."""
+    demos = [
+        Demonstration(f"{prefix}_{i:03d}", render_scene(x, y, size), expert_motion(x, y, steps), task_parameters={"x": x, "y": y})
+        for i, (x, y) in enumerate(points)
+    ]
+    return DemonstrationSet(
+        task="synthetic-reach",
+        scene_modality="rgb",
+        joint_names=list(JOINT_NAMES),
+        units="rad",
+        demos=demos,
+        task_parameter_bounds=dict(BOUNDS),
+        metadata={"generator": "nfmp.data.synthetic", "image_size": size},
+    )
+
+
+def grid_dataset(grid: int, size: int = 32, steps: int = 100) -> DemonstrationSet:
+    """The ``grid x grid`` dataset (3: training grid; 4 and 5: test grids inside it)."""
+    return make_dataset(grid_points(grid), size, steps)

@@ -1,0 +1,28 @@
+"""Exceptions with messages that name the file (or object) at fault and what is wrong with it."""
+
+from __future__ import annotations
+
+
+class NfmpError(Exception):
+    """Base class for every error nfmp raises on bad input."""
+
+
+class LocatedError(NfmpError, ValueError):
+    """An error about one file or object: ``str(err)`` is ``"<where>: <problem>"``."""
+
+    def __init__(self, where: str, problem: str) -> None:
+        self.where = str(where)
+        self.problem = problem
+        super().__init__(f"{self.where}: {problem}")
+
+
+class DatasetError(LocatedError):
+    """A dataset folder, manifest, scene or trajectory is missing or malformed."""
+
+
+class CheckpointError(LocatedError):
+    """A run folder or checkpoint is missing, corrupt, truncated or not an nfmp checkpoint."""
+
+
+class ConfigError(NfmpError, ValueError):
+    """An unknown preset, option or an invalid configuration value."""

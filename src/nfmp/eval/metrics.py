@@ -1,0 +1,36 @@
+"""Trajectory metrics (DESIGN.md §5).
+
+- joint error: for each time step the L2 norm over joints of ``q_pred - q_true``, averaged over the steps
+  (the paper's and the authors' metric); in degrees for angle trajectories.
+- per-joint mean absolute error, so that no one confuses the two.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_TO_DEGREES = {"rad": 180.0 / np.pi, "deg": 1.0}
+
+
+def unit_factor(units: str) -> tuple[float, str]:
+    """Factor and suffix for reporting errors: radians and degrees in ``deg``, anything else in its own unit."""
+    if units in _TO_DEGREES:
+        return _TO_DEGREES[units], "deg"
+    return 1.0, units
+
+
+def joint_error(predicted: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    """Per trajectory, the mean over time of the L2 norm over joints: ``(S, T, n), (S, T, n) -> (S,)``."""
+    _check_shapes(predicted, expected)
+    return np.linalg.norm(predicted - expected, axis=-1).mean(axis=-1)
+
+
+def joint_mae(predicted: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    """Per trajectory and joint, the mean absolute error over time: ``(S, T, n), (S, T, n) -> (S, n)``."""
+    _check_shapes(predicted, expected)
+    return np.abs(predicted - expected).mean(axis=1)
+
+
+def _check_shapes(predicted: np.ndarray, expected: np.ndarray) -> None:
+    if predicted.shape != expected.shape or predicted.ndim != 3:
+        raise ValueError(f"expected two (S, T, n) arrays of the same shape, got {predicted.shape} and {expected.shape}")

@@ -1,0 +1,234 @@
+"""Inference: load a trained run, test-time optimisation (TTO) on the convex hull of the training embeddings,
+and motion decoding at any time resolution.
+
+TTO freezes the networks and, for each new scene, optimises logits ``a (N_train,)`` so that
+``z = softmax(a) @ Z_train`` reconstructs the scene; the motion is then decoded from ``z``. Many scenes are
+optimised together in one batch: each scene's loss is summed (not averaged) so that every scene's gradient, and
+with Adam its whole trajectory, is independent of the others in the batch.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from nfmp.checkpoint import load_checkpoint, load_module_state
+from nfmp.config import Config, TTOConfig
+from nfmp.errors import CheckpointError, ConfigError
+from nfmp.model import NFMP, ModelSpec
+from nfmp.scenes import SceneBank, SceneModality, modality_for
+from nfmp.train import MODEL_FILE, resolve_device
+
+
+@dataclass
+class TrainedRun:
+    """A trained model with what it was trained on.
+
+    Attributes:
+        model: the network, in eval mode, parameters frozen.
+        config: the run's configuration.
+        dataset: dataset summary (task, joint names, units, scene shape, demo names, ...).
+        path: the weights file it came from.
+    """
+
+    model: NFMP
+    config: Config
+    dataset: dict
+    path: Path
+
+    @property
+    def modality(self) -> SceneModality:
+        return modality_for(self.model.spec.scene_modality)
+
+    @property
+    def device(self) -> torch.device:
+        return self.model.embeddings.device
+
+
+@dataclass
+class TTOResult:
+    """Outcome of test-time optimisation for M scenes.
+
+    Attributes:
+        weights: ``(M, N_train)`` convex weights on the training embeddings (rows sum to 1).
+        embeddings: ``(M, k)`` the embeddings they give.
+        reconstruction_error: ``(M,)`` final scene MSE over every sample of each scene, all bands open.
+        loss_history: ``(steps, M)`` per-scene loss at each step.
+    """
+
+    weights: np.ndarray
+    embeddings: torch.Tensor
+    reconstruction_error: np.ndarray
+    loss_history: np.ndarray
+
+
+@dataclass
+class Prediction:
+    """Trajectories decoded for M scenes: ``trajectories (M, T, n)`` at ``times (T,)``, plus the TTO outcome."""
+
+    trajectories: np.ndarray
+    times: np.ndarray
+    tto: TTOResult
+
+
+def load_run(path: str | os.PathLike, device: str = "cpu") -> TrainedRun:
+    """Load a trained NFMP run from a run folder (or its ``model.safetensors``)."""
+    path = Path(path)
+    if path.is_dir():
+        weights = path / MODEL_FILE
+        if not weights.exists():
+            if (path / "checkpoint.safetensors").exists():
+                raise CheckpointError(path, "training has not finished (only checkpoint.safetensors); continue it with --resume")
+            raise CheckpointError(path, "no model.safetensors here; is this an nfmp run folder?")
+    else:
+        weights = path
+    tensors, meta = load_checkpoint(weights)
+    if meta.get("method", "nfmp") != "nfmp":
+        raise CheckpointError(weights, f"holds a {meta.get('method')!r} model, not an NFMP one")
+    try:
+        config = Config.from_dict(meta["config"])
+        spec = ModelSpec(**meta["spec"])
+        dataset = dict(meta["dataset"])
+    except (KeyError, TypeError, ConfigError) as err:
+        raise CheckpointError(weights, f"metadata is incomplete or foreign ({err})") from None
+    model = NFMP(config.model, spec)
+    load_module_state(model, tensors, "model.", str(weights))
+    model.eval().requires_grad_(False)
+    return TrainedRun(model.to(resolve_device(device)), config, dataset, weights)
+
+
+def test_time_optimise(
+    model: NFMP,
+    modality: SceneModality,
+    scenes: np.ndarray,
+    config: TTOConfig,
+    batch_size: int = 32,
+    show_progress: bool = False,
+) -> TTOResult:
+    """Find convex-hull embeddings for ``scenes (M, ...)`` by minimising the scene loss alone.
+
+    Scenes are optimised ``batch_size`` at a time (every scene's optimisation is independent of the others).
+    """
+    results = [
+        _optimise_batch(model, modality, scenes[start : start + batch_size], config, start, show_progress)
+        for start in range(0, len(scenes), batch_size)
+    ]
+    return TTOResult(
+        weights=np.concatenate([r.weights for r in results]),
+        embeddings=torch.cat([r.embeddings for r in results]),
+        reconstruction_error=np.concatenate([r.reconstruction_error for r in results]),
+        loss_history=np.concatenate([r.loss_history for r in results], axis=1),
+    )
+
+
+def _optimise_batch(model: NFMP, modality: SceneModality, scenes: np.ndarray, config: TTOConfig, offset: int, show_progress: bool) -> TTOResult:
+    device = model.embeddings.device
+    bank = modality.bank(scenes).to(device)
+    generator = torch.Generator().manual_seed(config.seed + offset)
+    train_codes = model.embeddings.detach()
+    frozen = [p.requires_grad for p in model.parameters()]
+    model.requires_grad_(False)
+    try:
+        scene_index, logits = _initial_logits(model, modality, bank, config, generator)
+        optimizer = torch.optim.Adam([logits], lr=config.lr)
+        history = np.zeros((config.steps, len(scene_index)))
+        for step in tqdm(range(config.steps), desc="test-time optimisation", disable=not show_progress, unit="step"):
+            progress = _tto_progress(step, config, model.config.open_bands_at)
+            coords, targets = bank.sample(scene_index, config.pixels_per_scene, generator)
+            values, _ = model.scene(coords, torch.softmax(logits, dim=1) @ train_codes, progress)
+            per_scene = modality.loss(values, targets)
+            optimizer.zero_grad(set_to_none=True)
+            per_scene.sum().backward()
+            optimizer.step()
+            history[step] = per_scene.detach().cpu().numpy()
+    finally:
+        for param, flag in zip(model.parameters(), frozen):
+            param.requires_grad_(flag)
+    with torch.no_grad():
+        weights = torch.softmax(logits, dim=1)
+        embeddings = weights @ train_codes
+        errors = scene_reconstruction_error(model, modality, bank, embeddings, scene_index)
+    best = errors.reshape(config.starts, len(scenes)).argmin(axis=0) * len(scenes) + np.arange(len(scenes))
+    return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best])
+
+
+def _initial_logits(model: NFMP, modality: SceneModality, bank: SceneBank, config: TTOConfig, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Starting points: the ``starts`` training embeddings that best explain each scene, as boosted logits.
+
+    Returns the scene index of each start ``(starts * M,)`` (start-major) and the logits ``(starts * M, N_train)``.
+    """
+    count, codes = len(bank), model.embeddings.detach()
+    logits = torch.zeros(config.starts * count, codes.shape[0], device=codes.device)
+    scene_index = torch.arange(count, device=codes.device).repeat(config.starts)
+    if config.init == "uniform":
+        if config.starts != 1:
+            raise ConfigError("tto.init 'uniform' has a single starting point; set tto.starts to 1")
+        return scene_index, logits.requires_grad_(True)
+    coords, targets = bank.sample(torch.arange(count, device=codes.device), config.pixels_per_scene, generator)
+    with torch.no_grad():
+        losses = torch.stack(
+            [modality.loss(model.scene(coords, code.expand(count, -1))[0], targets) for code in codes], dim=1
+        )  # (M, N_train)
+    ranked = losses.argsort(dim=1)[:, : config.starts]  # (M, starts)
+    logits[torch.arange(len(logits)), ranked.T.reshape(-1)] = config.init_logit
+    return scene_index, logits.requires_grad_(True)
+
+
+def _tto_progress(step: int, config: TTOConfig, open_bands_at: float) -> float | None:
+    """The training-progress equivalent of a TTO step for the coarse-to-fine mask; ``None`` = all bands open."""
+    if config.anneal_until <= 0.0:
+        return None
+    return min(step / (config.anneal_until * config.steps), 1.0) * open_bands_at
+
+
+def scene_reconstruction_error(
+    model: NFMP, modality: SceneModality, bank: SceneBank, embeddings: torch.Tensor, scene_index: torch.Tensor | None = None, chunk: int = 16384
+) -> np.ndarray:
+    """MSE of the scene field with ``embeddings (M, k)`` over every sample of scenes ``scene_index (M,)``: ``(M,)``."""
+    if scene_index is None:
+        scene_index = torch.arange(len(embeddings))
+    errors = []
+    with torch.no_grad():
+        for i, scene in enumerate(scene_index.tolist()):
+            coords, targets = bank.everything(torch.tensor([scene]))
+            total = 0.0
+            for start in range(0, coords.shape[1], chunk):
+                values, _ = model.scene(coords[:, start : start + chunk], embeddings[i : i + 1])
+                total += float(((values - targets[:, start : start + chunk]) ** 2).sum())
+            errors.append(total / targets.numel())
+    return np.array(errors)
+
+
+def render_scenes(run: TrainedRun, embeddings: torch.Tensor, shape: tuple[int, ...] | None = None, chunk: int = 16384) -> np.ndarray:
+    """Scenes rebuilt by the scene field for embeddings ``(M, k)``: ``(M, *shape)`` (default: the training shape)."""
+    shape = tuple(shape or run.dataset["scene_shape"])
+    coords = run.modality.render_coords(shape).to(run.device)
+    with torch.no_grad():
+        values = torch.cat(
+            [run.model.scene(coords[start : start + chunk].expand(len(embeddings), -1, -1), embeddings)[0] for start in range(0, len(coords), chunk)],
+            dim=1,
+        )
+    return run.modality.values_to_scene(values, shape)
+
+
+def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Motion for embeddings ``(M, k)`` at ``steps`` evenly spaced times: ``(M, steps, n)`` and times ``(steps,)``."""
+    if steps < 2:
+        raise ConfigError(f"need at least 2 time steps, got {steps}")
+    times = torch.linspace(0.0, 1.0, steps, device=embeddings.device)
+    with torch.no_grad():
+        motion = model.motion(times.expand(len(embeddings), -1), embeddings)
+    return motion.cpu().double().numpy(), times.cpu().double().numpy()
+
+
+def predict(run: TrainedRun, scenes: np.ndarray, steps: int | None = None, tto: TTOConfig | None = None, show_progress: bool = False) -> Prediction:
+    """TTO on ``scenes (M, ...)`` then the motion at ``steps`` time steps (default: the training resolution)."""
+    run.modality.check_compatible(scenes, tuple(run.dataset["scene_shape"]), "scene")
+    result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
+    trajectories, times = decode_motion(run.model, result.embeddings, steps or run.dataset["trajectory_steps"])
+    return Prediction(trajectories, times, result)

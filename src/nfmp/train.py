@@ -1,0 +1,287 @@
+"""Training: the joint scene-motion loss, the schedule, logging, atomic checkpoints and exact resume.
+
+A run folder holds::
+
+    run.json                  config, model spec and dataset summary (for people; the weights carry a copy)
+    model.safetensors         final weights and metadata, written when training finishes
+    checkpoint.safetensors    full training state (weights, Adam state, sampler RNG, step) every N steps
+    log.jsonl                 one JSON line of losses per step (TensorBoard events too, when installed)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from nfmp.checkpoint import load_checkpoint, load_module_state, save_checkpoint
+from nfmp.config import Config
+from nfmp.data import DemonstrationSet
+from nfmp.errors import CheckpointError, ConfigError
+from nfmp.model import NFMP, ModelSpec
+from nfmp.scenes import SceneBank, modality_for
+
+MODEL_FILE = "model.safetensors"
+STATE_FILE = "checkpoint.safetensors"
+RUN_FILE = "run.json"
+LOG_FILE = "log.jsonl"
+_MIN_MOTION_SCALE = 1e-3
+
+
+@dataclass
+class TrainResult:
+    """What a finished run reports: the final losses and timing."""
+
+    run_dir: Path
+    steps: int
+    final_losses: dict[str, float]
+    seconds: float
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu`` or ``cuda``; raise :class:`ConfigError` for anything else or a missing GPU."""
+    if name == "cpu":
+        return torch.device("cpu")
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError("--device cuda was asked for, but PyTorch sees no CUDA GPU here")
+        return torch.device("cuda")
+    raise ConfigError(f"unknown device {name!r}; choose cpu or cuda")
+
+
+def dataset_summary(dataset: DemonstrationSet, trajectory_steps: int) -> dict:
+    """The dataset facts a trained model must remember (stored in its checkpoint)."""
+    return {
+        "task": dataset.task,
+        "scene_modality": dataset.scene_modality,
+        "joint_names": dataset.joint_names,
+        "units": dataset.units,
+        "scene_shape": list(dataset.demos[0].scene.shape),
+        "demo_names": [d.name for d in dataset.demos],
+        "trajectory_steps": trajectory_steps,
+        "task_parameter_bounds": {k: list(v) for k, v in dataset.task_parameter_bounds.items()},
+    }
+
+
+def build_model(config: Config, dataset: DemonstrationSet) -> NFMP:
+    """A fresh model for ``dataset``, its motion standardisation set from the training trajectories."""
+    torch.manual_seed(config.train.seed)
+    modality = modality_for(dataset.scene_modality)
+    spec = ModelSpec(len(dataset), dataset.scene_modality, modality.coord_dim, modality.value_dim, dataset.num_joints)
+    model = NFMP(config.model, spec)
+    motions = dataset.trajectories(config.train.trajectory_steps)
+    model.motion_field.mean.copy_(torch.from_numpy(motions.mean(axis=(0, 1))).float())
+    model.motion_field.scale.copy_(torch.from_numpy(np.maximum(motions.std(axis=(0, 1)), _MIN_MOTION_SCALE)).float())
+    return model
+
+
+class Trainer:
+    """Trains NFMP on a dataset into a run folder; :meth:`run` can resume an interrupted run exactly."""
+
+    def __init__(self, dataset: DemonstrationSet, config: Config, run_dir: str | os.PathLike, device: str = "cpu") -> None:
+        config.validate()
+        dataset.validate("training dataset")
+        self.dataset = dataset
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.device = resolve_device(device)
+        self.modality = modality_for(dataset.scene_modality)
+        self.model = build_model(config, dataset).to(self.device)
+        self.bank: SceneBank = self.modality.bank(dataset.scenes()).to(self.device)
+        steps = config.train.trajectory_steps
+        self.times = torch.linspace(0.0, 1.0, steps, device=self.device)
+        motions = torch.from_numpy(dataset.trajectories(steps)).float().to(self.device)
+        self.motion_targets = self.model.motion_field.standardise(motions)  # (N, T, n)
+        self.optimizer = torch.optim.Adam(
+            [
+                {"params": self.model.network_parameters(), "lr": config.train.lr_networks},
+                {"params": [self.model.embeddings], "lr": config.train.lr_embeddings},
+            ]
+        )
+        self.generator = torch.Generator().manual_seed(config.train.seed)
+        self.step = 0
+        self.meta = {
+            "method": "nfmp",
+            "config": config.to_dict(),
+            "spec": self.model.spec.to_dict(),
+            "dataset": dataset_summary(dataset, steps),
+        }
+
+    def losses(self, demo_index: torch.Tensor, progress: float) -> dict[str, torch.Tensor]:
+        """The weighted loss terms for the demos ``demo_index (B,)`` at training progress ``progress``."""
+        train = self.config.train
+        coords, targets = self.bank.sample(demo_index, train.pixels_per_scene, self.generator)
+        z = self.model.embeddings[demo_index]
+        values, offsets = self.model.scene(coords, z, progress)
+        motion = self.model.motion_standardised(self.times.expand(len(demo_index), -1), z, progress)
+        terms = {
+            "motion": ((motion - self.motion_targets[demo_index]) ** 2).mean(),
+            "scene": self.modality.loss(values, targets).mean(),
+            "deformation": (offsets**2).sum(-1).mean(),
+            "embedding": (z**2).sum(-1).mean(),
+        }
+        weights = train.weights
+        terms["loss"] = (
+            weights.motion * terms["motion"]
+            + weights.scene * terms["scene"]
+            + weights.deformation * terms["deformation"]
+            + weights.embedding * terms["embedding"]
+        )
+        return terms
+
+    def _demo_batch(self) -> torch.Tensor:
+        count = len(self.dataset)
+        per_step = self.config.train.demos_per_step
+        if per_step == 0 or per_step >= count:
+            return torch.arange(count, device=self.device)
+        return torch.randperm(count, generator=self.generator)[:per_step].to(self.device)
+
+    def train_step(self) -> dict[str, float]:
+        """One optimisation step; returns the loss terms as floats."""
+        progress = self.step / self.config.train.steps
+        terms = self.losses(self._demo_batch(), progress)
+        self.optimizer.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        self.optimizer.step()
+        self.step += 1
+        return {k: float(v.detach()) for k, v in terms.items()}
+
+    def run(self, resume: bool = False, show_progress: bool = True, stop_after: int | None = None) -> TrainResult:
+        """Train to ``config.train.steps`` (or stop early after ``stop_after`` steps, for tests of resume)."""
+        self._prepare_folder(resume)
+        total = self.config.train.steps
+        last = total if stop_after is None else min(total, stop_after)
+        writer = _TensorBoard(self.run_dir)
+        started = time.perf_counter()
+        losses: dict[str, float] = {}
+        with open(self.run_dir / LOG_FILE, "a") as log, tqdm(
+            total=total, initial=self.step, desc="train", disable=not show_progress, unit="step"
+        ) as bar:
+            while self.step < last:
+                step_start = time.perf_counter()
+                losses = self.train_step()
+                record = {"step": self.step, **losses, "alpha": self.model.alpha(self.step / total), "step_s": time.perf_counter() - step_start}
+                log.write(json.dumps(record) + "\n")
+                writer.add(losses, self.step)
+                bar.update(1)
+                if self.step % 10 == 0 or self.step == last:
+                    bar.set_postfix(loss=f"{losses['loss']:.4g}", scene=f"{losses['scene']:.3g}", motion=f"{losses['motion']:.3g}")
+                if self.step % self.config.train.checkpoint_every == 0 or self.step == last:
+                    log.flush()
+                    self.save_state()
+        writer.close()
+        if self.step >= total:
+            self.save_model()
+        return TrainResult(self.run_dir, self.step, losses, time.perf_counter() - started)
+
+    def _prepare_folder(self, resume: bool) -> None:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        state_path = self.run_dir / STATE_FILE
+        if resume:
+            if not state_path.exists():
+                raise CheckpointError(state_path, "--resume was given but there is no checkpoint to resume from")
+            self.load_state(state_path)
+            _truncate_log(self.run_dir / LOG_FILE, self.step)
+        else:
+            if state_path.exists() or (self.run_dir / MODEL_FILE).exists():
+                raise CheckpointError(self.run_dir, "already holds a run; pass --resume to continue it or choose a new --out")
+            (self.run_dir / LOG_FILE).write_text("")
+        (self.run_dir / RUN_FILE).write_text(json.dumps(self.meta, indent=2) + "\n")
+
+    def save_model(self) -> None:
+        """Write the final weights (no optimiser state) to ``model.safetensors``."""
+        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
+        save_checkpoint(self.run_dir / MODEL_FILE, tensors, {**self.meta, "kind": "model", "step": self.step})
+
+    def save_state(self) -> None:
+        """Write the full training state to ``checkpoint.safetensors``."""
+        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
+        tensors.update(_optimizer_tensors(self.optimizer, self.model))
+        tensors["rng.sampling"] = self.generator.get_state()
+        save_checkpoint(self.run_dir / STATE_FILE, tensors, {**self.meta, "kind": "training-state", "step": self.step})
+
+    def load_state(self, path: Path) -> None:
+        tensors, meta = load_checkpoint(path)
+        if meta.get("kind") != "training-state":
+            raise CheckpointError(path, "not a training-state checkpoint")
+        if meta.get("config") != self.meta["config"]:
+            raise CheckpointError(path, "was written with a different configuration; resume with the same preset and options")
+        if meta.get("dataset") != self.meta["dataset"]:
+            raise CheckpointError(path, "was trained on a different dataset")
+        load_module_state(self.model, tensors, "model.", str(path))
+        _load_optimizer_tensors(self.optimizer, self.model, tensors, str(path))
+        if "rng.sampling" not in tensors:
+            raise CheckpointError(path, "has no sampler RNG state")
+        self.generator.set_state(tensors["rng.sampling"])
+        self.step = int(meta["step"])
+
+
+def train(
+    dataset: DemonstrationSet,
+    config: Config,
+    run_dir: str | os.PathLike,
+    device: str = "cpu",
+    resume: bool = False,
+    show_progress: bool = True,
+) -> TrainResult:
+    """Train NFMP on ``dataset`` into ``run_dir`` (see :class:`Trainer`)."""
+    return Trainer(dataset, config, run_dir, device).run(resume=resume, show_progress=show_progress)
+
+
+def _optimizer_tensors(optimizer: torch.optim.Optimizer, model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    names = {id(p): n for n, p in model.named_parameters()}
+    tensors = {}
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            for key, value in optimizer.state.get(param, {}).items():
+                tensors[f"optimizer.{names[id(param)]}.{key}"] = value if torch.is_tensor(value) else torch.tensor(value)
+    return tensors
+
+
+def _load_optimizer_tensors(optimizer: torch.optim.Optimizer, model: torch.nn.Module, tensors: dict, where: str) -> None:
+    names = {id(p): n for n, p in model.named_parameters()}
+    state = optimizer.state_dict()
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for index, param in enumerate(params):
+        prefix = f"optimizer.{names[id(param)]}."
+        entry = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix) and "." not in k[len(prefix):]}
+        if entry:
+            state["state"][index] = entry
+    try:
+        optimizer.load_state_dict(state)
+    except (ValueError, KeyError, RuntimeError) as err:
+        raise CheckpointError(where, f"optimizer state does not match the model ({err})") from None
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    if not path.exists():
+        return
+    kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= step]
+    path.write_text("".join(line + "\n" for line in kept))
+
+
+class _TensorBoard:
+    """Mirrors the losses to TensorBoard when the ``tensorboard`` package is installed; otherwise does nothing."""
+
+    def __init__(self, run_dir: Path) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            self.writer = None
+        else:
+            self.writer = SummaryWriter(str(run_dir / "tensorboard"))
+
+    def add(self, losses: dict[str, float], step: int) -> None:
+        if self.writer is not None:
+            for key, value in losses.items():
+                self.writer.add_scalar(f"train/{key}", value, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
