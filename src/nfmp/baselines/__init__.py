@@ -1,0 +1,26 @@
+"""Baselines of the NFMP paper behind one :class:`Method` interface.
+
+``tp-cnmp`` and ``c-cnmp`` (:mod:`nfmp.baselines.cnmp`), ``nearest`` and ``tp-interp``
+(:mod:`nfmp.baselines.reference`). :func:`load_method` loads any of them from a run folder.
+"""
+
+from nfmp.baselines.base import METHODS, Method, load_method, normalise_task_parameters
+from nfmp.baselines.cnmp import CCNMP, CNMP, CNMP_PRESETS, TPCNMP, CNMPConfig, ImageEncoder
+from nfmp.baselines.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
+
+__all__ = [
+    "CCNMP",
+    "CNMP",
+    "CNMP_PRESETS",
+    "METHODS",
+    "TPCNMP",
+    "CNMPConfig",
+    "ImageEncoder",
+    "InterpolationConfig",
+    "Method",
+    "NearestConfig",
+    "NearestDemo",
+    "TaskParameterInterpolation",
+    "load_method",
+    "normalise_task_parameters",
+]

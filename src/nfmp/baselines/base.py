@@ -1,0 +1,219 @@
+"""The interface every method (NFMP and its baselines) implements, the method registry, and checkpoint dispatch.
+
+A fitted method is written to a run folder::
+
+    model.safetensors   tensors (weights, or the stored training data of reference methods) and JSON metadata
+                        {"method", "config", "dataset", "training"}
+    run.json            the same metadata, for people
+
+``task_parameters`` are always ``(M, m)`` raw values in the order of the training dataset's
+``task_parameter_bounds``; trajectories are ``(M, T, n)`` in the dataset's units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.data import DemonstrationSet
+from nfmp.errors import CheckpointError, ConfigError, DatasetError
+from nfmp.scenes import modality_for
+from nfmp.train import MODEL_FILE, RUN_FILE, dataset_summary
+
+
+class Method(ABC):
+    """A learning-from-demonstration method: fit on demonstrations, predict trajectories for new scenes.
+
+    Subclasses set :attr:`name`, :attr:`presets` (``demo`` and ``paper`` at least, all of one frozen dataclass
+    type) and implement :meth:`fit`, :meth:`predict`, :meth:`_tensors` and :meth:`_restore`.
+
+    Attributes:
+        config: the method's frozen configuration.
+        dataset: summary of the dataset it was fitted on (:func:`nfmp.train.dataset_summary`), ``None`` before.
+        training: what :meth:`fit` returned (steps, chosen step, seconds, ...), saved with the model.
+    """
+
+    name: ClassVar[str]
+    presets: ClassVar[dict[str, Any]]
+
+    def __init__(self, config: Any = None) -> None:
+        config = self.presets["paper"] if config is None else config
+        expected = type(self.presets["paper"])
+        if not isinstance(config, expected):
+            raise ConfigError(f"{self.name} takes a {expected.__name__}, got {type(config).__name__}")
+        config.validate()
+        self.config = config
+        self.dataset: dict | None = None
+        self.training: dict = {}
+
+    @classmethod
+    def from_preset(cls, preset: str) -> Method:
+        """A fresh method configured by the named preset; :class:`ConfigError` lists the known ones otherwise."""
+        if preset not in cls.presets:
+            raise ConfigError(f"{cls.name} has no preset {preset!r}; choose one of {', '.join(cls.presets)}")
+        return cls(cls.presets[preset])
+
+    @abstractmethod
+    def fit(
+        self, dataset: DemonstrationSet, run_dir: Path, *, seed: int = 0, device: str = "cpu", show_progress: bool = True
+    ) -> dict:
+        """Fit on ``dataset``, save into ``run_dir`` and return the training info (steps, best step, seconds)."""
+
+    @abstractmethod
+    def predict(self, scenes: np.ndarray, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
+        """Trajectories for ``scenes (M, H, W, 3)`` / ``task_parameters (M, m)``: ``(M, steps, n)`` float64."""
+
+    @abstractmethod
+    def _tensors(self) -> dict[str, torch.Tensor]:
+        """Everything :meth:`_restore` needs, as named CPU tensors."""
+
+    @abstractmethod
+    def _restore(self, tensors: dict[str, torch.Tensor], where: str) -> None:
+        """Rebuild the fitted state from :meth:`_tensors` output (``self.config``/``self.dataset`` are set)."""
+
+    def save(self, run_dir: Path) -> None:
+        """Write ``run_dir/model.safetensors`` (and ``run.json``)."""
+        run_dir = Path(run_dir)
+        meta = self._meta()
+        save_checkpoint(run_dir / MODEL_FILE, self._tensors(), meta)
+        (run_dir / RUN_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+
+    @classmethod
+    def load(cls, run_dir: Path) -> Method:
+        """Load a method of this class from a run folder (or its ``model.safetensors``), on the CPU."""
+        path, tensors, meta = _read(run_dir)
+        if meta.get("method") != cls.name:
+            raise CheckpointError(path, f"holds a {meta.get('method')!r} model, not a {cls.name!r} one")
+        return cls._from_checkpoint(path, tensors, meta)
+
+    @classmethod
+    def _from_checkpoint(cls, path: Path, tensors: dict[str, torch.Tensor], meta: dict) -> Method:
+        try:
+            config = _config_from_dict(type(cls.presets["paper"]), meta["config"])
+            method = cls(config)
+            method.dataset = dict(meta["dataset"])
+            method.training = dict(meta.get("training", {}))
+        except (KeyError, TypeError, ConfigError) as err:
+            raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
+        method._restore(tensors, str(path))
+        return method
+
+    # Helpers shared by the methods.
+
+    def _begin_fit(self, dataset: DemonstrationSet, run_dir: Path, trajectory_steps: int) -> None:
+        """Validate ``dataset``, refuse a folder that already holds a run, and remember the dataset summary."""
+        dataset.validate("training dataset")
+        if (Path(run_dir) / MODEL_FILE).exists():
+            raise CheckpointError(run_dir, "already holds a run; choose a new folder")
+        self.dataset = dataset_summary(dataset, trajectory_steps)
+
+    def _meta(self) -> dict:
+        return {
+            "method": self.name,
+            "config": dataclasses.asdict(self.config),
+            "dataset": self._fitted(),
+            "training": self.training,
+        }
+
+    def _fitted(self) -> dict:
+        if self.dataset is None:
+            raise RuntimeError(f"{self.name}: fit or load the method first")
+        return self.dataset
+
+    def _check_scenes(self, scenes: np.ndarray | None) -> np.ndarray:
+        """Scenes must have the training scenes' modality and shape."""
+        info = self._fitted()
+        if scenes is None:
+            raise DatasetError("scenes", f"{self.name} needs the scene observations, got None")
+        scenes = np.asarray(scenes)
+        if info["scene_modality"] == "rgb" and scenes.dtype != np.uint8:
+            raise DatasetError("scenes", f"RGB scenes must be uint8 images, got {scenes.dtype}")
+        modality_for(info["scene_modality"]).check_compatible(scenes, tuple(info["scene_shape"]), "scenes")
+        return scenes
+
+    def _check_task_parameters(self, task_parameters: np.ndarray | None, scenes: np.ndarray | None) -> np.ndarray:
+        """``(M, m)`` float64 raw task parameters (M = number of scenes, when given), or a :class:`DatasetError`."""
+        names = list(self._fitted()["task_parameter_bounds"])
+        if task_parameters is None:
+            raise DatasetError("task parameters", f"{self.name} needs the task parameters {names} of every scene, got None")
+        values = np.asarray(task_parameters, dtype=np.float64)
+        count = len(scenes) if scenes is not None else len(values)
+        if values.shape != (count, len(names)):
+            raise DatasetError(
+                "task parameters", f"expected shape ({count}, {len(names)}) for the parameters {names}, got {values.shape}"
+            )
+        if not np.isfinite(values).all():
+            raise DatasetError("task parameters", "contain NaN or infinite values")
+        return values
+
+
+def normalise_task_parameters(values: np.ndarray, bounds: dict[str, list[float]]) -> np.ndarray:
+    """Map raw ``(M, m)`` parameters to [-1, 1] with the training dataset's bounds (a fixed parameter maps to 0)."""
+    low = np.array([b[0] for b in bounds.values()], dtype=np.float64)
+    high = np.array([b[1] for b in bounds.values()], dtype=np.float64)
+    span = np.where(high > low, high - low, 1.0)
+    return np.where(high > low, 2.0 * (values - low) / span - 1.0, 0.0)
+
+
+def require_task_parameters(dataset: DemonstrationSet, method: str) -> None:
+    """Refuse a dataset that declares no task parameters."""
+    if not dataset.task_parameter_bounds:
+        raise DatasetError(
+            "training dataset",
+            f"{method} is conditioned on task parameters, but this dataset declares none "
+            "(its manifest has no task_parameter_bounds); use c-cnmp or nearest instead",
+        )
+
+
+def require_tensor(tensors: dict[str, torch.Tensor], key: str, where: str) -> torch.Tensor:
+    """``tensors[key]`` or a :class:`CheckpointError` naming the missing entry."""
+    if key not in tensors:
+        raise CheckpointError(where, f"has no tensor {key!r}; written by another version or method?")
+    return tensors[key]
+
+
+def _config_from_dict(cls: type, data: object) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"config must be an object, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown, missing = sorted(set(data) - names), sorted(names - set(data))
+    if unknown or missing:
+        raise ConfigError(f"{cls.__name__}: unknown option(s) {unknown}, missing option(s) {missing}")
+    return cls(**data)
+
+
+def _read(run_dir: str | os.PathLike) -> tuple[Path, dict[str, torch.Tensor], dict]:
+    path = Path(run_dir)
+    if path.is_dir():
+        path = path / MODEL_FILE
+        if not path.exists():
+            raise CheckpointError(path.parent, "no model.safetensors here; is this a run folder?")
+    tensors, meta = load_checkpoint(path)
+    return path, tensors, meta
+
+
+METHODS: dict[str, type[Method]] = {}
+"""Every registered method by name (filled by :func:`register`)."""
+
+
+def register(cls: type[Method]) -> type[Method]:
+    """Class decorator adding a method to :data:`METHODS`."""
+    METHODS[cls.name] = cls
+    return cls
+
+
+def load_method(run_dir: str | os.PathLike) -> Method:
+    """Load whichever method a run folder (or ``model.safetensors``) holds, dispatching on its ``method`` metadata."""
+    path, tensors, meta = _read(run_dir)
+    name = meta.get("method")
+    if name not in METHODS:
+        raise CheckpointError(path, f"holds a model of unknown method {name!r}; known: {', '.join(METHODS)}")
+    return METHODS[name]._from_checkpoint(path, tensors, meta)

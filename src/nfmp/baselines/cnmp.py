@@ -1,0 +1,406 @@
+"""Conditional Neural Movement Primitives (Seker et al., RSS 2019) as the NFMP paper's baselines.
+
+One batched, masked core (:class:`CNMP`) with a conditioning encoder in front of it:
+
+- **TP-CNMP** (:class:`TPCNMP`): the conditioning is the demo's task parameters, mapped to [-1, 1] with the
+  training dataset's ``task_parameter_bounds`` (kept in the checkpoint, so test grids map the same way).
+- **C-CNMP** (:class:`CCNMP`): the conditioning is a CNN embedding of the scene image (RGB in [0, 1]),
+  trained end to end with the rest.
+
+The encoder sees observation tuples ``[conditioning, t, q]``, its outputs are mean-pooled over the observed
+points (a mask lets demos with different observation counts share one batch), and the decoder maps
+``[r, t]`` to a Gaussian (mean, std) per joint. Trajectories are standardised per joint with the training
+split's mean and std. Training minimises the Gaussian negative log-likelihood of random target points given
+random observation points of the same demo.
+
+Prediction for a new scene conditions on the conditioning and the **start configuration** ``(t = 0, q_0)``
+only, as the paper's baselines do: the trajectory of a new scene is unknown. ``q_0`` is the mean start of the
+training trajectories (in the simulated tasks and the synthetic task every demo starts at the same home
+pose). The mean is decoded at every requested time step.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from abc import abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from nfmp.baselines.base import (
+    Method,
+    normalise_task_parameters,
+    register,
+    require_task_parameters,
+    require_tensor,
+)
+from nfmp.checkpoint import load_module_state
+from nfmp.data import DemonstrationSet
+from nfmp.errors import ConfigError, DatasetError
+from nfmp.eval.metrics import joint_error
+from nfmp.fields.mlp import MLPShape, SharedMLP
+from nfmp.train import resolve_device
+
+_MIN_TRAJECTORY_SCALE = 1e-3
+_PREDICT_BATCH = 64
+
+
+@dataclass(frozen=True)
+class CNMPConfig:
+    """Sizes and training budget of a CNMP baseline.
+
+    Network: encoder ``encoder_layers`` linear layers of ``width`` (ReLU between, last linear); decoder
+    ``[r, t] -> decoder_hidden_layers x width -> 2n``; std = softplus + ``min_std`` (standardised units).
+
+    Training: ``steps`` Adam steps at ``lr``; each step draws ``demos_per_step`` training demos (with
+    replacement), and for each 1..``max_observations`` observation points and ``targets_per_demo`` target points
+    at distinct time indices of its ``trajectory_steps``-step trajectory; with ``observe_start`` the first
+    observation is always the start configuration (t = 0), which is what prediction conditions on (the original
+    CNMP and the NFMP paper's baselines sample every observation at random). One demo of every
+    ``validation_every_nth`` (at least one, when there are two or more demos) is held out; every
+    ``validate_every`` steps the held-out demos are predicted from their start configuration and the weights with
+    the lowest mean joint error are kept.
+    """
+
+    preset: str = "paper"
+    width: int = 128
+    encoder_layers: int = 3
+    decoder_hidden_layers: int = 2
+    min_std: float = 1e-2
+    steps: int = 100_000
+    lr: float = 1e-4
+    demos_per_step: int = 16
+    max_observations: int = 5
+    targets_per_demo: int = 10
+    observe_start: bool = True
+    condition_decoder: bool = False
+    validate_every: int = 1000
+    validation_every_nth: int = 5
+    trajectory_steps: int = 100
+
+    def validate(self) -> None:
+        checks = [
+            (self.width >= 1 and self.encoder_layers >= 1 and self.decoder_hidden_layers >= 1, "layer sizes must be >= 1"),
+            (self.min_std >= 0, "min_std must be >= 0"),
+            (self.steps >= 1 and self.lr > 0, "steps must be >= 1 and lr > 0"),
+            (self.demos_per_step >= 1, "demos_per_step must be >= 1"),
+            (self.max_observations >= 1 and self.targets_per_demo >= 1, "max_observations and targets_per_demo must be >= 1"),
+            (self.max_observations + self.targets_per_demo <= self.trajectory_steps, "max_observations + targets_per_demo must not exceed trajectory_steps"),
+            (self.validate_every >= 1, "validate_every must be >= 1"),
+            (self.validation_every_nth >= 2, "validation_every_nth must be >= 2"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(f"CNMP config: {message}")
+
+
+CNMP_PRESETS = {
+    "demo": CNMPConfig(preset="demo", steps=3000, lr=1e-3, demos_per_step=8, validate_every=100),
+    "paper": CNMPConfig(preset="paper"),
+}
+"""``demo``: a few thousand steps at a raised learning rate (minutes on a laptop CPU). ``paper``: the CNMP sizes,
+Adam 1e-4 and 100k batched steps (the original used 1-2M steps of batch size 1)."""
+
+
+class ImageEncoder(nn.Module):
+    """The NFMP paper's DCGAN-style scene CNN: ``(B, 3, H, W)`` in [0, 1] -> ``(B, 128)``.
+
+    Five 4x4 stride-2 convolutions (3-8-16-32-64-128 channels, no bias, LeakyReLU 0.2), adaptive average pooling
+    to 4x4 and a 4x4 convolution to 128 features. At 128x128 pixels the pooling is the identity and this is the
+    paper's network; any image of at least 32x32 pixels works.
+    """
+
+    channels = (3, 8, 16, 32, 64, 128)
+    out_dim = 128
+    min_size = 32
+
+    def __init__(self) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        for fan_in, fan_out in zip(self.channels[:-1], self.channels[1:]):
+            layers += [nn.Conv2d(fan_in, fan_out, 4, 2, 1, bias=False), nn.LeakyReLU(0.2)]
+        layers += [nn.AdaptiveAvgPool2d(4), nn.Conv2d(self.channels[-1], self.out_dim, 4, 1, 0, bias=False), nn.Flatten()]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.net(images)
+
+
+class CNMP(nn.Module):
+    """A conditional neural movement primitive over standardised trajectories.
+
+    ``conditioner`` maps the raw conditioning of B demos ``(B, ...)`` to ``(B, cond_dim)`` (the identity for task
+    parameters, :class:`ImageEncoder` for images).
+    """
+
+    def __init__(self, conditioner: nn.Module, cond_dim: int, num_joints: int, config: CNMPConfig) -> None:
+        super().__init__()
+        self.conditioner = conditioner
+        self.encoder = SharedMLP(MLPShape(cond_dim + 1 + num_joints, config.width, config.encoder_layers - 1, config.width))
+        query_dim = config.width + 1 + (cond_dim if config.condition_decoder else 0)
+        self.decoder = SharedMLP(MLPShape(query_dim, config.width, config.decoder_hidden_layers, 2 * num_joints))
+        self.min_std = config.min_std
+        self.condition_decoder = config.condition_decoder
+
+    def represent(self, code: torch.Tensor, obs_t: torch.Tensor, obs_q: torch.Tensor, obs_mask: torch.Tensor) -> torch.Tensor:
+        """Masked mean of the encoded observations: ``code (B, cond_dim)`` (the conditioner's output),
+        ``obs_t (B, O)``, ``obs_q (B, O, n)``, ``obs_mask (B, O)`` bool (at least one true per row) -> ``r (B, width)``."""
+        tuples = torch.cat([code.unsqueeze(1).expand(-1, obs_t.shape[1], -1), obs_t.unsqueeze(-1), obs_q], dim=-1)
+        weights = obs_mask.unsqueeze(-1).to(tuples.dtype)
+        return (self.encoder(tuples) * weights).sum(1) / weights.sum(1)
+
+    def decode(self, r: torch.Tensor, code: torch.Tensor, target_t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``r (B, width)``, ``code (B, cond_dim)`` (used with ``condition_decoder``), ``target_t (B, K)`` -> mean and
+        std, each ``(B, K, n)``."""
+        context = torch.cat([r, code], dim=-1) if self.condition_decoder else r
+        queries = torch.cat([context.unsqueeze(1).expand(-1, target_t.shape[1], -1), target_t.unsqueeze(-1)], dim=-1)
+        mean, raw_std = self.decoder(queries).chunk(2, dim=-1)
+        return mean, nn.functional.softplus(raw_std) + self.min_std
+
+    def forward(
+        self, condition: torch.Tensor, obs_t: torch.Tensor, obs_q: torch.Tensor, obs_mask: torch.Tensor, target_t: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Encode ``condition (B, ...)`` with the conditioner, then :meth:`represent` and :meth:`decode`."""
+        code = self.conditioner(condition)
+        return self.decode(self.represent(code, obs_t, obs_q, obs_mask), code, target_t)
+
+
+def gaussian_nll(mean: torch.Tensor, std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Negative log-likelihood of ``target`` under a diagonal Gaussian, summed over joints and averaged over
+    targets and demos: three ``(B, K, n)`` tensors -> a scalar."""
+    z = (target - mean) / std
+    return (0.5 * z**2 + std.log() + 0.5 * np.log(2 * np.pi)).sum(-1).mean()
+
+
+def sample_points(
+    batch: int, steps: int, max_observations: int, targets: int, observe_start: bool, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Random observation and target time indices for ``batch`` demos, disjoint within each demo.
+
+    Returns ``obs_index (B, max_observations)``, ``obs_mask (B, max_observations)`` (the first 1..max_observations
+    slots of each row are true, the count uniform) and ``target_index (B, targets)``. With ``observe_start`` the
+    first observation slot is always time index 0 (the start configuration) and the rest are random.
+    """
+    first = 1 if observe_start else 0
+    order = torch.rand(batch, steps - first, generator=generator).argsort(dim=1) + first
+    if observe_start:
+        order = torch.cat([torch.zeros(batch, 1, dtype=order.dtype), order], dim=1)
+    counts = torch.randint(1, max_observations + 1, (batch, 1), generator=generator)
+    obs_mask = torch.arange(max_observations).unsqueeze(0) < counts
+    return order[:, :max_observations], obs_mask, order[:, max_observations : max_observations + targets]
+
+
+def validation_split(count: int, every_nth: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(train, validation)`` of ``count`` demos.
+
+    ``max(1, count // every_nth)`` demos, spread evenly over the dataset order (the centre one of a 3x3 grid),
+    are held out; a dataset of one demo is used for both.
+    """
+    if count == 1:
+        return np.array([0]), np.array([0])
+    held = max(1, count // every_nth)
+    held_out = ((np.arange(held) + 0.5) * count / held).astype(int)
+    return np.setdiff1d(np.arange(count), held_out), held_out
+
+
+class _CNMPMethod(Method):
+    """Training, model selection, prediction and checkpointing shared by the CNMP variants.
+
+    Subclasses say what the conditioning is: :meth:`_conditioner` builds its encoder, :meth:`_dataset_condition`
+    and :meth:`_predict_condition` turn a dataset or prediction inputs into the conditioner's input ``(N, ...)``.
+    """
+
+    presets: ClassVar[dict[str, CNMPConfig]] = CNMP_PRESETS
+
+    def __init__(self, config: CNMPConfig | None = None) -> None:
+        super().__init__(config)
+        self.model: CNMP | None = None
+        self.trajectory_mean = torch.zeros(0)
+        self.trajectory_scale = torch.ones(0)
+        self.start = torch.zeros(0)
+
+    @abstractmethod
+    def _check_dataset(self, dataset: DemonstrationSet) -> None:
+        """Refuse a dataset the conditioning cannot use."""
+
+    @abstractmethod
+    def _conditioner(self) -> tuple[nn.Module, int]:
+        """The conditioning encoder for the fitted dataset and its output size."""
+
+    @abstractmethod
+    def _dataset_condition(self, dataset: DemonstrationSet) -> torch.Tensor:
+        """The conditioner's input for every demo of ``dataset``: ``(N, ...)``."""
+
+    @abstractmethod
+    def _predict_condition(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None) -> torch.Tensor:
+        """The conditioner's input for M new scenes: ``(M, ...)``."""
+
+    def _build(self) -> None:
+        conditioner, cond_dim = self._conditioner()
+        self.model = CNMP(conditioner, cond_dim, len(self._fitted()["joint_names"]), self.config)
+
+    def fit(
+        self, dataset: DemonstrationSet, run_dir: Path, *, seed: int = 0, device: str = "cpu", show_progress: bool = True
+    ) -> dict:
+        """Train on ``dataset`` with validation-based model selection; save into ``run_dir``.
+
+        Returns ``{"steps", "best_step", "best_validation_error", "seconds", "validation_demos", "validation_history"}``
+        (validation error: mean joint error of the held-out demos in the dataset's units, radians for joint angles).
+        """
+        config = self.config
+        self._begin_fit(dataset, run_dir, config.trajectory_steps)
+        self._check_dataset(dataset)
+        started = time.perf_counter()
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        target_device = resolve_device(device)
+
+        raw = dataset.trajectories(config.trajectory_steps)  # (N, T, n)
+        train_index, val_index = validation_split(len(dataset), config.validation_every_nth)
+        self.trajectory_mean = torch.from_numpy(raw[train_index].mean(axis=(0, 1))).float()
+        self.trajectory_scale = torch.from_numpy(np.maximum(raw[train_index].std(axis=(0, 1)), _MIN_TRAJECTORY_SCALE)).float()
+        self.start = torch.from_numpy(raw[train_index, 0].mean(axis=0)).float()
+        self._build()
+        model = self.model.to(target_device)
+        trajectories = ((torch.from_numpy(raw).float() - self.trajectory_mean) / self.trajectory_scale).to(target_device)
+        condition = self._dataset_condition(dataset).to(target_device)
+        times = torch.linspace(0.0, 1.0, config.trajectory_steps, device=target_device)
+        train_demos, val_demos = torch.from_numpy(train_index), torch.from_numpy(val_index)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+
+        best_error, best_step, best_state, history = float("inf"), 0, None, []
+        with tqdm(total=config.steps, desc=self.name, disable=not show_progress, unit="step") as bar:
+            for step in range(1, config.steps + 1):
+                demos = train_demos[torch.randint(len(train_demos), (config.demos_per_step,), generator=generator)]
+                obs_index, obs_mask, target_index = sample_points(
+                    len(demos), config.trajectory_steps, config.max_observations, config.targets_per_demo, config.observe_start, generator
+                )
+                demos, obs_index, obs_mask, target_index = (x.to(target_device) for x in (demos, obs_index, obs_mask, target_index))
+                rows = demos.unsqueeze(1)
+                mean, std = model(condition[demos], times[obs_index], trajectories[rows, obs_index], obs_mask, times[target_index])
+                loss = gaussian_nll(mean, std, trajectories[rows, target_index])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                bar.update(1)
+                if step % config.validate_every == 0 or step == config.steps:
+                    error = float(joint_error(self._predict_tensor(condition[val_demos.to(target_device)], config.trajectory_steps), raw[val_index]).mean())
+                    history.append([step, error])
+                    if error < best_error:
+                        best_error, best_step, best_state = error, step, copy.deepcopy(model.state_dict())
+                    bar.set_postfix(nll=f"{loss.item():.3g}", val=f"{error:.3g}", best=best_step)
+        model.load_state_dict(best_state)
+        self.model = model.cpu().eval().requires_grad_(False)
+        self.training = {
+            "steps": config.steps,
+            "best_step": best_step,
+            "best_validation_error": best_error,
+            "seconds": time.perf_counter() - started,
+            "validation_demos": [dataset.demos[i].name for i in val_index],
+            "validation_history": history,
+            "seed": seed,
+            "device": device,
+        }
+        self.save(run_dir)
+        return self.training
+
+    @torch.no_grad()
+    def _predict_tensor(self, condition: torch.Tensor, steps: int) -> np.ndarray:
+        """Mean trajectories ``(M, steps, n)`` float64 in the dataset's units for conditioner inputs ``(M, ...)``,
+        conditioned on the start configuration only."""
+        model = self.model
+        device = next(model.parameters()).device
+        was_training = model.training
+        model.eval()
+        start = ((self.start - self.trajectory_mean) / self.trajectory_scale).to(device)
+        times = torch.linspace(0.0, 1.0, steps, device=device)
+        chunks = []
+        for begin in range(0, len(condition), _PREDICT_BATCH):
+            part = condition[begin : begin + _PREDICT_BATCH].to(device)
+            count = len(part)
+            obs_t = torch.zeros(count, 1, device=device)
+            obs_q = start.expand(count, 1, -1)
+            obs_mask = torch.ones(count, 1, dtype=torch.bool, device=device)
+            mean, _ = model(part, obs_t, obs_q, obs_mask, times.expand(count, -1))
+            chunks.append(mean.cpu() * self.trajectory_scale + self.trajectory_mean)
+        model.train(was_training)
+        return torch.cat(chunks).double().numpy()
+
+    def predict(self, scenes: np.ndarray, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
+        """Mean trajectories ``(M, steps, n)`` conditioned on the scenes' conditioning and the start configuration."""
+        if self.model is None:
+            raise RuntimeError(f"{self.name}: fit or load the method first")
+        if steps < 2:
+            raise ConfigError(f"steps must be >= 2, got {steps}")
+        return self._predict_tensor(self._predict_condition(scenes, task_parameters), steps)
+
+    def _tensors(self) -> dict[str, torch.Tensor]:
+        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
+        tensors.update(trajectory_mean=self.trajectory_mean, trajectory_scale=self.trajectory_scale, start=self.start)
+        return tensors
+
+    def _restore(self, tensors: dict[str, torch.Tensor], where: str) -> None:
+        self.trajectory_mean = require_tensor(tensors, "trajectory_mean", where)
+        self.trajectory_scale = require_tensor(tensors, "trajectory_scale", where)
+        self.start = require_tensor(tensors, "start", where)
+        self._build()
+        load_module_state(self.model, tensors, "model.", where)
+        self.model.eval().requires_grad_(False)
+
+
+@register
+class TPCNMP(_CNMPMethod):
+    """CNMP conditioned on the task parameters (normalised to [-1, 1] with the training bounds)."""
+
+    name = "tp-cnmp"
+
+    def _check_dataset(self, dataset: DemonstrationSet) -> None:
+        require_task_parameters(dataset, self.name)
+
+    def _conditioner(self) -> tuple[nn.Module, int]:
+        return nn.Identity(), len(self._fitted()["task_parameter_bounds"])
+
+    def _normalised(self, values: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(normalise_task_parameters(values, self._fitted()["task_parameter_bounds"])).float()
+
+    def _dataset_condition(self, dataset: DemonstrationSet) -> torch.Tensor:
+        return self._normalised(dataset.task_parameter_matrix())
+
+    def _predict_condition(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None) -> torch.Tensor:
+        return self._normalised(self._check_task_parameters(task_parameters, scenes))
+
+
+@register
+class CCNMP(_CNMPMethod):
+    """CNMP conditioned on a CNN embedding of the scene image, trained end to end."""
+
+    name = "c-cnmp"
+
+    def _check_dataset(self, dataset: DemonstrationSet) -> None:
+        height, width = dataset.demos[0].scene.shape[:2]
+        if min(height, width) < ImageEncoder.min_size:
+            raise DatasetError(
+                "training dataset",
+                f"c-cnmp needs images of at least {ImageEncoder.min_size}x{ImageEncoder.min_size} pixels, got {width}x{height}",
+            )
+
+    def _conditioner(self) -> tuple[nn.Module, int]:
+        return ImageEncoder(), ImageEncoder.out_dim
+
+    def _dataset_condition(self, dataset: DemonstrationSet) -> torch.Tensor:
+        return _images(dataset.scenes())
+
+    def _predict_condition(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None) -> torch.Tensor:
+        self._check_scenes(scenes)
+        return _images(scenes)
+
+
+def _images(scenes: np.ndarray) -> torch.Tensor:
+    """``(N, H, W, 3)`` uint8 -> ``(N, 3, H, W)`` float32 in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(scenes)).permute(0, 3, 1, 2).float() / 255.0

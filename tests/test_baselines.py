@@ -1,0 +1,144 @@
+"""Baselines on the synthetic task (3x3 training grid, 32 px images; 4x4 held-out grid): accuracy, exact
+save/load round trips, refusals and checkpoint errors. Error thresholds are measured values with margin."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from nfmp.baselines import CNMP_PRESETS, METHODS, TPCNMP, Method, load_method
+from nfmp.checkpoint import save_checkpoint
+from nfmp.data.synthetic import grid_dataset
+from nfmp.errors import CheckpointError, DatasetError
+from nfmp.eval.metrics import joint_error
+
+DEG = 180.0 / np.pi
+STEPS = 100
+
+# Training budgets for the tests (a few seconds each on one core).
+TP_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=1500)
+TP_CNMP_DECODER = dataclasses.replace(TP_CNMP, condition_decoder=True)
+C_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=1000)
+
+# (method, config, max mean train error, max mean 4x4 test error or None) in degrees.
+# Measured (seed 0, one thread): tp-cnmp 9.9 / 9.7, tp-cnmp+decoder 3.1 / 3.6, c-cnmp 2.4 / -, nearest 0 / 4.7,
+# tp-interp 0 / 0.20. Predicting the mean training trajectory everywhere scores 18.0 / 16.5.
+CASES = {
+    "tp-cnmp": ("tp-cnmp", TP_CNMP, 12.0, 12.0),
+    "tp-cnmp-decoder": ("tp-cnmp", TP_CNMP_DECODER, 5.0, 5.5),
+    "c-cnmp": ("c-cnmp", C_CNMP, 4.0, None),
+    "nearest": ("nearest", None, 1e-9, 5.5),
+    "tp-interp": ("tp-interp", None, 1e-6, 0.3),
+}
+
+
+@pytest.fixture(scope="module")
+def data():
+    return grid_dataset(3), grid_dataset(4)
+
+
+@pytest.fixture(scope="module")
+def fitted(data, tmp_path_factory):
+    """Every case fitted once: ``{case: (method, run_dir, info)}``."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        runs = {}
+        for case, (name, config, _, _) in CASES.items():
+            method = METHODS[name](config)
+            run_dir = tmp_path_factory.mktemp(case) / "run"
+            info = method.fit(data[0], run_dir, seed=0, show_progress=False)
+            runs[case] = (method, run_dir, info)
+        yield runs
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _errors(method: Method, dataset) -> np.ndarray:
+    predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), STEPS)
+    return joint_error(predicted, dataset.trajectories(STEPS)) * DEG
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_fits_training_demos_and_generalises(case, fitted, data):
+    method, _, _ = fitted[case]
+    _, _, train_limit, test_limit = CASES[case]
+    assert _errors(method, data[0]).mean() < train_limit
+    if test_limit is not None:
+        assert _errors(method, data[1]).mean() < test_limit
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_save_load_round_trip_is_exact(case, fitted, data):
+    method, run_dir, info = fitted[case]
+    loaded = load_method(run_dir)
+    assert type(loaded) is type(method) and loaded.config == method.config
+    assert loaded.training == json.loads(json.dumps(info))
+    test = data[1]
+    for steps in (STEPS, 37):
+        expected = method.predict(test.scenes(), test.task_parameter_matrix(), steps)
+        assert expected.shape == (len(test), steps, 3)
+        np.testing.assert_array_equal(loaded.predict(test.scenes(), test.task_parameter_matrix(), steps), expected)
+    assert type(method).load(run_dir).name == method.name
+    assert (run_dir / "run.json").is_file()
+
+
+def test_cnmp_training_records_budget_and_selection(fitted):
+    _, run_dir, info = fitted["tp-cnmp"]
+    assert info["steps"] == TP_CNMP.steps
+    assert info["validation_demos"] == ["demo_004"]
+    history = dict(info["validation_history"])
+    assert len(history) == TP_CNMP.steps // TP_CNMP.validate_every
+    assert info["best_step"] in history and history[info["best_step"]] == min(history.values())
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["method"] == "tp-cnmp" and meta["config"]["steps"] == TP_CNMP.steps and meta["config"]["lr"] == TP_CNMP.lr
+    assert meta["dataset"]["task_parameter_bounds"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
+
+
+def test_task_parameter_methods_refuse_datasets_without_parameters(data, tmp_path):
+    dataset = grid_dataset(2)
+    dataset.task_parameter_bounds = {}
+    for demo in dataset.demos:
+        demo.task_parameters = {}
+    for name in ("tp-cnmp", "tp-interp"):
+        with pytest.raises(DatasetError, match="declares none"):
+            METHODS[name].from_preset("demo").fit(dataset, tmp_path / name, show_progress=False)
+
+
+def test_predict_checks_its_inputs(fitted, data):
+    test = data[1]
+    with pytest.raises(DatasetError, match="needs the task parameters"):
+        fitted["tp-interp"][0].predict(test.scenes(), None, STEPS)
+    with pytest.raises(DatasetError, match="expected shape"):
+        fitted["tp-cnmp"][0].predict(test.scenes(), test.task_parameter_matrix()[:, :1], STEPS)
+    with pytest.raises(DatasetError, match="trained on"):
+        fitted["c-cnmp"][0].predict(grid_dataset(2, size=40).scenes(), None, STEPS)
+
+
+def test_fit_refuses_a_folder_that_holds_a_run(fitted, data):
+    _, run_dir, _ = fitted["nearest"]
+    with pytest.raises(CheckpointError, match="already holds a run"):
+        METHODS["nearest"]().fit(data[0], run_dir)
+
+
+def test_corrupt_foreign_and_missing_checkpoints(fitted, tmp_path):
+    with pytest.raises(CheckpointError, match="no model.safetensors"):
+        load_method(tmp_path)
+    corrupt = tmp_path / "corrupt.safetensors"
+    corrupt.write_bytes((fitted["nearest"][1] / "model.safetensors").read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        load_method(corrupt)
+    foreign = tmp_path / "foreign.safetensors"
+    save_checkpoint(foreign, {"w": torch.zeros(2)}, {"method": "dmp"})
+    with pytest.raises(CheckpointError, match="unknown method 'dmp'"):
+        load_method(foreign)
+    with pytest.raises(CheckpointError, match="not a 'tp-cnmp' one"):
+        TPCNMP.load(fitted["nearest"][1])
+    incomplete = tmp_path / "incomplete.safetensors"
+    save_checkpoint(incomplete, {"w": torch.zeros(2)}, {"method": "tp-interp"})
+    with pytest.raises(CheckpointError, match="incomplete or foreign"):
+        load_method(incomplete)
