@@ -203,3 +203,42 @@ def preset(name: str) -> Config:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     return PRESETS[name]
+
+
+def with_overrides(config: Config, assignments: list[str]) -> Config:
+    """Apply ``section.option=value`` assignments (e.g. ``train.steps=500``, ``model.hyper.form=per-tensor``).
+
+    Values are parsed as the type of the option they replace; unknown options raise :class:`ConfigError`.
+    """
+    for assignment in assignments:
+        key, sep, raw = assignment.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set expects section.option=value, got {assignment!r}")
+        config = _override(config, key.strip().split("."), raw.strip(), key)
+    config.validate()
+    return config
+
+
+def _override(node: object, path: list[str], raw: str, key: str) -> object:
+    names = [f.name for f in dataclasses.fields(node)]
+    if path[0] not in names:
+        raise ConfigError(f"unknown option {key!r}: {type(node).__name__} has {', '.join(names)}")
+    current = getattr(node, path[0])
+    if len(path) > 1:
+        if not dataclasses.is_dataclass(current):
+            raise ConfigError(f"unknown option {key!r}: {path[0]} has no sub-options")
+        return dataclasses.replace(node, **{path[0]: _override(current, path[1:], raw, key)})
+    if dataclasses.is_dataclass(current):
+        raise ConfigError(f"option {key!r} is a section; set one of its options instead")
+    return dataclasses.replace(node, **{path[0]: _parse_like(current, raw, key)})
+
+
+def _parse_like(current: object, raw: str, key: str) -> object:
+    try:
+        if isinstance(current, bool):
+            if raw.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(raw)
+            return raw.lower() in ("true", "1")
+        return type(current)(raw)
+    except ValueError:
+        raise ConfigError(f"option {key!r} expects a {type(current).__name__}, got {raw!r}") from None

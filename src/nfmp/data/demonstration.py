@@ -83,6 +83,21 @@ class DemonstrationSet:
         names = self.task_parameter_names
         return np.array([[d.task_parameters[n] for n in names] for d in self.demos], dtype=np.float64)
 
+    def summary(self) -> str:
+        """A few human-readable lines: task, counts, shapes, units and task-parameter bounds."""
+        lengths = sorted({len(d.trajectory) for d in self.demos})
+        values = np.concatenate([d.trajectory for d in self.demos])
+        lines = [
+            f"task: {self.task}   scene modality: {self.scene_modality}   demos: {len(self)}",
+            f"scene shape: {self.demos[0].scene.shape}   time steps: {lengths[0]}..{lengths[-1]}",
+            f"joints ({self.units}): " + ", ".join(
+                f"{n} [{lo:.3g}, {hi:.3g}]" for n, lo, hi in zip(self.joint_names, values.min(0), values.max(0))
+            ),
+        ]
+        if self.task_parameter_bounds:
+            lines.append("task parameters: " + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in self.task_parameter_bounds.items()))
+        return "\n".join(lines)
+
     def validate(self, where: str = "dataset") -> None:
         """Raise :class:`DatasetError` naming the demo and the problem if anything is inconsistent."""
         if self.scene_modality not in SCENE_MODALITIES:

@@ -1,0 +1,116 @@
+"""Time one training step (9 demos) and test-time optimisation per scene (16 scenes together) for each preset
+and hypernetwork form, on 128x128 RGB scenes, with peak memory.
+
+Each configuration runs in its own process (so peak RSS is its own); the step times are medians. Run:
+
+    .venv/bin/python benchmarks/bench_core.py [--repeats 10] [--only paper]
+
+and it prints a Markdown table for BENCHMARKS.md. Nothing else should run on the machine meanwhile: two torch
+processes on 2 cores slow each other down many times over.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+VARIANTS = [
+    ("demo", "fused"),
+    ("paper", "fused"),
+    ("paper", "per-tensor"),
+    ("official", "per-tensor"),
+    ("official", "fused"),
+]
+
+
+def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_steps: int) -> dict:
+    """Runs in the child process: returns the timings of one configuration."""
+    import numpy as np
+    import torch
+
+    from nfmp.config import preset, with_overrides
+    from nfmp.data import Demonstration, DemonstrationSet
+    from nfmp.infer import test_time_optimise
+    from nfmp.train import Trainer
+
+    overrides = [f"model.hyper.form={form}", "train.demos_per_step=0"]
+    if pixels:
+        overrides += [f"train.pixels_per_scene={pixels}", f"tto.pixels_per_scene={pixels}"]
+    config = with_overrides(preset(preset_name), overrides)
+    rng = np.random.default_rng(0)
+
+    def demos(count: int, prefix: str) -> list[Demonstration]:
+        return [
+            Demonstration(f"{prefix}{i}", rng.integers(0, 256, (128, 128, 3), dtype=np.uint8), rng.normal(size=(100, 6)))
+            for i in range(count)
+        ]
+
+    dataset = DemonstrationSet("bench", "rgb", [f"j{i}" for i in range(6)], "rad", demos(9, "d"))
+    with tempfile.TemporaryDirectory() as folder:
+        trainer = Trainer(dataset, config, folder)
+        step_times = []
+        for index in range(repeats + 3):
+            started = time.perf_counter()
+            trainer.train_step()
+            if index >= 3:
+                step_times.append(time.perf_counter() - started)
+    scenes = np.stack([d.scene for d in demos(16, "t")])
+    tto_config = config.tto.__class__(**{**config.tto.__dict__, "steps": tto_steps})
+    started = time.perf_counter()
+    test_time_optimise(trainer.model, trainer.modality, scenes, tto_config, batch_size=16)
+    tto_seconds = time.perf_counter() - started
+    per_step = tto_seconds / tto_steps
+    return {
+        "preset": preset_name,
+        "form": form,
+        "parameters": sum(p.numel() for p in trainer.model.parameters()),
+        "pixels": config.train.pixels_per_scene,
+        "train_step_ms": 1000 * float(np.median(step_times)),
+        "train_step_ms_min": 1000 * float(np.min(step_times)),
+        "tto_steps": config.tto.steps,
+        "tto_step_ms_16_scenes": 1000 * per_step,
+        "tto_s_per_scene": per_step * config.tto.steps / 16,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "threads": torch.get_num_threads(),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=10, help="timed training steps per configuration")
+    parser.add_argument("--tto-steps", type=int, default=10, help="timed TTO steps (scaled to the preset's count)")
+    parser.add_argument("--only", help="only this preset")
+    parser.add_argument("--pixels", type=int, help="pixels per scene for every preset (default: each preset's own)")
+    parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        print(json.dumps(measure(args.child[0], args.child[1], args.repeats, args.pixels, args.tto_steps)))
+        return
+    rows = []
+    for preset_name, form in VARIANTS:
+        if args.only and preset_name != args.only:
+            continue
+        command = [sys.executable, __file__, "--child", preset_name, form, "--repeats", str(args.repeats), "--tto-steps", str(args.tto_steps)]
+        if args.pixels:
+            command += ["--pixels", str(args.pixels)]
+        output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+        rows.append(json.loads(output.strip().splitlines()[-1]))
+        print(json.dumps(rows[-1]), file=sys.stderr)
+    print(f"\nmachine: {platform.processor() or platform.machine()}, {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
+    print("| preset | hypernet | parameters | pixels/scene | train step, 9 demos (median ms) | TTO step, 16 scenes (ms) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['preset']} | {r['form']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
+            f"{r['tto_step_ms_16_scenes']:.0f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | {r['peak_rss_mb']:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,198 @@
+"""The ``nfmp`` command line: validate, train, predict, evaluate, reconstruct (+ generate, execute with ``sim``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nfmp import __version__
+from nfmp.errors import NfmpError
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "func"):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except NfmpError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="nfmp",
+        description="Neural Field Movement Primitives: learn scenes and motions jointly from a few demonstrations.",
+    )
+    parser.add_argument("--version", action="version", version=f"nfmp {__version__}")
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND")
+
+    validate = commands.add_parser("validate", help="check a dataset folder and summarise it", description="Load and validate a dataset folder; print a summary or the problem.")
+    validate.add_argument("data", type=Path, metavar="DATA_DIR", help="dataset folder with a manifest.json")
+    validate.set_defaults(func=_validate)
+
+    train = commands.add_parser("train", help="train a model on a dataset", description="Train NFMP (or a baseline) on a dataset folder into a run folder.")
+    train.add_argument("data", type=Path, metavar="DATA_DIR", help="training dataset folder")
+    train.add_argument("--out", type=Path, required=True, metavar="RUN_DIR", help="run folder to write (weights, config, logs)")
+    train.add_argument("--preset", default="demo", help="demo (fast on a CPU), paper (the paper's sizes) or official (the authors' sizes); default demo")
+    train.add_argument("--steps", type=int, help="training steps (default: the preset's)")
+    train.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
+    train.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config option, e.g. train.pixels_per_scene=2048 (repeatable)")
+    train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.set_defaults(func=_train)
+
+    predict = commands.add_parser("predict", help="predict trajectories for new scenes", description="Test-time optimisation on each scene, then the decoded trajectory (CSV, JSON or NPY by the extension of --out).")
+    predict.add_argument("run", type=Path, metavar="RUN_DIR", help="a trained run folder")
+    predict.add_argument("--scene", type=Path, action="append", required=True, metavar="FILE", help="a scene file (PNG for RGB); repeat for several")
+    predict.add_argument("--out", type=Path, required=True, metavar="FILE", help="output .csv, .json or .npy")
+    predict.add_argument("--steps", type=int, help="time steps of the output trajectory (default: the training resolution)")
+    predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    predict.set_defaults(func=_predict)
+
+    evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Test-time optimisation on every test scene; joint error (per-step L2 over joints, averaged) and per-joint MAE.")
+    evaluate.add_argument("run", type=Path, metavar="RUN_DIR", help="a trained run folder")
+    evaluate.add_argument("--data", type=Path, required=True, metavar="TEST_DIR", help="test dataset folder")
+    evaluate.add_argument("--json", type=Path, metavar="FILE", help="write the metrics as JSON")
+    evaluate.add_argument("--execute", action="store_true", help="also replay the predictions in simulation (needs the sim extra and a simulated dataset)")
+    evaluate.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    evaluate.set_defaults(func=_evaluate)
+
+    reconstruct = commands.add_parser("reconstruct", help="render the learned scenes and an interpolation strip", description="Render the scene field for every training demo and for embeddings interpolated between two demos (PNG).")
+    reconstruct.add_argument("run", type=Path, metavar="RUN_DIR", help="a trained run folder")
+    reconstruct.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the PNG files")
+    reconstruct.add_argument("--data", type=Path, metavar="DATA_DIR", help="the training dataset, to show ground truth beside the renders")
+    reconstruct.add_argument("--between", type=int, nargs=2, metavar=("I", "J"), help="demo indices to interpolate between (default: first and last)")
+    reconstruct.add_argument("--frames", type=int, default=7, help="images in the interpolation strip (default 7)")
+    reconstruct.set_defaults(func=_reconstruct)
+
+    demo = commands.add_parser("demo", help="run the end-to-end peg-in-hole demo", description="Generate peg-in-hole 3x3 (train) and 4x4 (unseen test) in simulation, train NFMP, predict, execute in simulation and print the table.")
+    demo.add_argument("--out", type=Path, default=Path("demo_output"), metavar="DIR", help="output folder (default demo_output); reused when run again")
+    demo.add_argument("--steps", type=int, help="training steps (default: the demo preset's)")
+    demo.add_argument("--no-execute", action="store_true", help="skip replaying the predictions in simulation")
+    demo.set_defaults(func=_demo)
+
+    from nfmp.sim import commands as sim_commands
+
+    sim_commands.register(commands)
+    return parser
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from nfmp.data import load_dataset
+
+    dataset = load_dataset(args.data)
+    print(f"{args.data}: valid")
+    print(dataset.summary())
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from nfmp.config import preset, with_overrides
+    from nfmp.data import load_dataset
+    from nfmp.train import train
+
+    config = preset(args.preset)
+    changes = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
+    config = with_overrides(config.replace(train=dataclasses.replace(config.train, **changes)), args.set)
+    dataset = load_dataset(args.data)
+    result = train(dataset, config, args.out, device=args.device, resume=args.resume, show_progress=not args.quiet)
+    losses = ", ".join(f"{k} {v:.4g}" for k, v in result.final_losses.items())
+    print(f"trained {result.steps} steps in {result.seconds:.1f} s -> {args.out}  ({losses})")
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from nfmp.data import read_scene_file
+    from nfmp.infer import load_run, predict
+    from nfmp.predictions import write_predictions
+
+    run = load_run(args.run, args.device)
+    scenes = np.stack([read_scene_file(path, run.model.spec.scene_modality) for path in args.scene])
+    prediction = predict(run, scenes, args.steps, show_progress=True)
+    names = [str(p) for p in args.scene]
+    written = write_predictions(
+        args.out, prediction.trajectories, prediction.times, names, run.dataset["joint_names"], run.dataset["units"],
+        prediction.tto.reconstruction_error, prediction.tto.weights,
+    )
+    for name, error in zip(names, prediction.tto.reconstruction_error):
+        print(f"{name}: scene reconstruction MSE {error:.3e}")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from nfmp.data import load_dataset
+    from nfmp.eval.evaluate import evaluate
+    from nfmp.infer import load_run
+
+    run = load_run(args.run, args.device)
+    dataset = load_dataset(args.data)
+    evaluation = evaluate(run, dataset, show_progress=True)
+    print(evaluation.table())
+    report = evaluation.to_dict()
+    if args.execute:
+        from nfmp.sim.execute import execute_trajectories
+
+        execution = execute_trajectories(dataset.task, dataset, evaluation.prediction.trajectories, progress=True)
+        print(execution.format_table())
+        report["execution"] = execution.to_dict()
+        report["success_rate"] = execution.success_rate
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _reconstruct(args: argparse.Namespace) -> int:
+    from nfmp.data import load_dataset
+    from nfmp.eval.figures import image_grid, save_png
+    from nfmp.infer import load_run, render_scenes
+
+    run = load_run(args.run)
+    codes = run.model.embeddings.detach()
+    renders = render_scenes(run, codes)
+    names = run.dataset["demo_names"]
+    for name, image in zip(names, renders):
+        save_png(image, args.out / f"{name}.png")
+    rows = [list(renders)]
+    if args.data:
+        dataset = load_dataset(args.data)
+        if [d.name for d in dataset.demos] != names:
+            raise NfmpError(f"{args.data}: its demos are not the ones this run was trained on")
+        rows.insert(0, list(dataset.scenes()))
+    save_png(image_grid(rows), args.out / "training.png", scale=2)
+    first, last = args.between or (0, len(names) - 1)
+    for index in (first, last):
+        if not 0 <= index < len(names):
+            raise NfmpError(f"--between index {index} is outside 0..{len(names) - 1}")
+    if args.frames < 2:
+        raise NfmpError("--frames must be at least 2")
+    mix = torch.linspace(0.0, 1.0, args.frames).unsqueeze(1)
+    strip = render_scenes(run, (1 - mix) * codes[first] + mix * codes[last])
+    save_png(image_grid([list(strip)]), args.out / "interpolation.png", scale=2)
+    print(f"wrote {len(names)} renders, training.png and interpolation.png ({names[first]} -> {names[last]}) to {args.out}")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from nfmp.eval.demo import demo_config, run_demo
+
+    run_demo(args.out, demo_config(args.steps), execute=not args.no_execute)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Shared fixtures: a small synthetic task and one NFMP model trained on it once per test session."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import torch
+
+from nfmp.config import Config, FieldConfig, HyperConfig, ModelConfig, TrainConfig, TTOConfig, preset, with_overrides
+from nfmp.data.synthetic import grid_dataset
+from nfmp.infer import load_run
+from nfmp.train import train
+
+torch.set_num_threads(2)
+
+# The demo preset, shortened for tests: 32x32 scenes have 1024 pixels; in 1000 steps the embeddings need the
+# larger learning rate to separate.
+SMALL_CONFIG = with_overrides(
+    preset("demo"),
+    ["train.steps=1000", "train.pixels_per_scene=1024", "train.lr_embeddings=1e-3", "tto.steps=120", "tto.pixels_per_scene=1024"],
+)
+
+
+def tiny_config(steps: int = 6, **train_changes) -> Config:
+    """A very small config for tests that only need the mechanics, not a good fit."""
+    model = ModelConfig(
+        embedding_dim=4,
+        template=FieldConfig(16, 1, 2),
+        deformation=FieldConfig(8, 1, 1),
+        motion=FieldConfig(16, 1, 2),
+        hyper=HyperConfig("fused", 8, 1),
+    )
+    return Config(
+        preset="tiny",
+        model=model,
+        train=dataclasses.replace(TrainConfig(steps=steps, pixels_per_scene=64, checkpoint_every=3, trajectory_steps=20), **train_changes),
+        tto=TTOConfig(steps=5, pixels_per_scene=64),
+    )
+
+
+@pytest.fixture(scope="session")
+def synthetic_train():
+    return grid_dataset(3)
+
+
+@pytest.fixture(scope="session")
+def synthetic_test():
+    return grid_dataset(4)
+
+
+@pytest.fixture(scope="session")
+def trained_run_dir(tmp_path_factory, synthetic_train) -> Path:
+    run_dir = tmp_path_factory.mktemp("runs") / "synthetic"
+    train(synthetic_train, SMALL_CONFIG, run_dir, show_progress=False)
+    return run_dir
+
+
+@pytest.fixture(scope="session")
+def trained_run(trained_run_dir):
+    return load_run(trained_run_dir)

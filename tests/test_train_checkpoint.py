@@ -1,0 +1,155 @@
+"""Training mechanics: logs, atomic checkpoints, exact resume, safe loading of bad files, configs."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.config import PRESETS, Config, preset, with_overrides
+from nfmp.data.synthetic import grid_dataset
+from nfmp.errors import CheckpointError, ConfigError
+from nfmp.infer import load_run
+from nfmp.train import Trainer, train
+
+from conftest import tiny_config
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    return grid_dataset(3, size=8, steps=20)
+
+
+def _weights(run_dir):
+    tensors, _ = load_checkpoint(run_dir / "model.safetensors")
+    return tensors
+
+
+def test_run_folder_contents_and_log(tmp_path, tiny_data):
+    run_dir = tmp_path / "run"
+    result = train(tiny_data, tiny_config(steps=6), run_dir, show_progress=False)
+    assert result.steps == 6
+    assert {p.name for p in run_dir.iterdir()} >= {"model.safetensors", "checkpoint.safetensors", "run.json", "log.jsonl"}
+    records = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2, 3, 4, 5, 6]
+    assert set(records[0]) >= {"loss", "motion", "scene", "deformation", "embedding", "alpha"}
+    assert all(np.isfinite(r["loss"]) for r in records)
+    assert json.loads((run_dir / "run.json").read_text())["dataset"]["joint_names"] == tiny_data.joint_names
+    assert not list(run_dir.glob("*.tmp"))
+
+
+def test_same_seed_same_result_and_other_seed_differs(tmp_path, tiny_data):
+    a = _weights(train(tiny_data, tiny_config(), tmp_path / "a", show_progress=False).run_dir)
+    b = _weights(train(tiny_data, tiny_config(), tmp_path / "b", show_progress=False).run_dir)
+    c = _weights(train(tiny_data, tiny_config(seed=1), tmp_path / "c", show_progress=False).run_dir)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+@pytest.mark.parametrize("demos_per_step", [0, 4])
+def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step):
+    config = tiny_config(steps=8, demos_per_step=demos_per_step)
+    train(tiny_data, config, tmp_path / "full", show_progress=False)
+    Trainer(tiny_data, config, tmp_path / "cut").run(show_progress=False, stop_after=3)  # checkpoint at step 3
+    assert not (tmp_path / "cut" / "model.safetensors").exists()
+    with pytest.raises(CheckpointError, match="resume"):
+        load_run(tmp_path / "cut")
+    Trainer(tiny_data, config, tmp_path / "cut").run(resume=True, show_progress=False)
+    full, resumed = _weights(tmp_path / "full"), _weights(tmp_path / "cut")
+    assert full.keys() == resumed.keys()
+    assert all(torch.equal(full[k], resumed[k]) for k in full)
+    log = [json.loads(line)["step"] for line in (tmp_path / "cut" / "log.jsonl").read_text().splitlines()]
+    assert log == list(range(1, 9))
+
+
+def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data):
+    Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False, stop_after=3)
+    with pytest.raises(CheckpointError, match="different configuration"):
+        Trainer(tiny_data, tiny_config(steps=9), tmp_path / "r").run(resume=True, show_progress=False)
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        Trainer(tiny_data, tiny_config(), tmp_path / "empty").run(resume=True, show_progress=False)
+    with pytest.raises(CheckpointError, match="already holds a run"):
+        Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False)
+
+
+def test_checkpoint_round_trips_bit_for_bit(tmp_path):
+    tensors = {"a": torch.randn(3, 4), "b": torch.arange(5, dtype=torch.int64), "c": torch.randn(2, dtype=torch.float64)}
+    save_checkpoint(tmp_path / "x.safetensors", tensors, {"method": "nfmp", "note": [1, 2]})
+    loaded, meta = load_checkpoint(tmp_path / "x.safetensors")
+    assert meta["note"] == [1, 2] and meta["method"] == "nfmp"
+    assert all(torch.equal(tensors[k], loaded[k]) and tensors[k].dtype == loaded[k].dtype for k in tensors)
+
+
+def test_loaded_run_predicts_identically(tmp_path, tiny_data):
+    run_dir = train(tiny_data, tiny_config(), tmp_path / "run", show_progress=False).run_dir
+    first, second = load_run(run_dir), load_run(run_dir)
+    for key, value in first.model.state_dict().items():
+        assert torch.equal(value, second.model.state_dict()[key])
+
+
+def test_bad_checkpoints_are_refused_with_the_file_named(tmp_path, tiny_data):
+    run_dir = train(tiny_data, tiny_config(), tmp_path / "run", show_progress=False).run_dir
+    weights = run_dir / "model.safetensors"
+    data = weights.read_bytes()
+
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated.safetensors.*corrupt or truncated"):
+        load_run(truncated)
+
+    garbage = tmp_path / "garbage.safetensors"
+    garbage.write_bytes(b"\x00" * 64)
+    with pytest.raises(CheckpointError, match="garbage.safetensors"):
+        load_run(garbage)
+
+    pickled = tmp_path / "pickled.pt"
+    torch.save({"w": torch.zeros(2)}, pickled)
+    with pytest.raises(CheckpointError, match="pickled.pt"):
+        load_run(pickled)
+
+    from safetensors.torch import save_file
+
+    foreign = tmp_path / "foreign.safetensors"
+    save_file({"w": torch.zeros(2)}, str(foreign))
+    with pytest.raises(CheckpointError, match="not an nfmp checkpoint"):
+        load_run(foreign)
+
+    tensors, meta = load_checkpoint(weights)
+    tensors.pop(next(iter(tensors)))
+    meta.pop("format"), meta.pop("version")
+    save_checkpoint(tmp_path / "partial.safetensors", tensors, meta)
+    with pytest.raises(CheckpointError, match="missing"):
+        load_run(tmp_path / "partial.safetensors")
+
+    with pytest.raises(CheckpointError, match="no model.safetensors"):
+        load_run(tmp_path)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_run(tmp_path / "nope.safetensors")
+
+
+def test_presets_and_overrides():
+    for name, config in PRESETS.items():
+        config.validate()
+        assert Config.from_dict(config.to_dict()) == config
+    assert preset("paper").model.template.hidden_width == 128
+    assert preset("paper").model.hyper.hidden_layers == 2
+    assert preset("official").model.template.hidden_width == 256
+    assert preset("official").model.hyper.form == "per-tensor"
+    with pytest.raises(ConfigError, match="unknown preset 'fast'"):
+        preset("fast")
+    changed = with_overrides(preset("demo"), ["train.steps=7", "model.hyper.form=per-tensor", "tto.lr=0.2"])
+    assert (changed.train.steps, changed.model.hyper.form, changed.tto.lr) == (7, "per-tensor", 0.2)
+    with pytest.raises(ConfigError, match="unknown option 'train.stepz'"):
+        with_overrides(preset("demo"), ["train.stepz=3"])
+    with pytest.raises(ConfigError, match="expects a int"):
+        with_overrides(preset("demo"), ["train.steps=many"])
+    with pytest.raises(ConfigError, match="hyper.form"):
+        with_overrides(preset("demo"), ["model.hyper.form=giant"])
+    with pytest.raises(ConfigError, match="unknown option"):
+        Config.from_dict({**preset("demo").to_dict(), "extra": 1})
+
+
+def test_unknown_device_is_refused(tiny_data, tmp_path):
+    with pytest.raises(ConfigError, match="unknown device"):
+        Trainer(tiny_data, tiny_config(), tmp_path / "x", device="tpu")
