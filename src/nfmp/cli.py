@@ -42,12 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="train a model on a dataset", description="Train NFMP (or a baseline) on a dataset folder into a run folder.")
     train.add_argument("data", type=Path, metavar="DATA_DIR", help="training dataset folder")
     train.add_argument("--out", type=Path, required=True, metavar="RUN_DIR", help="run folder to write (weights, config, logs)")
-    train.add_argument("--preset", default="demo", help="demo (fast on a CPU), paper (the paper's sizes) or official (the authors' sizes); default demo")
-    train.add_argument("--steps", type=int, help="training steps (default: the preset's)")
+    train.add_argument("--method", default="nfmp", help="nfmp (default) or a baseline: tp-cnmp, c-cnmp, nearest, tp-interp (see docs/baselines.md)")
+    train.add_argument("--preset", default="demo", help="demo (fast on a CPU), paper (the paper's sizes) or official (the authors' sizes, nfmp only); default demo")
+    train.add_argument("--steps", type=int, help="training steps (default: the preset's); for tp-cnmp and c-cnmp their step budget")
     train.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
     train.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint")
-    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config option, e.g. train.pixels_per_scene=2048 (repeatable)")
+    train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint (nfmp only)")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an nfmp config option, e.g. train.pixels_per_scene=2048 (repeatable; nfmp only)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
 
@@ -103,6 +104,8 @@ def _train(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
     from nfmp.train import train
 
+    if args.method != "nfmp":
+        return _train_baseline(args)
     config = preset(args.preset)
     changes = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
     config = with_overrides(config.replace(train=dataclasses.replace(config.train, **changes)), args.set)
@@ -110,6 +113,28 @@ def _train(args: argparse.Namespace) -> int:
     result = train(dataset, config, args.out, device=args.device, resume=args.resume, show_progress=not args.quiet)
     losses = ", ".join(f"{k} {v:.4g}" for k, v in result.final_losses.items())
     print(f"trained {result.steps} steps in {result.seconds:.1f} s -> {args.out}  ({losses})")
+    return 0
+
+
+def _train_baseline(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from nfmp.baselines import METHODS
+    from nfmp.data import load_dataset
+    from nfmp.errors import ConfigError
+
+    if args.method not in METHODS:
+        raise ConfigError(f"unknown method {args.method!r}; choose one of {', '.join(METHODS)}")
+    for given, option in ((args.set, "--set"), (args.resume, "--resume")):
+        if given:
+            raise ConfigError(f"{option} is for nfmp only, not {args.method}")
+    method = METHODS[args.method].from_preset(args.preset)
+    if args.steps is not None:
+        if "steps" not in {f.name for f in dataclasses.fields(method.config)}:
+            raise ConfigError(f"{args.method} trains nothing, so it takes no --steps")
+        method = type(method)(dataclasses.replace(method.config, steps=args.steps))
+    info = method.fit(load_dataset(args.data), args.out, seed=args.seed or 0, device=args.device, show_progress=not args.quiet)
+    print(f"fitted {args.method} ({info['steps']} steps, kept step {info['best_step']}) in {info['seconds']:.1f} s -> {args.out}")
     return 0
 
 

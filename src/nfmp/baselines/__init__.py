@@ -1,11 +1,13 @@
 """Baselines of the NFMP paper behind one :class:`Method` interface.
 
 ``tp-cnmp`` and ``c-cnmp`` (:mod:`nfmp.baselines.cnmp`), ``nearest`` and ``tp-interp``
-(:mod:`nfmp.baselines.reference`). :func:`load_method` loads any of them from a run folder.
+(:mod:`nfmp.baselines.reference`), and NFMP itself as ``nfmp`` (:mod:`nfmp.baselines.nfmp_method`).
+:func:`load_method` loads any of them from a run folder.
 """
 
 from nfmp.baselines.base import METHODS, Method, load_method, normalise_task_parameters
 from nfmp.baselines.cnmp import CCNMP, CNMP, CNMP_PRESETS, TPCNMP, CNMPConfig, ImageEncoder
+from nfmp.baselines.nfmp_method import NFMPMethod
 from nfmp.baselines.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
 
 __all__ = [
@@ -13,6 +15,7 @@ __all__ = [
     "CNMP",
     "CNMP_PRESETS",
     "METHODS",
+    "NFMPMethod",
     "TPCNMP",
     "CNMPConfig",
     "ImageEncoder",
