@@ -82,6 +82,27 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--no-execute", action="store_true", help="skip replaying the predictions in simulation")
     demo.set_defaults(func=_demo)
 
+    benchmark = commands.add_parser(
+        "benchmark",
+        help="run the paper's generalisation benchmark (Table II) on the simulated tasks",
+        description=(
+            "Generate (or reuse) each task's training grid 3, test grids 4 and 5 and 20 random scenes in DIR/data, fit "
+            "every method with every seed in DIR/runs (finished runs are reused, so an interrupted benchmark continues), "
+            "score joint error and MAE on every set, replay every prediction in simulation, and write DIR/results.json, "
+            "DIR/table.md and DIR/figures. Needs the sim extra."
+        ),
+    )
+    benchmark.add_argument("kind", choices=["generalisation"], help="which benchmark (generalisation: Table II)")
+    benchmark.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder; reused when run again")
+    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole)")
+    benchmark.add_argument("--methods", metavar="LIST", help="comma-separated methods (default nfmp,tp-cnmp,c-cnmp,nearest,tp-interp)")
+    benchmark.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
+    benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")
+    benchmark.add_argument("--quick", action="store_true", help="small budgets (peg-in-hole, 1 seed, NFMP 500 and CNMP 1000 steps, test grid 4 and 5 random scenes): a few minutes")
+    benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    benchmark.add_argument("--quiet", action="store_true", help="no progress output")
+    benchmark.set_defaults(func=_benchmark)
+
     from nfmp.sim import commands as sim_commands
 
     sim_commands.register(commands)
@@ -209,6 +230,20 @@ def _reconstruct(args: argparse.Namespace) -> int:
     strip = render_scenes(run, (1 - mix) * codes[first] + mix * codes[last])
     save_png(image_grid([list(strip)]), args.out / "interpolation.png", scale=2)
     print(f"wrote {len(names)} renders, training.png and interpolation.png ({names[first]} -> {names[last]}) to {args.out}")
+    return 0
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from nfmp.eval.benchmark import BENCHMARK_PRESETS, run_benchmark
+
+    given = {"tasks": args.tasks, "methods": args.methods, "seeds": args.seeds, "method_preset": args.preset}
+    changes = {k: tuple(v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
+    config = dataclasses.replace(BENCHMARK_PRESETS["quick" if args.quick else "default"], **changes)
+    report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet)
+    print((args.out / "table.md").read_text())
+    print(f"{report['wall_seconds']:.0f} s; wrote {args.out / 'results.json'}, {args.out / 'table.md'} and {args.out / 'figures'}")
     return 0
 
 
