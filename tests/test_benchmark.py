@@ -1,0 +1,150 @@
+"""NFMP behind the Method interface, ``nfmp train --method``, and the generalisation benchmark end to end on a tiny
+configuration (peg-in-hole, 2x2 training grid, 3x3 test grid, 2 random scenes, 32 px, a few training steps)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from nfmp.baselines import METHODS, NFMPMethod, load_method
+from nfmp.cli import main
+from nfmp.config import preset, with_overrides
+from nfmp.data import write_dataset
+from nfmp.data.synthetic import grid_dataset
+from nfmp.errors import ConfigError
+from nfmp.eval.benchmark import METRICS, BenchmarkConfig, run_benchmark
+from nfmp.infer import load_run
+
+TINY_NFMP = ("train.steps=10", "train.pixels_per_scene=64", "train.checkpoint_every=5", "tto.steps=3", "tto.pixels_per_scene=64")
+
+
+@pytest.fixture(scope="module")
+def nfmp_run(tmp_path_factory):
+    """A tiny NFMP fitted with seed 3 on the synthetic 3x3 grid: ``(method, run_dir)``."""
+    run_dir = tmp_path_factory.mktemp("nfmp") / "run"
+    method = NFMPMethod(with_overrides(preset("demo"), [*TINY_NFMP, "train.trajectory_steps=20"]))
+    method.fit(grid_dataset(3), run_dir, seed=3, show_progress=False)
+    return method, run_dir
+
+
+def test_nfmp_is_registered_with_its_presets():
+    assert METHODS["nfmp"] is NFMPMethod
+    assert NFMPMethod.from_preset("official").config == preset("official")
+    with pytest.raises(ConfigError, match="demo, paper, official"):
+        NFMPMethod.from_preset("tiny")
+
+
+def test_nfmp_method_round_trips_through_load_method(nfmp_run, tmp_path):
+    method, run_dir = nfmp_run
+    scenes = grid_dataset(4).scenes()
+    expected = method.predict(scenes, None, 30)
+    assert expected.shape == (16, 30, 3) and expected.dtype == np.float64
+    loaded = load_method(run_dir)
+    assert isinstance(loaded, NFMPMethod) and loaded.config == method.config and loaded.config.train.seed == 3
+    assert loaded.training["seed"] == 3 and loaded.training["steps"] == 10 and loaded.training["seconds"] > 0
+    np.testing.assert_array_equal(loaded.predict(scenes, None, 30), expected)
+    loaded.save(tmp_path / "copy")
+    np.testing.assert_array_equal(load_method(tmp_path / "copy").predict(scenes, None, 30), expected)
+    # The folder stays an ordinary NFMP run for nfmp predict / evaluate.
+    run = load_run(tmp_path / "copy")
+    assert run.config == method.config and run.dataset == method.dataset
+    assert json.loads((run_dir / "run.json").read_text())["method"] == "nfmp"
+
+
+@pytest.fixture(scope="module")
+def train_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cli") / "train"
+    write_dataset(grid_dataset(3), folder)
+    return folder
+
+
+@pytest.mark.parametrize(("method", "steps", "trained"), [("tp-interp", None, 0), ("nearest", None, 0), ("tp-cnmp", 20, 20), ("c-cnmp", 3, 3)])
+def test_train_command_fits_baselines(train_folder, tmp_path, capsys, method, steps, trained):
+    extra = [] if steps is None else ["--steps", str(steps)]
+    assert main(["train", str(train_folder), "--out", str(tmp_path / "run"), "--method", method, "--seed", "1", "--quiet", *extra]) == 0
+    assert f"fitted {method}" in capsys.readouterr().out
+    fitted = load_method(tmp_path / "run")
+    assert fitted.name == method and fitted.training["steps"] == trained
+    assert fitted.predict(grid_dataset(4).scenes(), grid_dataset(4).task_parameter_matrix(), 50).shape == (16, 50, 3)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--method", "gp"], "unknown method 'gp'; choose one of"),
+        (["--method", "tp-cnmp", "--set", "train.steps=3"], "--set is for nfmp only"),
+        (["--method", "tp-cnmp", "--resume"], "--resume is for nfmp only"),
+        (["--method", "tp-cnmp", "--preset", "official"], "choose one of demo, paper"),
+        (["--method", "nearest", "--steps", "5"], "takes no --steps"),
+    ],
+)
+def test_train_command_refuses_bad_method_options(train_folder, tmp_path, capsys, extra, message):
+    assert main(["train", str(train_folder), "--out", str(tmp_path / "run"), *extra]) == 2
+    assert message in capsys.readouterr().err
+
+
+def _tiny_benchmark(**changes) -> BenchmarkConfig:
+    tiny = BenchmarkConfig(
+        preset="tiny", tasks=("peg-in-hole",), seeds=1, nfmp_overrides=TINY_NFMP, cnmp_steps=5,
+        train_grid=2, test_grids=(3,), random_scenes=2, image_size=32,
+    )
+    return dataclasses.replace(tiny, **changes)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"tasks": ("juggling",)}, "choose from peg-in-hole, wall-avoidance"),
+        ({"methods": ("nfmp", "gp")}, "choose from .*tp-cnmp"),
+        ({"method_preset": "official"}, "choose one of demo, paper"),
+        ({"nfmp_overrides": ("train.nope=1",)}, "unknown option"),
+        ({"seeds": 0}, "seeds must be >= 1"),
+    ],
+)
+def test_benchmark_config_refuses_unknown_names(changes, message):
+    with pytest.raises(ConfigError, match=message):
+        _tiny_benchmark(**changes).validate()
+
+
+def test_benchmark_command_reports_config_errors(tmp_path, capsys):
+    assert main(["benchmark", "generalisation", "--out", str(tmp_path), "--tasks", "juggling"]) == 2
+    assert "unknown or no task(s) ['juggling']" in capsys.readouterr().err
+
+
+def test_benchmark_runs_end_to_end_and_continues(tmp_path):
+    pytest.importorskip("pybullet")
+    config = _tiny_benchmark()
+    report = run_benchmark(tmp_path, config, progress=False)
+    sets = ["train_2", "test_3", "random_2"]
+    assert list(report["sets"]["peg-in-hole"]) == sets
+    assert report["sets"]["peg-in-hole"]["train_2"]["kind"] == "reconstruction"
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["results"].keys() == {"peg-in-hole"}
+    for method in config.methods:
+        for name in sets:
+            seed = saved["results"]["peg-in-hole"][method][name]["seed_0"]
+            assert set(seed) == set(METRICS) and 0.0 <= seed["success_rate"] <= 1.0
+            assert saved["summary"]["peg-in-hole"][method][name]["joint_error_deg"]["n"] == 1
+    # The reference methods reproduce their training demos exactly, and those replay successfully.
+    for method in ("nearest", "tp-interp"):
+        train = saved["results"]["peg-in-hole"][method]["train_2"]["seed_0"]
+        assert train["joint_error_deg"] < 1e-6 and train["success_rate"] == 1.0
+    table = (tmp_path / "table.md").read_text()
+    assert "train 2×2 (reconstruction)" in table and "test 3×3" in table and "random 2" in table
+    assert all(label in table for label in ("NFMP", "TP-CNMP", "C-CNMP", "nearest demo", "TP-interp"))
+    assert "10 training steps" in table and "5 steps at lr" in table and "Wall time" in table
+    for figure in ("peg-in-hole_scenes.png", "peg-in-hole_trajectories.png", "joint_error.png"):
+        assert (tmp_path / "figures" / figure).stat().st_size > 0
+
+    # Run again: every run and score is reused; a second seed is added; other settings are refused.
+    model = tmp_path / "runs" / "peg-in-hole" / "nfmp" / "seed_0" / "model.safetensors"
+    written = model.stat().st_mtime_ns
+    again = run_benchmark(tmp_path, dataclasses.replace(config, seeds=2, methods=("nfmp",)), progress=False)
+    assert model.stat().st_mtime_ns == written
+    first = again["results"]["peg-in-hole"]["nfmp"]["test_3"]
+    assert first["seed_0"] == saved["results"]["peg-in-hole"]["nfmp"]["test_3"]["seed_0"] and "seed_1" in first
+    with pytest.raises(ConfigError, match="other settings \\(image_size\\)"):
+        run_benchmark(tmp_path, dataclasses.replace(config, image_size=48), progress=False)
