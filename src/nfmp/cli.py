@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmark.add_argument("--methods", metavar="LIST", help="comma-separated methods (default nfmp,tp-cnmp,c-cnmp,nearest,tp-interp)")
     benchmark.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")
-    benchmark.add_argument("--quick", action="store_true", help="small budgets (peg-in-hole, 1 seed, NFMP 500 and CNMP 1000 steps, test grid 4 and 5 random scenes): a few minutes")
+    benchmark.add_argument("--quick", action="store_true", help="small (peg-in-hole, 1 seed, NFMP demo budget, CNMP 1000 steps, test grid 4 and 5 random scenes): about 5 minutes")
     benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     benchmark.add_argument("--quiet", action="store_true", help="no progress output")
     benchmark.set_defaults(func=_benchmark)
@@ -239,7 +239,7 @@ def _benchmark(args: argparse.Namespace) -> int:
     from nfmp.eval.benchmark import BENCHMARK_PRESETS, run_benchmark
 
     given = {"tasks": args.tasks, "methods": args.methods, "seeds": args.seeds, "method_preset": args.preset}
-    changes = {k: tuple(v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
+    changes = {k: tuple(name.strip() for name in v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
     config = dataclasses.replace(BENCHMARK_PRESETS["quick" if args.quick else "default"], **changes)
     report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet)
     print((args.out / "table.md").read_text())

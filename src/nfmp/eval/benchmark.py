@@ -117,15 +117,14 @@ BENCHMARK_PRESETS = {
         preset="quick",
         tasks=("peg-in-hole",),
         seeds=1,
-        nfmp_overrides=("train.steps=500",),
         cnmp_steps=1000,
         test_grids=(4,),
         random_scenes=5,
     ),
 }
 """``default``: both tasks, 3 seeds, the methods' ``demo`` budgets, training grid 3, test grids 4 and 5 and 20
-random scenes. ``quick``: peg-in-hole, 1 seed, NFMP 500 and CNMP 1000 steps, test grid 4 and 5 random scenes
-(a few minutes on 2 CPU cores)."""
+random scenes. ``quick``: peg-in-hole, 1 seed, NFMP's ``demo`` budget (1500 steps), CNMP 1000 steps, test grid 4
+and 5 random scenes (about 5 minutes on 2 shared CPU cores, one thread)."""
 
 
 def build_method(name: str, config: BenchmarkConfig) -> Method:
@@ -342,7 +341,7 @@ def _caption(report: dict, seeds: int) -> str:
             )
         elif "validate_every" in budget:
             budgets.append(
-                f"{_LABELS[name]} `{budget['preset']}` preset: {budget['steps']} steps at lr {budget['lr']:g}, weights chosen "
+                f"{_LABELS.get(name, name)} `{budget['preset']}` preset: {budget['steps']} steps at lr {budget['lr']:g}, weights chosen "
                 f"by validation (lowest joint error of the held-out demo(s), checked every {min(budget['validate_every'], budget['steps'])} steps)"
             )
         else:
