@@ -23,7 +23,7 @@ SMALL_CONFIG = with_overrides(
 )
 
 
-def tiny_config(steps: int = 6, **train_changes) -> Config:
+def _tiny_config(steps: int = 6, **train_changes) -> Config:
     """A very small config for tests that only need the mechanics, not a good fit."""
     model = ModelConfig(
         embedding_dim=4,
@@ -38,6 +38,12 @@ def tiny_config(steps: int = 6, **train_changes) -> Config:
         train=dataclasses.replace(TrainConfig(steps=steps, pixels_per_scene=64, checkpoint_every=3, trajectory_steps=20), **train_changes),
         tto=TTOConfig(steps=5, pixels_per_scene=64),
     )
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """Builds a very small config: ``tiny_config(steps=6, **train_changes)``."""
+    return _tiny_config
 
 
 @pytest.fixture(scope="session")

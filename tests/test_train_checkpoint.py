@@ -13,8 +13,6 @@ from nfmp.errors import CheckpointError, ConfigError
 from nfmp.infer import load_run
 from nfmp.train import Trainer, train
 
-from conftest import tiny_config
-
 
 @pytest.fixture(scope="module")
 def tiny_data():
@@ -26,7 +24,7 @@ def _weights(run_dir):
     return tensors
 
 
-def test_run_folder_contents_and_log(tmp_path, tiny_data):
+def test_run_folder_contents_and_log(tmp_path, tiny_data, tiny_config):
     run_dir = tmp_path / "run"
     result = train(tiny_data, tiny_config(steps=6), run_dir, show_progress=False)
     assert result.steps == 6
@@ -39,7 +37,7 @@ def test_run_folder_contents_and_log(tmp_path, tiny_data):
     assert not list(run_dir.glob("*.tmp"))
 
 
-def test_same_seed_same_result_and_other_seed_differs(tmp_path, tiny_data):
+def test_same_seed_same_result_and_other_seed_differs(tmp_path, tiny_data, tiny_config):
     a = _weights(train(tiny_data, tiny_config(), tmp_path / "a", show_progress=False).run_dir)
     b = _weights(train(tiny_data, tiny_config(), tmp_path / "b", show_progress=False).run_dir)
     c = _weights(train(tiny_data, tiny_config(seed=1), tmp_path / "c", show_progress=False).run_dir)
@@ -48,7 +46,7 @@ def test_same_seed_same_result_and_other_seed_differs(tmp_path, tiny_data):
 
 
 @pytest.mark.parametrize("demos_per_step", [0, 4])
-def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step):
+def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step, tiny_config):
     config = tiny_config(steps=8, demos_per_step=demos_per_step)
     train(tiny_data, config, tmp_path / "full", show_progress=False)
     Trainer(tiny_data, config, tmp_path / "cut").run(show_progress=False, stop_after=3)  # checkpoint at step 3
@@ -63,7 +61,7 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step)
     assert log == list(range(1, 9))
 
 
-def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data):
+def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data, tiny_config):
     Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False, stop_after=3)
     with pytest.raises(CheckpointError, match="different configuration"):
         Trainer(tiny_data, tiny_config(steps=9), tmp_path / "r").run(resume=True, show_progress=False)
@@ -81,14 +79,14 @@ def test_checkpoint_round_trips_bit_for_bit(tmp_path):
     assert all(torch.equal(tensors[k], loaded[k]) and tensors[k].dtype == loaded[k].dtype for k in tensors)
 
 
-def test_loaded_run_predicts_identically(tmp_path, tiny_data):
+def test_loaded_run_predicts_identically(tmp_path, tiny_data, tiny_config):
     run_dir = train(tiny_data, tiny_config(), tmp_path / "run", show_progress=False).run_dir
     first, second = load_run(run_dir), load_run(run_dir)
     for key, value in first.model.state_dict().items():
         assert torch.equal(value, second.model.state_dict()[key])
 
 
-def test_bad_checkpoints_are_refused_with_the_file_named(tmp_path, tiny_data):
+def test_bad_checkpoints_are_refused_with_the_file_named(tmp_path, tiny_data, tiny_config):
     run_dir = train(tiny_data, tiny_config(), tmp_path / "run", show_progress=False).run_dir
     weights = run_dir / "model.safetensors"
     data = weights.read_bytes()
@@ -150,6 +148,6 @@ def test_presets_and_overrides():
         Config.from_dict({**preset("demo").to_dict(), "extra": 1})
 
 
-def test_unknown_device_is_refused(tiny_data, tmp_path):
+def test_unknown_device_is_refused(tiny_data, tmp_path, tiny_config):
     with pytest.raises(ConfigError, match="unknown device"):
         Trainer(tiny_data, tiny_config(), tmp_path / "x", device="tpu")

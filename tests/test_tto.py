@@ -8,7 +8,8 @@ import torch
 
 from nfmp.errors import DatasetError
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, predict, render_scenes, test_time_optimise
+from nfmp.infer import decode_motion, predict, render_scenes
+from nfmp.infer import test_time_optimise as optimise_scenes
 
 DEG = 180.0 / np.pi
 
@@ -19,24 +20,24 @@ def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
     mixtures = torch.zeros(3, len(codes))
     mixtures[0, [0, 1]] = torch.tensor([0.6, 0.4])
     mixtures[1, [4, 5, 7]] = torch.tensor([0.5, 0.3, 0.2])
-    mixtures[2, [2, 8]] = torch.tensor([0.5, 0.5])
+    mixtures[2, [2, 5]] = torch.tensor([0.5, 0.5])  # neighbours on the grid: the interpolation region
     targets = mixtures @ codes
     scenes = render_scenes(trained_run, targets)
-    result = test_time_optimise(model, modality, scenes, trained_run.config.tto)
+    result = optimise_scenes(model, modality, scenes, dataclasses.replace(trained_run.config.tto, steps=300))
     expected_motion, _ = decode_motion(model, targets, 100)
     found_motion, _ = decode_motion(model, result.embeddings, 100)
     motion_error = joint_error(found_motion, expected_motion) * DEG
     recovered = render_scenes(trained_run, result.embeddings).astype(np.float64)
     pixel_rmse = np.sqrt(((recovered - scenes.astype(np.float64)) ** 2).mean(axis=(1, 2, 3)))
     assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-5)
-    assert (pixel_rmse < 6.0).all(), pixel_rmse  # out of 255
-    assert (motion_error < 1.5).all(), motion_error
+    assert (pixel_rmse < 3.0).all(), pixel_rmse  # out of 255; measured 1.3-2.0
+    assert (motion_error < 0.6).all(), motion_error  # degrees; measured 0.1-0.4
     # the scene error TTO reports is the one of its final embedding
     assert result.reconstruction_error.shape == (3,) and (result.reconstruction_error < 1e-3).all()
 
 
 def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_train):
-    result = test_time_optimise(trained_run.model, trained_run.modality, synthetic_train.scenes(), trained_run.config.tto)
+    result = optimise_scenes(trained_run.model, trained_run.modality, synthetic_train.scenes(), trained_run.config.tto)
     assert (result.weights.argmax(axis=1) == np.arange(len(synthetic_train))).sum() >= 8
     found, _ = decode_motion(trained_run.model, result.embeddings, 100)
     assert (joint_error(found, synthetic_train.trajectories(100)) * DEG).mean() < 1.5
@@ -44,7 +45,7 @@ def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_trai
 
 def test_the_uniform_start_is_the_mean_embedding(trained_run, synthetic_train):
     config = dataclasses.replace(trained_run.config.tto, init="uniform", steps=1, lr=1e-12)
-    result = test_time_optimise(trained_run.model, trained_run.modality, synthetic_train.scenes()[:2], config)
+    result = optimise_scenes(trained_run.model, trained_run.modality, synthetic_train.scenes()[:2], config)
     np.testing.assert_allclose(result.weights, 1.0 / len(synthetic_train), atol=1e-6)
 
 

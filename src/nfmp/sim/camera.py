@@ -14,7 +14,8 @@ class CameraConfig:
     """A pinhole camera looking from ``eye`` at ``target``; square images of ``image_size`` pixels.
 
     The default sits on the far side of the table from the robot, raised, looking back at the workspace, so the
-    task objects are in front of the arm.
+    task objects are in front of the arm. Its narrow field of view frames the region where the task objects move
+    (the arm's base is at the top edge): at 128 pixels one pixel spans about 7 mm on the table.
 
     Attributes:
         eye: camera position ``(3,)`` in metres.
@@ -27,10 +28,10 @@ class CameraConfig:
         light_direction: direction ``(3,)`` towards the light, for TinyRenderer's diffuse shading.
     """
 
-    eye: tuple[float, float, float] = (2.2, 0.0, 2.0)
-    target: tuple[float, float, float] = (0.5, 0.0, 0.85)
+    eye: tuple[float, float, float] = (1.9, 0.0, 1.75)
+    target: tuple[float, float, float] = (0.68, 0.0, 0.72)
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    fov_deg: float = 45.0
+    fov_deg: float = 32.0
     image_size: int = DEFAULT_IMAGE_SIZE
     near: float = 0.1
     far: float = 5.0
