@@ -65,6 +65,14 @@ def test_execute_cli_with_npy_and_json(peg_dir, tmp_path, capsys):
     assert "success: 4/4 = 100.0 %" in capsys.readouterr().out
 
 
+def test_execute_with_a_trained_run_folder(peg_dir, tmp_path, capsys):
+    from nfmp.cli import main
+
+    assert main(["train", str(peg_dir), "--out", str(tmp_path / "run"), "--method", "nearest"]) == 0
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "run") == 0
+    assert "success: 4/4 = 100.0 %" in capsys.readouterr().out  # the nearest demo of a training scene is its own
+
+
 def test_execute_without_trajectories_replays_the_experts(peg, peg_dir):
     task, world = peg
     report = execute_trajectories("peg-in-hole", load_dataset(peg_dir), world=world)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+
+import numpy as np
 from pathlib import Path
 
 from nfmp.errors import NfmpError
@@ -52,7 +54,8 @@ def register(subparsers) -> None:
     execute.add_argument(
         "--trajectories",
         type=Path,
-        help='.npy (S, T, 6) or .json {"trajectories": [[[...]]]} joint angles in rad, in the dataset\'s demo order',
+        help='.npy (S, T, 6) or .json {"trajectories": [[[...]]]} joint angles in rad, in the dataset\'s demo order; '
+        "or a trained run folder (any method of nfmp train), which then predicts every scene of the dataset",
     )
     execute.add_argument("--json", type=Path, metavar="OUT", help="also write the report as JSON")
     execute.set_defaults(func=_run_execute)
@@ -78,7 +81,10 @@ def _run_execute(args: argparse.Namespace) -> int:
         from nfmp.sim.execute import execute_trajectories, load_trajectories
 
         dataset = load_dataset(args.data)
-        trajectories = load_trajectories(args.trajectories) if args.trajectories else None
+        if args.trajectories is not None and args.trajectories.is_dir():
+            trajectories = _predict_with_run(args.trajectories, dataset)
+        else:
+            trajectories = load_trajectories(args.trajectories) if args.trajectories else None
         report = execute_trajectories(args.task, dataset, trajectories, progress=True)
         print(report.format_table())
         if args.json:
@@ -88,6 +94,15 @@ def _run_execute(args: argparse.Namespace) -> int:
         return 0
 
     return _guarded(run)
+
+
+def _predict_with_run(run_dir: Path, dataset) -> np.ndarray:
+    """``(S, 100, 6)`` trajectories that the method trained in ``run_dir`` predicts for every scene of ``dataset``."""
+    from nfmp.baselines import load_method
+
+    method = load_method(run_dir)
+    parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
+    return method.predict(dataset.scenes(), parameters, dataset.metadata.get("trajectory_steps", 100))
 
 
 def _guarded(run) -> int:
