@@ -105,6 +105,12 @@ class _StoredTrajectories(Method):
         self._prepare()
 
 
+def nearest_scene_indices(train_scenes: np.ndarray, scenes: np.ndarray) -> np.ndarray:
+    """For each of ``scenes (M, ...)``, the index of the closest of ``train_scenes (N, ...)`` in L2: ``(M,)`` int."""
+    train = train_scenes.reshape(len(train_scenes), -1).astype(np.float64)
+    return np.array([((train - scene.reshape(1, -1)) ** 2).sum(axis=1).argmin() for scene in scenes.astype(np.float64)], dtype=np.int64)
+
+
 @register
 class NearestDemo(_StoredTrajectories):
     """Returns the trajectory of the training demo whose scene is closest in pixel L2 (ties: the first)."""
@@ -118,9 +124,7 @@ class NearestDemo(_StoredTrajectories):
 
     def nearest(self, scenes: np.ndarray) -> np.ndarray:
         """Index of the closest training scene for each of ``scenes (M, H, W, 3)``: ``(M,)`` int."""
-        scenes = self._check_scenes(scenes)
-        train = self.keys.reshape(len(self.keys), -1).astype(np.float64)
-        return np.array([((train - scene.reshape(1, -1)) ** 2).sum(axis=1).argmin() for scene in scenes.astype(np.float64)], dtype=np.int64)
+        return nearest_scene_indices(self.keys, self._check_scenes(scenes))
 
     def predict(self, scenes: np.ndarray, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
         """The nearest training demo's trajectory per scene, resampled to ``steps``: ``(M, steps, n)``."""

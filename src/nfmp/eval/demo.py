@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nfmp.baselines.reference import nearest_scene_indices
 from nfmp.config import Config, preset
 from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.eval.evaluate import evaluate
@@ -39,9 +40,7 @@ def _dataset(task: str, grid: int, folder: Path, image_size: int) -> Demonstrati
 
 def nearest_demo_error(train_set: DemonstrationSet, test_set: DemonstrationSet, steps: int) -> np.ndarray:
     """Per test demo, the joint error of the training trajectory whose scene image is closest in pixels: ``(S,)``."""
-    train_pixels = train_set.scenes().reshape(len(train_set), -1).astype(np.float64)
-    test_pixels = test_set.scenes().reshape(len(test_set), -1).astype(np.float64)
-    nearest = ((test_pixels[:, None] - train_pixels[None]) ** 2).sum(-1).argmin(axis=1)
+    nearest = nearest_scene_indices(train_set.scenes(), test_set.scenes())
     factor, _ = unit_factor(test_set.units)
     return joint_error(train_set.trajectories(steps)[nearest], test_set.trajectories(steps)) * factor
 
