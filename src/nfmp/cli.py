@@ -119,17 +119,14 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from nfmp.config import preset, with_overrides
     from nfmp.data import load_dataset
     from nfmp.train import train
 
     if args.method != "nfmp":
         return _train_baseline(args)
-    config = preset(args.preset)
-    changes = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
-    config = with_overrides(config.replace(train=dataclasses.replace(config.train, **changes)), args.set)
+    options = [f"train.{k}={v}" for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None]
+    config = with_overrides(preset(args.preset), options + args.set)
     dataset = load_dataset(args.data)
     result = train(dataset, config, args.out, device=args.device, resume=args.resume, show_progress=not args.quiet)
     losses = ", ".join(f"{k} {v:.4g}" for k, v in result.final_losses.items())
@@ -248,9 +245,11 @@ def _benchmark(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from nfmp.eval.demo import demo_config, run_demo
+    from nfmp.config import preset, with_overrides
+    from nfmp.eval.demo import run_demo
 
-    run_demo(args.out, demo_config(args.steps), execute=not args.no_execute)
+    steps = [] if args.steps is None else [f"train.steps={args.steps}"]
+    run_demo(args.out, with_overrides(preset("demo"), steps), execute=not args.no_execute)
     return 0
 
 

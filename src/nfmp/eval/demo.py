@@ -8,7 +8,6 @@ folder: scene reconstructions and predicted against expert joint trajectories.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -126,8 +125,3 @@ def _figures(out: Path, run, train_set: DemonstrationSet, test_set: Demonstratio
         unit,
     )
 
-
-def demo_config(steps: int | None) -> Config:
-    """The ``demo`` preset, optionally with another number of training steps."""
-    config = preset("demo")
-    return config if steps is None else config.replace(train=dataclasses.replace(config.train, steps=steps))
