@@ -5,7 +5,8 @@ PY := $(VENV)/bin/python
 # The CPU build of torch; override e.g. TORCH_SPEC='torch>=2.4' to take whatever your index offers.
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.nfmp-installed
-PIP_QUIET ?= -q
+# Not named PIP_*: pip reads PIP_<OPTION> from the environment, and make exports command-line variables.
+PIP_FLAGS ?= -q
 
 .PHONY: demo test install benchmark clean
 
@@ -13,8 +14,8 @@ install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_QUIET) "$(TORCH_SPEC)"
-	$(PY) -m pip install $(PIP_QUIET) -e ".[sim,dev]"
+	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_FLAGS) "$(TORCH_SPEC)"
+	$(PY) -m pip install $(PIP_FLAGS) -e ".[sim,dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)
