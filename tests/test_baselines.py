@@ -25,7 +25,7 @@ TP_CNMP_DECODER = dataclasses.replace(TP_CNMP, condition_decoder=True)
 C_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=1000)
 
 # (method, config, max mean train error, max mean 4x4 test error or None) in degrees.
-# Measured (seed 0, one thread): tp-cnmp 9.9 / 9.7, tp-cnmp+decoder 3.1 / 3.6, c-cnmp 2.4 / -, nearest 0 / 4.7,
+# Measured (seed 0, one thread, refit on all demos): tp-cnmp 7.7 / 7.5, tp-cnmp+decoder 3.3 / 3.6, c-cnmp 2.8 / -, nearest 0 / 4.7,
 # tp-interp 0 / 0.20. Predicting the mean training trajectory everywhere scores 18.0 / 16.5.
 CASES = {
     "tp-cnmp": ("tp-cnmp", TP_CNMP, 12.0, 12.0),
@@ -89,11 +89,12 @@ def test_save_load_round_trip_is_exact(case, fitted, data):
 
 def test_cnmp_training_records_budget_and_selection(fitted):
     _, run_dir, info = fitted["tp-cnmp"]
-    assert info["steps"] == TP_CNMP.steps
     assert info["validation_demos"] == ["demo_004"]
     history = dict(info["validation_history"])
-    assert len(history) == TP_CNMP.steps // TP_CNMP.validate_every
+    assert info["selection_steps"] <= TP_CNMP.steps and max(history) == info["selection_steps"]
+    assert len(history) == -(-info["selection_steps"] // TP_CNMP.validate_every)
     assert info["best_step"] in history and history[info["best_step"]] == min(history.values())
+    assert info["refit"] and info["steps"] == info["best_step"]
     meta = json.loads((run_dir / "run.json").read_text())
     assert meta["method"] == "tp-cnmp" and meta["config"]["steps"] == TP_CNMP.steps and meta["config"]["lr"] == TP_CNMP.lr
     assert meta["dataset"]["task_parameter_bounds"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
@@ -142,3 +143,16 @@ def test_corrupt_foreign_and_missing_checkpoints(fitted, tmp_path):
     save_checkpoint(incomplete, {"w": torch.zeros(2)}, {"method": "tp-interp"})
     with pytest.raises(CheckpointError, match="incomplete or foreign"):
         load_method(incomplete)
+
+
+def test_cnmp_stops_when_validation_stops_improving_and_keeps_the_best_weights(data, tmp_path):
+    config = dataclasses.replace(CNMP_PRESETS["demo"], steps=20_000, lr=3e-3, patience=3, refit=False)
+    method = TPCNMP(config)
+    info = method.fit(data[0], tmp_path / "run", seed=0, show_progress=False)
+    assert info["selection_steps"] < config.steps, "the run should have stopped early"
+    assert info["selection_steps"] - info["best_step"] == config.patience * config.validate_every
+    assert min(error for _, error in info["validation_history"]) == info["best_validation_error"]
+    held_out = [int(name.split("_")[1]) for name in info["validation_demos"]]
+    predicted = method.predict(None, data[0].task_parameter_matrix()[held_out], STEPS)
+    error = joint_error(predicted, data[0].trajectories(STEPS)[held_out]).mean()
+    assert error == pytest.approx(info["best_validation_error"], rel=1e-5)

@@ -139,12 +139,19 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path):
     for figure in ("peg-in-hole_scenes.png", "peg-in-hole_trajectories.png", "joint_error.png"):
         assert (tmp_path / "figures" / figure).stat().st_size > 0
 
-    # Run again: every run and score is reused; a second seed is added; other settings are refused.
+    # Run again in two worker processes: every run and score is reused, the new seeds are fitted in the workers
+    # and match a run in this process; other settings are refused.
     model = tmp_path / "runs" / "peg-in-hole" / "nfmp" / "seed_0" / "model.safetensors"
     written = model.stat().st_mtime_ns
-    again = run_benchmark(tmp_path, dataclasses.replace(config, seeds=2, methods=("nfmp",)), progress=False)
-    assert model.stat().st_mtime_ns == written
+    more_seeds = dataclasses.replace(config, seeds=3, methods=("nfmp", "tp-cnmp"))
+    again = run_benchmark(tmp_path, more_seeds, progress=False, jobs=2)
+    assert model.stat().st_mtime_ns == written and again["jobs"] == 2 and "2 parallel worker processes" in (tmp_path / "table.md").read_text()
     first = again["results"]["peg-in-hole"]["nfmp"]["test_3"]
-    assert first["seed_0"] == saved["results"]["peg-in-hole"]["nfmp"]["test_3"]["seed_0"] and "seed_1" in first
+    assert first["seed_0"] == saved["results"]["peg-in-hole"]["nfmp"]["test_3"]["seed_0"] and {"seed_1", "seed_2"} <= first.keys()
+    alone = run_benchmark(tmp_path / "alone", dataclasses.replace(more_seeds, seeds=2, methods=("tp-cnmp",)), progress=False)
+    worker_scores = again["results"]["peg-in-hole"]["tp-cnmp"]["test_3"]["seed_1"]
+    assert alone["results"]["peg-in-hole"]["tp-cnmp"]["test_3"]["seed_1"]["joint_error_deg"] == pytest.approx(worker_scores["joint_error_deg"], rel=1e-4)
+    with pytest.raises(ConfigError, match="jobs must be >= 1"):
+        run_benchmark(tmp_path, config, progress=False, jobs=0)
     with pytest.raises(ConfigError, match="other settings \\(image_size\\)"):
         run_benchmark(tmp_path, dataclasses.replace(config, image_size=48), progress=False)

@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")
     benchmark.add_argument("--quick", action="store_true", help="small (peg-in-hole, 1 seed, NFMP demo budget, CNMP 1000 steps, test grid 4 and 5 random scenes): about 5 minutes")
     benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    benchmark.add_argument(
+        "--jobs", type=int, default=1, help="fit and score the runs in this many worker processes (default 1; 2 on 2 cores: each gets one torch thread)"
+    )
     benchmark.add_argument("--quiet", action="store_true", help="no progress output")
     benchmark.set_defaults(func=_benchmark)
 
@@ -238,7 +241,7 @@ def _benchmark(args: argparse.Namespace) -> int:
     given = {"tasks": args.tasks, "methods": args.methods, "seeds": args.seeds, "method_preset": args.preset}
     changes = {k: tuple(name.strip() for name in v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
     config = dataclasses.replace(BENCHMARK_PRESETS["quick" if args.quick else "default"], **changes)
-    report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet)
+    report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet, jobs=args.jobs)
     print((args.out / "table.md").read_text())
     print(f"{report['wall_seconds']:.0f} s; wrote {args.out / 'results.json'}, {args.out / 'table.md'} and {args.out / 'figures'}")
     return 0

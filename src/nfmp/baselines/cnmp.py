@@ -26,7 +26,7 @@ import time
 from abc import abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 import torch
@@ -62,10 +62,14 @@ class CNMPConfig:
     replacement), and for each 1..``max_observations`` observation points and ``targets_per_demo`` target points
     at distinct time indices of its ``trajectory_steps``-step trajectory; with ``observe_start`` the first
     observation is always the start configuration (t = 0), which is what prediction conditions on (the original
-    CNMP and the NFMP paper's baselines sample every observation at random). One demo of every
-    ``validation_every_nth`` (at least one, when there are two or more demos) is held out; every
-    ``validate_every`` steps the held-out demos are predicted from their start configuration and the weights with
-    the lowest mean joint error are kept.
+    CNMP and the NFMP paper's baselines sample every observation at random).
+
+    Budget, chosen on a validation split: one demo of every ``validation_every_nth`` (at least one, when there are
+    two or more demos) is held out, and every ``validate_every`` steps the held-out demos are predicted from their
+    start configuration. Training stops at ``steps`` or once ``patience`` validations in a row have not improved
+    on the best (0: never early). With ``refit`` the method is then trained again from the same seed on **all**
+    demos for the best number of steps and those final weights are kept; without it, the best weights of the
+    split run are kept (and the held-out demos are never trained on).
     """
 
     preset: str = "paper"
@@ -82,6 +86,8 @@ class CNMPConfig:
     condition_decoder: bool = False
     validate_every: int = 1000
     validation_every_nth: int = 5
+    patience: int = 20
+    refit: bool = True
     trajectory_steps: int = 100
 
     def validate(self) -> None:
@@ -94,6 +100,7 @@ class CNMPConfig:
             (self.max_observations + self.targets_per_demo <= self.trajectory_steps, "max_observations + targets_per_demo must not exceed trajectory_steps"),
             (self.validate_every >= 1, "validate_every must be >= 1"),
             (self.validation_every_nth >= 2, "validation_every_nth must be >= 2"),
+            (self.patience >= 0, "patience must be >= 0"),
         ]
         for ok, message in checks:
             if not ok:
@@ -101,11 +108,12 @@ class CNMPConfig:
 
 
 CNMP_PRESETS = {
-    "demo": CNMPConfig(preset="demo", steps=3000, lr=1e-3, demos_per_step=8, validate_every=100),
-    "paper": CNMPConfig(preset="paper"),
+    "demo": CNMPConfig(preset="demo", steps=20_000, lr=1e-3, demos_per_step=8, validate_every=100, patience=20),
+    "paper": CNMPConfig(preset="paper", patience=10),
 }
-"""``demo``: a few thousand steps at a raised learning rate (minutes on a laptop CPU). ``paper``: the CNMP sizes,
-Adam 1e-4 and 100k batched steps (the original used 1-2M steps of batch size 1)."""
+"""``demo``: at most 20k steps at a raised learning rate, stopped after 2000 steps without a better validation
+error (minutes on a laptop CPU). ``paper``: the CNMP sizes, Adam 1e-4, at most 100k batched steps (the original
+used 1-2M steps of batch size 1), stopped after 10k steps without improvement."""
 
 
 class ImageEncoder(nn.Module):
@@ -248,59 +256,56 @@ class _CNMPMethod(Method):
     def fit(
         self, dataset: DemonstrationSet, run_dir: Path, *, seed: int = 0, device: str = "cpu", show_progress: bool = True
     ) -> dict:
-        """Train on ``dataset`` with validation-based model selection; save into ``run_dir``.
+        """Choose the budget on a validation split, train (again on every demo with ``refit``); save into ``run_dir``.
 
-        Returns ``{"steps", "best_step", "best_validation_error", "seconds", "validation_demos", "validation_history"}``
-        (validation error: mean joint error of the held-out demos in the dataset's units, radians for joint angles).
+        Returns ``{"steps", "best_step", "best_validation_error", "selection_steps", "refit", "seconds",
+        "validation_demos", "validation_history"}``: ``steps`` trained for the final weights, ``selection_steps``
+        run on the split before it stopped (validation error: mean joint error of the held-out demos in the
+        dataset's units, radians for joint angles).
         """
         config = self.config
         self._begin_fit(dataset, run_dir, config.trajectory_steps)
         self._check_dataset(dataset)
         started = time.perf_counter()
-        torch.manual_seed(seed)
-        generator = torch.Generator().manual_seed(seed)
         target_device = resolve_device(device)
-
         raw = dataset.trajectories(config.trajectory_steps)  # (N, T, n)
-        train_index, val_index = validation_split(len(dataset), config.validation_every_nth)
-        self.trajectory_mean = torch.from_numpy(raw[train_index].mean(axis=(0, 1))).float()
-        self.trajectory_scale = torch.from_numpy(np.maximum(raw[train_index].std(axis=(0, 1)), _MIN_TRAJECTORY_SCALE)).float()
-        self.start = torch.from_numpy(raw[train_index, 0].mean(axis=0)).float()
-        self._build()
-        model = self.model.to(target_device)
+        # Standardisation from every demo: only scale constants, no targets, reach the selection run.
+        self.trajectory_mean = torch.from_numpy(raw.mean(axis=(0, 1))).float()
+        self.trajectory_scale = torch.from_numpy(np.maximum(raw.std(axis=(0, 1)), _MIN_TRAJECTORY_SCALE)).float()
+        self.start = torch.from_numpy(raw[:, 0].mean(axis=0)).float()
         trajectories = ((torch.from_numpy(raw).float() - self.trajectory_mean) / self.trajectory_scale).to(target_device)
         condition = self._dataset_condition(dataset).to(target_device)
-        times = torch.linspace(0.0, 1.0, config.trajectory_steps, device=target_device)
-        train_demos, val_demos = torch.from_numpy(train_index), torch.from_numpy(val_index)
-        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        train_index, val_index = validation_split(len(dataset), config.validation_every_nth)
 
-        best_error, best_step, best_state, history = float("inf"), 0, None, []
-        with tqdm(total=config.steps, desc=self.name, disable=not show_progress, unit="step") as bar:
-            for step in range(1, config.steps + 1):
-                demos = train_demos[torch.randint(len(train_demos), (config.demos_per_step,), generator=generator)]
-                obs_index, obs_mask, target_index = sample_points(
-                    len(demos), config.trajectory_steps, config.max_observations, config.targets_per_demo, config.observe_start, generator
-                )
-                demos, obs_index, obs_mask, target_index = (x.to(target_device) for x in (demos, obs_index, obs_mask, target_index))
-                rows = demos.unsqueeze(1)
-                mean, std = model(condition[demos], times[obs_index], trajectories[rows, obs_index], obs_mask, times[target_index])
-                loss = gaussian_nll(mean, std, trajectories[rows, target_index])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                bar.update(1)
-                if step % config.validate_every == 0 or step == config.steps:
-                    error = float(joint_error(self._predict_tensor(condition[val_demos.to(target_device)], config.trajectory_steps), raw[val_index]).mean())
-                    history.append([step, error])
-                    if error < best_error:
-                        best_error, best_step, best_state = error, step, copy.deepcopy(model.state_dict())
-                    bar.set_postfix(nll=f"{loss.item():.3g}", val=f"{error:.3g}", best=best_step)
-        model.load_state_dict(best_state)
-        self.model = model.cpu().eval().requires_grad_(False)
+        def validation_error() -> float:
+            predicted = self._predict_tensor(condition[torch.from_numpy(val_index).to(target_device)], config.trajectory_steps)
+            return float(joint_error(predicted, raw[val_index]).mean())
+
+        history: list[list[float]] = []
+        best = {"error": float("inf"), "step": 0, "state": None}
+
+        def on_step(step: int) -> bool:
+            """Validate every ``validate_every`` steps; True stops the run (patience exhausted)."""
+            if step % config.validate_every and step != config.steps:
+                return False
+            error = validation_error()
+            history.append([step, error])
+            if error < best["error"]:
+                best.update(error=error, step=step, state=copy.deepcopy(self.model.state_dict()))
+            return config.patience > 0 and step - best["step"] >= config.patience * config.validate_every
+
+        selection_steps = self._train(trajectories, condition, train_index, config.steps, seed, target_device, on_step, show_progress)
+        if config.refit and len(val_index) and not np.array_equal(train_index, val_index):
+            self._train(trajectories, condition, np.arange(len(dataset)), best["step"], seed, target_device, None, show_progress)
+        else:
+            self.model.load_state_dict(best["state"])
+        self.model = self.model.cpu().eval().requires_grad_(False)
         self.training = {
-            "steps": config.steps,
-            "best_step": best_step,
-            "best_validation_error": best_error,
+            "steps": best["step"],
+            "best_step": best["step"],
+            "best_validation_error": best["error"],
+            "selection_steps": selection_steps,
+            "refit": config.refit,
             "seconds": time.perf_counter() - started,
             "validation_demos": [dataset.demos[i].name for i in val_index],
             "validation_history": history,
@@ -309,6 +314,51 @@ class _CNMPMethod(Method):
         }
         self.save(run_dir)
         return self.training
+
+    def _train(
+        self,
+        trajectories: torch.Tensor,
+        condition: torch.Tensor,
+        demo_index: np.ndarray,
+        steps: int,
+        seed: int,
+        device: torch.device,
+        on_step: Callable[[int], bool] | None,
+        show_progress: bool,
+    ) -> int:
+        """Build a fresh model (seeded) and train it on demos ``demo_index`` for at most ``steps`` steps.
+
+        ``trajectories (N, T, n)`` standardised, ``condition (N, ...)`` the conditioner's inputs; ``on_step(step)``
+        runs after each step and may stop the run by returning True. Returns the number of steps taken.
+        """
+        config = self.config
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        self._build()
+        model = self.model.to(device).train()
+        times = torch.linspace(0.0, 1.0, config.trajectory_steps, device=device)
+        demos_available = torch.from_numpy(demo_index)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        step = 0
+        with tqdm(total=steps, desc=self.name, disable=not show_progress, unit="step") as bar:
+            while step < steps:
+                step += 1
+                demos = demos_available[torch.randint(len(demos_available), (config.demos_per_step,), generator=generator)]
+                obs_index, obs_mask, target_index = sample_points(
+                    len(demos), config.trajectory_steps, config.max_observations, config.targets_per_demo, config.observe_start, generator
+                )
+                demos, obs_index, obs_mask, target_index = (x.to(device) for x in (demos, obs_index, obs_mask, target_index))
+                rows = demos.unsqueeze(1)
+                mean, std = model(condition[demos], times[obs_index], trajectories[rows, obs_index], obs_mask, times[target_index])
+                loss = gaussian_nll(mean, std, trajectories[rows, target_index])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                bar.update(1)
+                bar.set_postfix(nll=f"{loss.item():.3g}")
+                if on_step is not None and on_step(step):
+                    break
+        return step
 
     @torch.no_grad()
     def _predict_tensor(self, condition: torch.Tensor, steps: int) -> np.ndarray:

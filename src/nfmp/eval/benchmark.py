@@ -10,7 +10,7 @@ and write the table, the results and the figures. The output folder::
     data/<task>/<set>/               nfmp datasets: train_G (training grid), test_G (test grids), random_N (off-grid)
     runs/<task>/<method>/seed_<s>/   run folders (model.safetensors, run.json) with evaluation.json (scores per set)
     results.json                     per task, method, set and seed: joint_error_deg, joint_mae_deg, success_rate,
-                                     train_seconds, predict_seconds; mean and std over seeds in "summary"
+                                     train_seconds, train_steps, predict_seconds; mean and std over seeds in "summary"
     table.md                         Table II (joint error), success rates and joint MAE, with a caption
     figures/                         <task>_scenes.png (Figure 6 analogue), <task>_trajectories.png, joint_error.png
 
@@ -42,7 +42,7 @@ from nfmp.infer import render_scenes
 from nfmp.train import MODEL_FILE
 
 TASK_NAMES = ("peg-in-hole", "wall-avoidance")
-METRICS = ("joint_error_deg", "joint_mae_deg", "success_rate", "train_seconds", "predict_seconds")
+METRICS = ("joint_error_deg", "joint_mae_deg", "success_rate", "train_seconds", "train_steps", "predict_seconds")
 SETTINGS_FILE = "benchmark.json"
 EVALUATION_FILE = "evaluation.json"
 FIGURE_SCENES = 6
@@ -139,20 +139,25 @@ def build_method(name: str, config: BenchmarkConfig) -> Method:
     return method
 
 
-def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str = "cpu", progress: bool = True) -> dict:
+def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str = "cpu", progress: bool = True, jobs: int = 1) -> dict:
     """Run (or continue) the benchmark in ``out``; write ``results.json``, ``table.md`` and ``figures/``.
 
+    ``jobs > 1`` fits and scores the runs (one per task, method and seed) in that many worker processes, each
+    with ``cpu_count // jobs`` torch threads (at least one), before the results are gathered here.
     Returns the content of ``results.json``.
     """
     started = time.perf_counter()
     config.validate()
+    if jobs < 1:
+        raise ConfigError(f"jobs must be >= 1, got {jobs}")
     out = Path(out)
     _claim_folder(out, config)
+    all_datasets = {task: _datasets(out, task, config, progress) for task in config.tasks}
+    if jobs > 1:
+        _run_in_workers(out, config, device, progress, jobs, {task: len(next(iter(d.values()))) for task, d in all_datasets.items()})
     results: dict = {}
     sets: dict = {}
-    for task in config.tasks:
-        datasets = {name: _dataset(out / "data" / task / name, task, options, config.image_size, progress) for name, options in config.datasets().items()}
-        train_set = next(iter(datasets.values()))
+    for task, datasets in all_datasets.items():
         sets[task] = {
             name: {"kind": "reconstruction" if i == 0 else "generalisation", "scenes": len(d), "label": _set_label(name, d)}
             for i, (name, d) in enumerate(datasets.items())
@@ -162,13 +167,13 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         try:
             for name in config.methods:
                 for seed in range(config.seeds):
-                    run_dir = out / "runs" / task / name / f"seed_{seed}"
-                    method = _fitted(name, config, train_set, run_dir, seed, device, progress)
-                    scores = _scored(method, datasets, task, world, run_dir)
+                    method, scores = _run(out, config, task, name, seed, datasets, world, device, progress, bars=progress)
                     for set_name, score in scores.items():
-                        results[task][name].setdefault(set_name, {})[f"seed_{seed}"] = {**score, "train_seconds": method.training["seconds"]}
-                    if progress:
-                        print(f"{task} {name} seed {seed}: " + ", ".join(f"{s} {v['joint_error_deg']:.2f} deg {100 * v['success_rate']:.0f} %" for s, v in scores.items()), flush=True)
+                        results[task][name].setdefault(set_name, {})[f"seed_{seed}"] = {
+                            **score,
+                            "train_seconds": method.training["seconds"],
+                            "train_steps": method.training["steps"],
+                        }
         finally:
             world.close()
         if "nfmp" in config.methods:
@@ -178,6 +183,8 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         "config": dataclasses.asdict(config),
         "budgets": {name: dataclasses.asdict(build_method(name, config).config) for name in config.methods},
         "machine": machine(device),
+        "jobs": jobs,
+        "threads_per_job": _threads_per_job(jobs),
         "wall_seconds": time.perf_counter() - started,
         "sets": sets,
         "results": results,
@@ -222,6 +229,67 @@ def _world(task: str):
     from nfmp.sim.world import World
 
     return World(get_task(task).robot_config())
+
+
+def _datasets(out: Path, task: str, config: BenchmarkConfig, progress: bool) -> dict[str, DemonstrationSet]:
+    """Every set of ``task`` (the training grid first), loaded from or generated into ``out/data/<task>``."""
+    return {name: _dataset(out / "data" / task / name, task, options, config.image_size, progress) for name, options in config.datasets().items()}
+
+
+def _run(
+    out: Path,
+    config: BenchmarkConfig,
+    task: str,
+    name: str,
+    seed: int,
+    datasets: dict[str, DemonstrationSet],
+    world,
+    device: str,
+    progress: bool,
+    bars: bool,
+) -> tuple[Method, dict[str, dict]]:
+    """Fit (or reuse) method ``name`` with ``seed`` on the training grid and score it on every set; ``progress``
+    prints the scores of a newly scored run, ``bars`` shows the training progress bar."""
+    run_dir = out / "runs" / task / name / f"seed_{seed}"
+    already_scored = (run_dir / EVALUATION_FILE).exists()
+    method = _fitted(name, config, next(iter(datasets.values())), run_dir, seed, device, bars)
+    scores = _scored(method, datasets, task, world, run_dir)
+    if progress and not already_scored:
+        print(f"{task} {name} seed {seed}: " + ", ".join(f"{s} {v['joint_error_deg']:.2f} deg {100 * v['success_rate']:.0f} %" for s, v in scores.items()), flush=True)
+    return method, scores
+
+
+def _threads_per_job(jobs: int) -> int:
+    return max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else torch.get_num_threads()
+
+
+def _run_in_workers(out: Path, config: BenchmarkConfig, device: str, progress: bool, jobs: int, train_sizes: dict[str, int]) -> None:
+    """Fit and score every (task, method, seed) in ``jobs`` worker processes; the results land in the run folders.
+
+    The costliest runs (NFMP, then C-CNMP, on the task with the most training demos) are started first so the
+    workers finish close together.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    cost = {"nfmp": 0, "c-cnmp": 1, "tp-cnmp": 2}
+    units = [(task, name, seed) for task in config.tasks for name in config.methods for seed in range(config.seeds)]
+    units.sort(key=lambda unit: (cost.get(unit[1], 3), -train_sizes[unit[0]]))
+    threads = _threads_per_job(jobs)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=torch.set_num_threads, initargs=(threads,)) as pool:
+        futures = [pool.submit(_worker_run, out, config, task, name, seed, device, progress) for task, name, seed in units]
+        for future in futures:
+            future.result()
+
+
+def _worker_run(out: Path, config: BenchmarkConfig, task: str, name: str, seed: int, device: str, progress: bool) -> None:
+    """One unit of :func:`_run_in_workers`, in a worker process (with its own simulator world)."""
+    datasets = _datasets(out, task, config, progress=False)
+    world = _world(task)
+    try:
+        _run(out, config, task, name, seed, datasets, world, device, progress=progress, bars=False)
+    finally:
+        world.close()
 
 
 def _fitted(name: str, config: BenchmarkConfig, train_set: DemonstrationSet, run_dir: Path, seed: int, device: str, progress: bool) -> Method:
@@ -340,9 +408,17 @@ def _caption(report: dict, seeds: int) -> str:
                 f"{budget['tto']['steps']} TTO steps per scene, final weights"
             )
         elif "validate_every" in budget:
+            chosen = ", ".join(
+                f"{task} {report['summary'][task][name][next(iter(sets))]['train_steps']['mean']:.0f}"
+                for task, sets in report["sets"].items()
+                if name in report["summary"].get(task, {})
+            )
+            stop = f", stopped after {budget['patience'] * budget['validate_every']} steps without improvement" if budget["patience"] else ""
+            refit = "then trained again on all demos for the best step count" if budget["refit"] else "the best weights kept"
             budgets.append(
-                f"{_LABELS.get(name, name)} `{budget['preset']}` preset: {budget['steps']} steps at lr {budget['lr']:g}, weights chosen "
-                f"by validation (lowest joint error of the held-out demo(s), checked every {min(budget['validate_every'], budget['steps'])} steps)"
+                f"{_LABELS.get(name, name)} `{budget['preset']}` preset: at most {budget['steps']} steps at lr {budget['lr']:g}, "
+                f"validated every {min(budget['validate_every'], budget['steps'])} steps on held-out demo(s){stop}, {refit} "
+                f"(mean steps chosen: {chosen})"
             )
         else:
             budgets.append(f"{_LABELS.get(name, name)}: nothing trained")
@@ -357,9 +433,16 @@ def _caption(report: dict, seeds: int) -> str:
         "predicted trajectory replayed in PyBullet (docs/benchmark.md). TP-CNMP and TP-interp see the true task "
         f"parameters, which NFMP never does. Scenes {config['image_size']}×{config['image_size']} px. Budgets: "
         + "; ".join(budgets)
-        + f". Machine: {report['machine']}. Wall time of this invocation: {report['wall_seconds']:.0f} s "
+        + f". Machine: {report['machine']}; {_jobs_words(report)}. Wall time of this invocation: {report['wall_seconds']:.0f} s "
         f"(training time summed over all runs, earlier invocations included: {train_s:.0f} s)."
     )
+
+
+def _jobs_words(report: dict) -> str:
+    jobs = report.get("jobs", 1)
+    if jobs == 1:
+        return "runs one after another in one process"
+    return f"runs in {jobs} parallel worker processes of {report['threads_per_job']} torch thread(s) each"
 
 
 def error_bars(report: dict, path: Path) -> Path:
