@@ -25,12 +25,12 @@ TP_CNMP_DECODER = dataclasses.replace(TP_CNMP, condition_decoder=True)
 C_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=1000)
 
 # (method, config, max mean train error, max mean 4x4 test error or None) in degrees.
-# Measured (seed 0, one thread, refit on all demos): tp-cnmp 7.7 / 7.5, tp-cnmp+decoder 3.3 / 3.6, c-cnmp 2.8 / -, nearest 0 / 4.7,
+# Measured (seed 0, one thread, refit on all demos): tp-cnmp 2.1 / 2.7, tp-cnmp+decoder 4.8 / 5.3, c-cnmp 2.2 / -, nearest 0 / 4.7,
 # tp-interp 0 / 0.20. Predicting the mean training trajectory everywhere scores 18.0 / 16.5.
 CASES = {
-    "tp-cnmp": ("tp-cnmp", TP_CNMP, 12.0, 12.0),
-    "tp-cnmp-decoder": ("tp-cnmp", TP_CNMP_DECODER, 5.0, 5.5),
-    "c-cnmp": ("c-cnmp", C_CNMP, 4.0, None),
+    "tp-cnmp": ("tp-cnmp", TP_CNMP, 3.5, 4.0),
+    "tp-cnmp-decoder": ("tp-cnmp", TP_CNMP_DECODER, 6.5, 7.0),
+    "c-cnmp": ("c-cnmp", C_CNMP, 3.5, None),
     "nearest": ("nearest", None, 1e-9, 5.5),
     "tp-interp": ("tp-interp", None, 1e-6, 0.3),
 }

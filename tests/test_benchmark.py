@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from nfmp.baselines import METHODS, NFMPMethod, load_method
+from nfmp.baselines import METHODS, NFMPMethod, TPCNMP, load_method
 from nfmp.cli import main
 from nfmp.config import preset, with_overrides
 from nfmp.data import write_dataset
@@ -114,7 +114,7 @@ def test_benchmark_command_reports_config_errors(tmp_path, capsys):
     assert "unknown or no task(s) ['juggling']" in capsys.readouterr().err
 
 
-def test_benchmark_runs_end_to_end_and_continues(tmp_path):
+def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
     pytest.importorskip("pybullet")
     config = _tiny_benchmark()
     report = run_benchmark(tmp_path, config, progress=False)
@@ -153,5 +153,9 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path):
     assert alone["results"]["peg-in-hole"]["tp-cnmp"]["test_3"]["seed_1"]["joint_error_deg"] == pytest.approx(worker_scores["joint_error_deg"], rel=1e-4)
     with pytest.raises(ConfigError, match="jobs must be >= 1"):
         run_benchmark(tmp_path, config, progress=False, jobs=0)
+    # A run fitted with another config (here: a preset changed since) is refused, not silently reused.
+    monkeypatch.setattr(TPCNMP, "presets", {**TPCNMP.presets, "demo": dataclasses.replace(TPCNMP.presets["demo"], lr=5e-4)})
+    with pytest.raises(ConfigError, match="fitted with another tp-cnmp config"):
+        run_benchmark(tmp_path, dataclasses.replace(config, methods=("tp-cnmp",)), progress=False)
     with pytest.raises(ConfigError, match="other settings \\(image_size\\)"):
         run_benchmark(tmp_path, dataclasses.replace(config, image_size=48), progress=False)

@@ -58,9 +58,9 @@ class CNMPConfig:
     Network: encoder ``encoder_layers`` linear layers of ``width`` (ReLU between, last linear); decoder
     ``[r, t] -> decoder_hidden_layers x width -> 2n``; std = softplus + ``min_std`` (standardised units).
 
-    Training: ``steps`` Adam steps at ``lr``; each step draws ``demos_per_step`` training demos (with
-    replacement), and for each 1..``max_observations`` observation points and ``targets_per_demo`` target points
-    at distinct time indices of its ``trajectory_steps``-step trajectory; with ``observe_start`` the first
+    Training: Adam at ``lr`` (the gradient norm clipped to ``grad_clip`` when it is above 0); each step draws
+    ``demos_per_step`` training demos (with replacement), and for each 1..``max_observations`` observation
+    points and ``targets_per_demo`` target points at distinct time indices of its ``trajectory_steps``-step trajectory; with ``observe_start`` the first
     observation is always the start configuration (t = 0), which is what prediction conditions on (the original
     CNMP and the NFMP paper's baselines sample every observation at random).
 
@@ -88,6 +88,7 @@ class CNMPConfig:
     validation_every_nth: int = 5
     patience: int = 20
     refit: bool = True
+    grad_clip: float = 0.0
     trajectory_steps: int = 100
 
     def validate(self) -> None:
@@ -101,6 +102,7 @@ class CNMPConfig:
             (self.validate_every >= 1, "validate_every must be >= 1"),
             (self.validation_every_nth >= 2, "validation_every_nth must be >= 2"),
             (self.patience >= 0, "patience must be >= 0"),
+            (self.grad_clip >= 0, "grad_clip must be >= 0"),
         ]
         for ok, message in checks:
             if not ok:
@@ -108,11 +110,12 @@ class CNMPConfig:
 
 
 CNMP_PRESETS = {
-    "demo": CNMPConfig(preset="demo", steps=20_000, lr=1e-3, demos_per_step=8, validate_every=100, patience=20),
+    "demo": CNMPConfig(preset="demo", steps=20_000, lr=1e-3, demos_per_step=8, validate_every=100, patience=20, grad_clip=1.0),
     "paper": CNMPConfig(preset="paper", patience=10),
 }
-"""``demo``: at most 20k steps at a raised learning rate, stopped after 2000 steps without a better validation
-error (minutes on a laptop CPU). ``paper``: the CNMP sizes, Adam 1e-4, at most 100k batched steps (the original
+"""``demo``: at most 20k steps at a raised learning rate with the gradient norm clipped to 1 (without it C-CNMP
+diverged in 2 of 6 benchmark runs), stopped after 2000 steps without a better validation error (minutes on a
+laptop CPU). ``paper``: the CNMP sizes, Adam 1e-4, at most 100k batched steps (the original
 used 1-2M steps of batch size 1), stopped after 10k steps without improvement."""
 
 
@@ -353,6 +356,8 @@ class _CNMPMethod(Method):
                 loss = gaussian_nll(mean, std, trajectories[rows, target_index])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                if config.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
                 optimizer.step()
                 bar.update(1)
                 bar.set_postfix(nll=f"{loss.item():.3g}")

@@ -293,15 +293,28 @@ def _worker_run(out: Path, config: BenchmarkConfig, task: str, name: str, seed: 
 
 
 def _fitted(name: str, config: BenchmarkConfig, train_set: DemonstrationSet, run_dir: Path, seed: int, device: str, progress: bool) -> Method:
-    """The finished run in ``run_dir``, or a fresh fit there (a run interrupted before it finished is started over)."""
+    """The finished run in ``run_dir``, or a fresh fit there (a run interrupted before it finished is started over).
+
+    A finished run made with another config (a preset changed since) is refused rather than reused.
+    """
     if (run_dir / MODEL_FILE).exists():
-        return load_method(run_dir)
+        method = load_method(run_dir)
+        if _config_key(method) != _config_key(build_method(name, config)):
+            raise ConfigError(f"{run_dir} was fitted with another {name} config than this benchmark's; remove it or choose another --out")
+        return method
     if run_dir.exists():
         print(f"{run_dir}: unfinished run, starting it again")
         shutil.rmtree(run_dir)
     method = build_method(name, config)
     method.fit(train_set, run_dir, seed=seed, device=device, show_progress=progress)
     return method
+
+
+def _config_key(method: Method) -> dict:
+    """The method's config as plain data, without NFMP's training seed (the benchmark sets it per run)."""
+    key = json.loads(json.dumps(dataclasses.asdict(method.config)))
+    key.get("train", {}).pop("seed", None)
+    return key
 
 
 def _scored(method: Method, datasets: dict[str, DemonstrationSet], task: str, world, run_dir: Path) -> dict[str, dict]:

@@ -1,0 +1,85 @@
+"""NFMP variants on one simulated task: train with ``--set`` overrides, then score TTO variants (joint error in
+degrees and simulated success) on a benchmark folder's sets, and optionally the **oracle hull**: the convex
+weights fitted to the true motion, which bounds what any scene-based TTO can reach with this model.
+
+    .venv/bin/python benchmarks/bench_nfmp_variants.py --data BENCH/data/peg-in-hole --run RUN_DIR \\
+        [--set train.seed=1 ...] [--tto lr=0.1,steps=300 ...] [--oracle]
+
+``--data`` is a task folder of ``nfmp benchmark generalisation`` (``train_3``, ``test_4``, ``random_20``);
+``--run`` is trained there unless it already holds a model. One torch thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nfmp.config import preset, with_overrides
+from nfmp.data import load_dataset
+from nfmp.eval.metrics import joint_error
+from nfmp.infer import decode_motion, load_run, test_time_optimise
+from nfmp.sim.execute import execute_trajectories
+from nfmp.sim.tasks import get_task
+from nfmp.sim.world import World
+from nfmp.train import MODEL_FILE, train
+
+SETS = ("train_3", "test_4", "random_20")
+
+
+def oracle_embeddings(run, target: np.ndarray, steps: int = 400) -> torch.Tensor:
+    """Convex-hull embeddings ``(M, k)`` whose decoded motion best fits ``target (M, T, n)`` (MSE, Adam)."""
+    codes = run.model.embeddings.detach()
+    goal = torch.from_numpy(target).float()
+    logits = torch.zeros(len(goal), len(codes), requires_grad=True)
+    optimizer = torch.optim.Adam([logits], lr=0.05)
+    times = torch.linspace(0, 1, goal.shape[1]).expand(len(goal), -1)
+    for _ in range(steps):
+        loss = ((run.model.motion(times, torch.softmax(logits, 1) @ codes) - goal) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return torch.softmax(logits, 1).detach() @ codes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--run", type=Path, required=True)
+    parser.add_argument("--set", action="append", default=[], dest="overrides")
+    parser.add_argument("--tto", action="append", default=[], help="comma-separated tto option=value pairs")
+    parser.add_argument("--oracle", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    task = load_dataset(args.data / SETS[0]).task
+    if not (args.run / MODEL_FILE).exists():
+        started = time.perf_counter()
+        train(load_dataset(args.data / SETS[0]), with_overrides(preset("demo"), args.overrides), args.run, show_progress=False)
+        print(f"trained in {time.perf_counter() - started:.0f} s")
+    run = load_run(args.run)
+    world = World(get_task(task).robot_config())
+    datasets = {name: load_dataset(args.data / name) for name in SETS}
+
+    def scored(dataset, embeddings) -> str:
+        predicted, _ = decode_motion(run.model, embeddings, 100)
+        error = np.degrees(joint_error(predicted, dataset.trajectories(100))).mean()
+        success = execute_trajectories(task, dataset, predicted, world=world).success_rate
+        return f"{error:.2f} deg, {100 * success:.0f} %"
+
+    print("| setting | " + " | ".join(SETS) + " |")
+    print("|---|" + "---|" * len(SETS))
+    for variant in args.tto or [""]:
+        config = with_overrides(run.config, [f"tto.{pair}" for pair in variant.split(",") if pair]).tto
+        cells = [scored(d, test_time_optimise(run.model, run.modality, d.scenes(), config).embeddings) for d in datasets.values()]
+        print(f"| TTO {variant or 'default'} | " + " | ".join(cells) + " |", flush=True)
+    if args.oracle:
+        cells = [scored(d, oracle_embeddings(run, d.trajectories(100))) for d in datasets.values()]
+        print("| oracle hull (fitted to the true motion) | " + " | ".join(cells) + " |")
+    world.close()
+
+
+if __name__ == "__main__":
+    main()
