@@ -12,6 +12,7 @@ processes on 2 cores slow each other down many times over.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import resource
@@ -61,11 +62,17 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
             if index >= 3:
                 step_times.append(time.perf_counter() - started)
     scenes = np.stack([d.scene for d in demos(16, "t")])
-    tto_config = config.tto.__class__(**{**config.tto.__dict__, "steps": tto_steps})
-    started = time.perf_counter()
-    test_time_optimise(trainer.model, trainer.modality, scenes, tto_config, batch_size=16)
-    tto_seconds = time.perf_counter() - started
-    per_step = tto_seconds / tto_steps
+
+    def tto_seconds(steps: int) -> float:
+        started = time.perf_counter()
+        test_time_optimise(trainer.model, trainer.modality, scenes, dataclasses.replace(config.tto, steps=steps), batch_size=16)
+        return time.perf_counter() - started
+
+    # TTO has a fixed part (scoring every training embedding to pick the start, the final full-image error) and a
+    # per-step part: two runs of different lengths separate them.
+    short = tto_seconds(2)
+    per_step = (tto_seconds(2 + tto_steps) - short) / tto_steps
+    fixed = max(short - 2 * per_step, 0.0)
     return {
         "preset": preset_name,
         "form": form,
@@ -74,8 +81,10 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
         "train_step_ms": 1000 * float(np.median(step_times)),
         "train_step_ms_min": 1000 * float(np.min(step_times)),
         "tto_steps": config.tto.steps,
+        "tto_pixels": config.tto.pixels_per_scene,
         "tto_step_ms_16_scenes": 1000 * per_step,
-        "tto_s_per_scene": per_step * config.tto.steps / 16,
+        "tto_fixed_s_16_scenes": fixed,
+        "tto_s_per_scene": (fixed + per_step * config.tto.steps) / 16,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "threads": torch.get_num_threads(),
     }
@@ -103,12 +112,12 @@ def main() -> None:
         rows.append(json.loads(output.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]), file=sys.stderr)
     print(f"\nmachine: {platform.processor() or platform.machine()}, {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
-    print("| preset | hypernet | parameters | pixels/scene | train step, 9 demos (median ms) | TTO step, 16 scenes (ms) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| preset | hypernet | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | TTO step, 16 scenes (ms) | TTO fixed, 16 scenes (s) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['preset']} | {r['form']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
-            f"{r['tto_step_ms_16_scenes']:.0f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | {r['peak_rss_mb']:.0f} |"
+            f"{r['tto_pixels']} | {r['tto_step_ms_16_scenes']:.0f} | {r['tto_fixed_s_16_scenes']:.1f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | {r['peak_rss_mb']:.0f} |"
         )
 
 

@@ -43,7 +43,7 @@ def main() -> None:
             config = with_overrides(
                 preset("demo"),
                 ["train.steps=1000", "train.pixels_per_scene=1024", "train.lr_embeddings=1e-3", f"train.seed={args.seed}",
-                 "tto.steps=120", "tto.pixels_per_scene=1024"],
+                 "tto.steps=120", "tto.pixels_per_scene=1024", "tto.lr=0.05"],
             )
             run_dir = f"{folder}/run"
             train(train_set, config, run_dir, show_progress=False)

@@ -140,12 +140,16 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
         assert (tmp_path / "figures" / figure).stat().st_size > 0
 
     # Run again in two worker processes: every run and score is reused, the new seeds are fitted in the workers
-    # and match a run in this process; other settings are refused.
+    # and match a run in this process (the deterministic nearest demo keeps its one seed); other settings are refused.
     model = tmp_path / "runs" / "peg-in-hole" / "nfmp" / "seed_0" / "model.safetensors"
     written = model.stat().st_mtime_ns
-    more_seeds = dataclasses.replace(config, seeds=3, methods=("nfmp", "tp-cnmp"))
+    more_seeds = dataclasses.replace(config, seeds=3, methods=("nfmp", "tp-cnmp", "nearest"))
     again = run_benchmark(tmp_path, more_seeds, progress=False, jobs=2)
-    assert model.stat().st_mtime_ns == written and again["jobs"] == 2 and "2 parallel worker processes" in (tmp_path / "table.md").read_text()
+    table = (tmp_path / "table.md").read_text()
+    assert model.stat().st_mtime_ns == written and again["jobs"] == 2 and "2 parallel worker processes" in table
+    assert again["results"]["peg-in-hole"]["nearest"]["test_3"].keys() == {"seed_0"}
+    assert not (tmp_path / "runs" / "peg-in-hole" / "nearest" / "seed_1").exists()
+    assert "fitted and scored once, as their fit ignores the seed: nearest demo" in table
     first = again["results"]["peg-in-hole"]["nfmp"]["test_3"]
     assert first["seed_0"] == saved["results"]["peg-in-hole"]["nfmp"]["test_3"]["seed_0"] and {"seed_1", "seed_2"} <= first.keys()
     alone = run_benchmark(tmp_path / "alone", dataclasses.replace(more_seeds, seeds=2, methods=("tp-cnmp",)), progress=False)

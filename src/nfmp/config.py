@@ -92,9 +92,11 @@ class TTOConfig:
     open from the start).
     """
 
-    steps: int = 200
-    lr: float = 0.05
-    pixels_per_scene: int = 4096
+    # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
+    # lr 0.05 at a tenth of the cost (BENCHMARKS.md, "Test-time optimisation budget").
+    steps: int = 75
+    lr: float = 0.1
+    pixels_per_scene: int = 1024
     anneal_until: float = 0.0
     init: str = "best-demo"
     starts: int = 1
@@ -180,7 +182,6 @@ PRESETS: dict[str, Config] = {
             hyper=HyperConfig("fused", 64, 2),
         ),
         train=TrainConfig(steps=1500, pixels_per_scene=2048, checkpoint_every=250),
-        tto=TTOConfig(steps=150, pixels_per_scene=2048),
     ),
     "paper": Config(preset="paper"),
     "official": Config(

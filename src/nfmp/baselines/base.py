@@ -33,7 +33,8 @@ class Method(ABC):
     """A learning-from-demonstration method: fit on demonstrations, predict trajectories for new scenes.
 
     Subclasses set :attr:`name`, :attr:`presets` (``demo`` and ``paper`` at least, all of one frozen dataclass
-    type) and implement :meth:`fit`, :meth:`predict`, :meth:`_tensors` and :meth:`_restore`.
+    type), :attr:`deterministic` when fitting ignores the seed, and implement :meth:`fit`, :meth:`predict`,
+    :meth:`_tensors` and :meth:`_restore`.
 
     Attributes:
         config: the method's frozen configuration.
@@ -43,6 +44,7 @@ class Method(ABC):
 
     name: ClassVar[str]
     presets: ClassVar[dict[str, Any]]
+    deterministic: ClassVar[bool] = False
 
     def __init__(self, config: Any = None) -> None:
         config = self.presets["paper"] if config is None else config

@@ -68,6 +68,7 @@ class _StoredTrajectories(Method):
     """Keeps the training trajectories ``(N, T, n)`` float64 plus one array of keys ``(N, ...)`` to match against."""
 
     key_name: ClassVar[str]
+    deterministic = True
 
     def __init__(self, config: object = None) -> None:
         super().__init__(config)

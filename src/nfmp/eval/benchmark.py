@@ -166,7 +166,7 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         world = _world(task)
         try:
             for name in config.methods:
-                for seed in range(config.seeds):
+                for seed in _seeds(name, config):
                     method, scores = _run(out, config, task, name, seed, datasets, world, device, progress, bars=progress)
                     for set_name, score in scores.items():
                         results[task][name].setdefault(set_name, {})[f"seed_{seed}"] = {
@@ -259,6 +259,11 @@ def _run(
     return method, scores
 
 
+def _seeds(name: str, config: BenchmarkConfig) -> range:
+    """The seeds ``name`` is fitted with: all of them, or only 0 for a method whose fit ignores the seed."""
+    return range(1 if METHODS[name].deterministic else config.seeds)
+
+
 def _threads_per_job(jobs: int) -> int:
     return max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else torch.get_num_threads()
 
@@ -273,7 +278,7 @@ def _run_in_workers(out: Path, config: BenchmarkConfig, device: str, progress: b
     from multiprocessing import get_context
 
     cost = {"nfmp": 0, "c-cnmp": 1, "tp-cnmp": 2}
-    units = [(task, name, seed) for task in config.tasks for name in config.methods for seed in range(config.seeds)]
+    units = [(task, name, seed) for task in config.tasks for name in config.methods for seed in _seeds(name, config)]
     units.sort(key=lambda unit: (cost.get(unit[1], 3), -train_sizes[unit[0]]))
     threads = _threads_per_job(jobs)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=torch.set_num_threads, initargs=(threads,)) as pool:
@@ -438,6 +443,9 @@ def _caption(report: dict, seeds: int) -> str:
     per_run = [seed for methods in report["results"].values() for sets in methods.values() for seed in next(iter(sets.values())).values()]
     train_s = sum(seed["train_seconds"] for seed in per_run)
     spread = f"mean ± sample std over seeds 0..{seeds - 1}" if seeds > 1 else "one seed (0)"
+    once = [_LABELS.get(name, name) for name in config["methods"] if seeds > 1 and METHODS[name].deterministic]
+    if once:
+        spread += f"; fitted and scored once, as their fit ignores the seed: {', '.join(once)}"
     return (
         f"Rows: methods; columns: task and test set; {spread}. The training-grid column is the **reconstruction** "
         "error on the demos each method was fitted on, not generalisation; the other columns are unseen scenes "
