@@ -60,9 +60,10 @@ class CNMPConfig:
 
     Training: Adam at ``lr`` (the gradient norm clipped to ``grad_clip`` when it is above 0); each step draws
     ``demos_per_step`` training demos (with replacement), and for each 1..``max_observations`` observation
-    points and ``targets_per_demo`` target points at distinct time indices of its ``trajectory_steps``-step trajectory; with ``observe_start`` the first
-    observation is always the start configuration (t = 0), which is what prediction conditions on (the original
-    CNMP and the NFMP paper's baselines sample every observation at random).
+    points and ``targets_per_demo`` target points at distinct time indices of its ``trajectory_steps``-step
+    trajectory; with ``observe_start`` the first observation is always the start configuration (t = 0), which is
+    what prediction conditions on (the original CNMP and the NFMP paper's baselines sample every observation at
+    random).
 
     Budget, chosen on a validation split: one demo of every ``validation_every_nth`` (at least one, when there are
     two or more demos) is held out, and every ``validate_every`` steps the held-out demos are predicted from their
