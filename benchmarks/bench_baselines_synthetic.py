@@ -18,10 +18,13 @@ from nfmp.baselines import CNMP_PRESETS, METHODS
 from nfmp.data.synthetic import grid_dataset
 from nfmp.eval.metrics import joint_error
 
+VALIDATION = dataclasses.replace(CNMP_PRESETS["demo"], selection="validation", lr_decay="none")
 CASES = {
     "`tp-cnmp`": ("tp-cnmp", CNMP_PRESETS["demo"]),
-    "`tp-cnmp`, `condition_decoder`": ("tp-cnmp", dataclasses.replace(CNMP_PRESETS["demo"], condition_decoder=True)),
+    "`tp-cnmp-encoder`": ("tp-cnmp-encoder", METHODS["tp-cnmp-encoder"].presets["demo"]),
+    "`tp-cnmp`, validation selection": ("tp-cnmp", VALIDATION),
     "`c-cnmp`": ("c-cnmp", CNMP_PRESETS["demo"]),
+    "`c-cnmp`, validation selection": ("c-cnmp", VALIDATION),
     "`nearest`": ("nearest", None),
     "`tp-interp`": ("tp-interp", None),
 }

@@ -10,27 +10,34 @@ import numpy as np
 import pytest
 import torch
 
-from nfmp.baselines import CNMP_PRESETS, METHODS, TPCNMP, Method, load_method
+from nfmp.baselines import CCNMP_PRESETS, CNMP_PRESETS, METHODS, TPCNMP, Method, load_method
 from nfmp.checkpoint import save_checkpoint
 from nfmp.data.synthetic import grid_dataset
-from nfmp.errors import CheckpointError, DatasetError
+from nfmp.errors import CheckpointError, ConfigError, DatasetError
 from nfmp.eval.metrics import joint_error
 
 DEG = 180.0 / np.pi
 STEPS = 100
 
-# Training budgets for the tests (a few seconds each on one core).
-TP_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=1500)
-TP_CNMP_DECODER = dataclasses.replace(TP_CNMP, condition_decoder=True)
-C_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=1000)
+# Training budgets for the tests (seconds each on one core): the presets' recipe (fixed budget, cosine decay, final
+# weights), shortened; and the validation-split selection with its patience.
+TP_CNMP = dataclasses.replace(CNMP_PRESETS["demo"], steps=3000)
+TP_CNMP_ENCODER = dataclasses.replace(TP_CNMP, condition_decoder=False)
+TP_CNMP_VALIDATION = dataclasses.replace(
+    CNMP_PRESETS["demo"], selection="validation", lr_decay="none", steps=1500, validate_every=100, patience=5
+)
+C_CNMP = dataclasses.replace(CCNMP_PRESETS["demo"], steps=1500)
 
-# (method, config, max mean train error, max mean 4x4 test error or None) in degrees.
-# Measured (seed 0, one thread, refit on all demos): tp-cnmp 2.1 / 2.7, tp-cnmp+decoder 4.8 / 5.3, c-cnmp 2.2 / -, nearest 0 / 4.7,
-# tp-interp 0 / 0.20. Predicting the mean training trajectory everywhere scores 18.0 / 16.5.
+# (method, config, max mean train error, max mean 4x4 test error or None) in degrees. Each limit sits well above the
+# whole spread measured over seeds and 1 or 2 torch threads on AMD EPYC (AVX2) with benchmarks/bench_test_spread.py
+# (BENCHMARKS.md, "Test limits"; max train / max test there): tp-cnmp 0.11 / 1.85, tp-cnmp-encoder 0.18 / 3.17,
+# the validation selection 3.03 / 3.39 (it stops on plateaus: the reason it is not the default), c-cnmp 0.98 / 2.62,
+# nearest 0 / 4.7, tp-interp 0 / 0.20. Predicting the mean training trajectory scores 18.0 / 16.5.
 CASES = {
-    "tp-cnmp": ("tp-cnmp", TP_CNMP, 3.5, 4.0),
-    "tp-cnmp-decoder": ("tp-cnmp", TP_CNMP_DECODER, 6.5, 7.0),
-    "c-cnmp": ("c-cnmp", C_CNMP, 3.5, None),
+    "tp-cnmp": ("tp-cnmp", TP_CNMP, 0.5, 3.0),
+    "tp-cnmp-encoder": ("tp-cnmp-encoder", TP_CNMP_ENCODER, 0.6, 5.0),
+    "tp-cnmp-validation": ("tp-cnmp", TP_CNMP_VALIDATION, 6.0, 7.0),
+    "c-cnmp": ("c-cnmp", C_CNMP, 2.0, 4.0),
     "nearest": ("nearest", None, 1e-9, 5.5),
     "tp-interp": ("tp-interp", None, 1e-6, 0.3),
 }
@@ -87,17 +94,66 @@ def test_save_load_round_trip_is_exact(case, fitted, data):
     assert (run_dir / "run.json").is_file()
 
 
-def test_cnmp_training_records_budget_and_selection(fitted):
+def test_cnmp_final_selection_trains_every_demo_for_the_budget(fitted):
     _, run_dir, info = fitted["tp-cnmp"]
+    assert info["selection"] == "final" and info["steps"] == info["best_step"] == TP_CNMP.steps
+    steps = [step for step, _ in info["history"]]
+    assert steps == list(range(TP_CNMP.validate_every, TP_CNMP.steps + 1, TP_CNMP.validate_every))
+    assert "validation_history" not in info
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["method"] == "tp-cnmp" and meta["config"]["steps"] == TP_CNMP.steps and meta["config"]["condition_decoder"]
+    assert meta["dataset"]["task_parameter_bounds"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
+
+
+def test_cnmp_validation_selection_records_budget_and_refit(fitted):
+    _, _, info = fitted["tp-cnmp-validation"]
+    config = TP_CNMP_VALIDATION
     assert info["validation_demos"] == ["demo_004"]
     history = dict(info["validation_history"])
-    assert info["selection_steps"] <= TP_CNMP.steps and max(history) == info["selection_steps"]
-    assert len(history) == -(-info["selection_steps"] // TP_CNMP.validate_every)
+    assert info["selection_steps"] <= config.steps and max(history) == info["selection_steps"]
+    assert len(history) == -(-info["selection_steps"] // config.validate_every)
     assert info["best_step"] in history and history[info["best_step"]] == min(history.values())
     assert info["refit"] and info["steps"] == info["best_step"]
-    meta = json.loads((run_dir / "run.json").read_text())
-    assert meta["method"] == "tp-cnmp" and meta["config"]["steps"] == TP_CNMP.steps and meta["config"]["lr"] == TP_CNMP.lr
-    assert meta["dataset"]["task_parameter_bounds"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
+    assert info["history"][-1][0] == info["steps"]
+
+
+def test_cnmp_learning_rate_follows_the_cosine_decay(data, tmp_path, monkeypatch):
+    rates = []
+    step = torch.optim.Adam.step
+
+    def recording_step(optimizer, *args, **kwargs):
+        rates.append(optimizer.param_groups[0]["lr"])
+        return step(optimizer, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording_step)
+    config = dataclasses.replace(TP_CNMP, steps=5, final_lr_fraction=0.1)
+    TPCNMP(config).fit(data[0], tmp_path / "run", show_progress=False)
+    expected = [config.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * k / 5))) for k in range(5)]
+    np.testing.assert_allclose(rates, expected, rtol=1e-12)
+
+
+def test_cnmp_monitor_sees_the_model_at_every_check(data, tmp_path):
+    config = dataclasses.replace(TP_CNMP, steps=250, validate_every=100)
+    seen = []
+    method = TPCNMP(config)
+    method.fit(data[0], tmp_path / "run", show_progress=False, monitor=lambda step, m: seen.append((step, m is method)))
+    assert seen == [(100, True), (200, True), (250, True)]
+
+
+def test_cnmp_configs_refuse_contradictions():
+    with pytest.raises(ConfigError, match="selection must be one of"):
+        TPCNMP(dataclasses.replace(TP_CNMP, selection="best"))
+    with pytest.raises(ConfigError, match="constant learning rate"):
+        TPCNMP(dataclasses.replace(TP_CNMP, selection="validation"))
+    with pytest.raises(ConfigError, match="tp-cnmp-encoder is defined by"):
+        METHODS["tp-cnmp-encoder"](TP_CNMP)
+    with pytest.raises(ConfigError, match="c-cnmp-dcgan is defined by"):
+        METHODS["c-cnmp-dcgan"](C_CNMP)
+    with pytest.raises(ConfigError, match="image_encoder must be one of"):
+        METHODS["c-cnmp"](dataclasses.replace(C_CNMP, image_encoder="resnet"))
+    assert not METHODS["tp-cnmp-encoder"].from_preset("demo").config.condition_decoder
+    paper_cnn = METHODS["c-cnmp-dcgan"].from_preset("demo").config
+    assert paper_cnn.image_encoder == "dcgan" and not paper_cnn.condition_decoder
 
 
 def test_task_parameter_methods_refuse_datasets_without_parameters(data, tmp_path):
@@ -105,7 +161,7 @@ def test_task_parameter_methods_refuse_datasets_without_parameters(data, tmp_pat
     dataset.task_parameter_bounds = {}
     for demo in dataset.demos:
         demo.task_parameters = {}
-    for name in ("tp-cnmp", "tp-interp"):
+    for name in ("tp-cnmp", "tp-cnmp-encoder", "tp-interp"):
         with pytest.raises(DatasetError, match="declares none"):
             METHODS[name].from_preset("demo").fit(dataset, tmp_path / name, show_progress=False)
 
@@ -146,7 +202,7 @@ def test_corrupt_foreign_and_missing_checkpoints(fitted, tmp_path):
 
 
 def test_cnmp_stops_when_validation_stops_improving_and_keeps_the_best_weights(data, tmp_path):
-    config = dataclasses.replace(CNMP_PRESETS["demo"], steps=20_000, lr=3e-3, patience=3, refit=False)
+    config = dataclasses.replace(TP_CNMP_VALIDATION, steps=20_000, lr=3e-3, patience=3, refit=False)
     method = TPCNMP(config)
     info = method.fit(data[0], tmp_path / "run", seed=0, show_progress=False)
     assert info["selection_steps"] < config.steps, "the run should have stopped early"

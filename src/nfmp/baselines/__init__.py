@@ -6,17 +6,30 @@
 """
 
 from nfmp.baselines.base import METHODS, Method, load_method, normalise_task_parameters
-from nfmp.baselines.cnmp import CCNMP, CNMP, CNMP_PRESETS, TPCNMP, CNMPConfig, ImageEncoder
+from nfmp.baselines.cnmp import (
+    CCNMP,
+    CCNMP_PRESETS,
+    CNMP,
+    CNMP_PRESETS,
+    TPCNMP,
+    CCNMPPaperEncoder,
+    CNMPConfig,
+    ImageEncoder,
+    TPCNMPEncoderOnly,
+)
 from nfmp.baselines.nfmp_method import NFMPMethod
 from nfmp.baselines.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
 
 __all__ = [
     "CCNMP",
     "CNMP",
+    "CCNMP_PRESETS",
+    "CCNMPPaperEncoder",
     "CNMP_PRESETS",
     "METHODS",
     "NFMPMethod",
     "TPCNMP",
+    "TPCNMPEncoderOnly",
     "CNMPConfig",
     "ImageEncoder",
     "InterpolationConfig",

@@ -4,12 +4,15 @@ One batched, masked core (:class:`CNMP`) with a conditioning encoder in front of
 
 - **TP-CNMP** (:class:`TPCNMP`): the conditioning is the demo's task parameters, mapped to [-1, 1] with the
   training dataset's ``task_parameter_bounds`` (kept in the checkpoint, so test grids map the same way).
-- **C-CNMP** (:class:`CCNMP`): the conditioning is a CNN embedding of the scene image (RGB in [0, 1]),
-  trained end to end with the rest.
+- **C-CNMP** (:class:`CCNMP`): the conditioning is a CNN embedding of the scene image (RGB in [0, 1],
+  normalised with the training images), trained end to end with the rest.
+- The NFMP paper's definitions, as named variants that pin the options defining them: ``tp-cnmp-encoder``
+  (:class:`TPCNMPEncoderOnly`, task parameters in the encoder only) and ``c-cnmp-dcgan``
+  (:class:`CCNMPPaperEncoder`, the paper's DCGAN-style CNN, its code in the encoder only).
 
 The encoder sees observation tuples ``[conditioning, t, q]``, its outputs are mean-pooled over the observed
 points (a mask lets demos with different observation counts share one batch), and the decoder maps
-``[r, t]`` to a Gaussian (mean, std) per joint. Trajectories are standardised per joint with the training
+``[r, c, t]`` (``[r, t]`` for the encoder-only variants) to a Gaussian (mean, std) per joint. Trajectories are standardised per joint with the training
 split's mean and std. Training minimises the Gaussian negative log-likelihood of random target points given
 random observation points of the same demo.
 
@@ -22,6 +25,7 @@ pose). The mean is decoded at every requested time step.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from abc import abstractmethod
 from dataclasses import dataclass
@@ -47,6 +51,9 @@ from nfmp.eval.metrics import joint_error
 from nfmp.fields.mlp import MLPShape, SharedMLP
 from nfmp.train import resolve_device
 
+SELECTIONS = ("final", "validation")
+LR_DECAYS = ("cosine", "none")
+IMAGE_NORMALISATIONS = ("mean-image", "none")
 _MIN_TRAJECTORY_SCALE = 1e-3
 _PREDICT_BATCH = 64
 
@@ -56,7 +63,11 @@ class CNMPConfig:
     """Sizes and training budget of a CNMP baseline.
 
     Network: encoder ``encoder_layers`` linear layers of ``width`` (ReLU between, last linear); decoder
-    ``[r, t] -> decoder_hidden_layers x width -> 2n``; std = softplus + ``min_std`` (standardised units).
+    ``[r, t] -> decoder_hidden_layers x width -> 2n`` (``[r, c, t]`` with ``condition_decoder``: the conditioning
+    ``c`` in every target query as well, as the original CNMP's task-parameter experiment feeds it); std =
+    softplus + ``min_std`` (standardised units). C-CNMP's image input is normalised by ``image_normalisation``
+    (:func:`image_normalisation`) and encoded by the ``image_encoder`` backbone (:data:`IMAGE_BACKBONES`); TP-CNMP
+    ignores both.
 
     Training: Adam at ``lr`` (the gradient norm clipped to ``grad_clip`` when it is above 0); each step draws
     ``demos_per_step`` training demos (with replacement), and for each 1..``max_observations`` observation
@@ -65,18 +76,27 @@ class CNMPConfig:
     what prediction conditions on (the original CNMP and the NFMP paper's baselines sample every observation at
     random).
 
-    Budget, chosen on a validation split: one demo of every ``validation_every_nth`` (at least one, when there are
-    two or more demos) is held out, and every ``validate_every`` steps the held-out demos are predicted from their
-    start configuration. Training stops at ``steps`` or once ``patience`` validations in a row have not improved
-    on the best (0: never early). With ``refit`` the method is then trained again from the same seed on **all**
-    demos for the best number of steps and those final weights are kept; without it, the best weights of the
-    split run are kept (and the held-out demos are never trained on).
+    Budget, by ``selection``:
+
+    - ``final`` (the original CNMP's fixed budget): train on every demo for ``steps`` steps and keep the final
+      weights; with ``lr_decay="cosine"`` the learning rate falls from ``lr`` to ``lr * final_lr_fraction`` along
+      a half cosine, so the last weights sit at a converged point instead of wherever the last step of a
+      constant-rate run happened to land.
+    - ``validation``: one demo of every ``validation_every_nth`` (at least one, when there are two or more demos)
+      is held out, and every ``validate_every`` steps the held-out demos are predicted from their start
+      configuration. Training stops at ``steps`` or once ``patience`` validations in a row have not improved on
+      the best (0: never early). With ``refit`` the method is then trained again from the same seed on **all**
+      demos for the best number of steps and those final weights are kept; without it, the best weights of the
+      split run are kept (and the held-out demos are never trained on). Constant learning rate only.
+
+    Either way the error of the training demos (predicted from their start) is recorded every ``validate_every``
+    steps in the training info's ``history``.
     """
 
     preset: str = "paper"
     width: int = 128
-    encoder_layers: int = 3
-    decoder_hidden_layers: int = 2
+    encoder_layers: int = 5
+    decoder_hidden_layers: int = 4
     min_std: float = 1e-2
     steps: int = 100_000
     lr: float = 1e-4
@@ -84,12 +104,17 @@ class CNMPConfig:
     max_observations: int = 5
     targets_per_demo: int = 10
     observe_start: bool = True
-    condition_decoder: bool = False
+    condition_decoder: bool = True
+    selection: str = "final"
+    lr_decay: str = "cosine"
+    final_lr_fraction: float = 0.01
     validate_every: int = 1000
     validation_every_nth: int = 5
     patience: int = 20
     refit: bool = True
     grad_clip: float = 0.0
+    image_normalisation: str = "mean-image"
+    image_encoder: str = "dcgan"
     trajectory_steps: int = 100
 
     def validate(self) -> None:
@@ -104,6 +129,21 @@ class CNMPConfig:
             (self.validation_every_nth >= 2, "validation_every_nth must be >= 2"),
             (self.patience >= 0, "patience must be >= 0"),
             (self.grad_clip >= 0, "grad_clip must be >= 0"),
+            (self.selection in SELECTIONS, f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}"),
+            (self.lr_decay in LR_DECAYS, f"lr_decay must be one of {', '.join(LR_DECAYS)}, got {self.lr_decay!r}"),
+            (0 < self.final_lr_fraction <= 1, "final_lr_fraction must be in (0, 1]"),
+            (
+                self.image_encoder in IMAGE_BACKBONES,
+                f"image_encoder must be one of {', '.join(IMAGE_BACKBONES)}, got {self.image_encoder!r}",
+            ),
+            (
+                self.image_normalisation in IMAGE_NORMALISATIONS,
+                f"image_normalisation must be one of {', '.join(IMAGE_NORMALISATIONS)}, got {self.image_normalisation!r}",
+            ),
+            (
+                self.selection == "final" or self.lr_decay == "none",
+                "selection 'validation' chooses a step count on a constant learning rate; set lr_decay='none'",
+            ),
         ]
         for ok, message in checks:
             if not ok:
@@ -111,37 +151,104 @@ class CNMPConfig:
 
 
 CNMP_PRESETS = {
-    "demo": CNMPConfig(preset="demo", steps=20_000, lr=1e-3, demos_per_step=8, validate_every=100, patience=20, grad_clip=1.0),
-    "paper": CNMPConfig(preset="paper", patience=10),
+    "demo": CNMPConfig(preset="demo", steps=20_000, lr=1e-3, demos_per_step=8, grad_clip=1.0),
+    "paper": CNMPConfig(preset="paper", steps=200_000, demos_per_step=16),
 }
-"""``demo``: at most 20k steps at a raised learning rate with the gradient norm clipped to 1 (without it C-CNMP
-diverged in 2 of 6 benchmark runs), stopped after 2000 steps without a better validation error (minutes on a
-laptop CPU). ``paper``: the CNMP sizes, Adam 1e-4, at most 100k batched steps (the original
-used 1-2M steps of batch size 1), stopped after 10k steps without improvement."""
+"""``demo``: 20k batched steps at lr 1e-3 decaying to 1e-5, the gradient norm clipped to 1, final weights (a few
+minutes on one CPU core; chosen from the learning curves in docs/baselines.md). ``paper``: the original CNMP's
+learning rate 1e-4 for 200k steps of 16 demos (the original used 1-2M steps of batch size 1); not measured here.
+Both have the original task-parameter experiment's depth (encoder 5 layers, decoder 4 hidden) and feed the
+conditioning to the decoder too."""
+
+
+def pinned_presets(presets: dict[str, CNMPConfig], pinned: dict[str, object]) -> dict[str, CNMPConfig]:
+    """``presets`` with the ``pinned`` options of a named variant set."""
+    return {name: dataclasses.replace(config, **pinned) for name, config in presets.items()}
+
+
+CCNMP_PRESETS = {
+    "demo": dataclasses.replace(CNMP_PRESETS["demo"], steps=10_000, image_encoder="spatial-softmax"),
+    "paper": dataclasses.replace(CNMP_PRESETS["paper"], image_encoder="spatial-softmax"),
+}
+"""C-CNMP's presets: as :data:`CNMP_PRESETS` with the spatial-softmax scene encoder (on the simulated tasks far
+better than the NFMP paper's CNN, which ``c-cnmp-dcgan`` keeps) and half the ``demo`` steps (a C-CNMP step costs
+several TP-CNMP steps for the scene CNN on 128 px images; docs/baselines.md has its learning curve)."""
+
+
+class SpatialSoftArgmax(nn.Module):
+    """Feature maps ``(B, K, H, W)`` -> ``(B, 2K)``: the expected x and then y position, in [-1, 1], of each map's
+    softmax over its pixels (the keypoint layer of deep spatial autoencoders, Finn et al. 2016)."""
+
+    def forward(self, maps: torch.Tensor) -> torch.Tensor:
+        batch, channels, height, width = maps.shape
+        weights = maps.flatten(2).softmax(-1).view(batch, channels, height, width)
+        xs = torch.linspace(-1.0, 1.0, width, device=maps.device, dtype=maps.dtype)
+        ys = torch.linspace(-1.0, 1.0, height, device=maps.device, dtype=maps.dtype)
+        return torch.cat([(weights.sum(2) * xs).sum(-1), (weights.sum(3) * ys).sum(-1)], dim=-1)
+
+
+def _dcgan_backbone() -> tuple[nn.Module, int]:
+    """The NFMP paper's C-CNMP CNN: five 4x4 stride-2 convolutions (3-8-16-32-64-128 channels, no bias,
+    LeakyReLU 0.2), adaptive average pooling to 4x4 and a 4x4 convolution to 128 features."""
+    channels = (3, 8, 16, 32, 64, 128)
+    layers: list[nn.Module] = []
+    for fan_in, fan_out in zip(channels[:-1], channels[1:]):
+        layers += [nn.Conv2d(fan_in, fan_out, 4, 2, 1, bias=False), nn.LeakyReLU(0.2)]
+    layers += [nn.AdaptiveAvgPool2d(4), nn.Conv2d(channels[-1], 128, 4, 1, 0, bias=False), nn.Flatten()]
+    return nn.Sequential(*layers), 128
+
+
+def _spatial_softmax_backbone(keypoints: int = 16) -> tuple[nn.Module, int]:
+    """Two stride-2 and two stride-1 convolutions (3-32-32-32-``keypoints`` channels, ReLU between) and a
+    :class:`SpatialSoftArgmax`: ``2 * keypoints`` image coordinates, features that move smoothly with the objects."""
+    layers = [
+        nn.Conv2d(3, 32, 5, 2, 2), nn.ReLU(),
+        nn.Conv2d(32, 32, 3, 2, 1), nn.ReLU(),
+        nn.Conv2d(32, 32, 3, 1, 1), nn.ReLU(),
+        nn.Conv2d(32, keypoints, 3, 1, 1),
+        SpatialSoftArgmax(),
+    ]  # fmt: skip
+    return nn.Sequential(*layers), 2 * keypoints
+
+
+IMAGE_BACKBONES: dict[str, Callable[[], tuple[nn.Module, int]]] = {
+    "dcgan": _dcgan_backbone,
+    "spatial-softmax": _spatial_softmax_backbone,
+}
 
 
 class ImageEncoder(nn.Module):
-    """The NFMP paper's DCGAN-style scene CNN: ``(B, 3, H, W)`` in [0, 1] -> ``(B, 128)``.
+    """C-CNMP's scene CNN: ``(B, 3, H, W)`` in [0, 1] -> ``(B, out_dim)``.
 
-    Five 4x4 stride-2 convolutions (3-8-16-32-64-128 channels, no bias, LeakyReLU 0.2), adaptive average pooling
-    to 4x4 and a 4x4 convolution to 128 features. At 128x128 pixels the pooling is the identity and this is the
-    paper's network; any image of at least 32x32 pixels works.
+    The input is first normalised with the buffers ``pixel_mean (3, H, W)`` and ``pixel_scale ()`` (kept in the
+    checkpoint): ``(image - pixel_mean) / pixel_scale``; then the ``backbone`` of :data:`IMAGE_BACKBONES`. With
+    ``dcgan`` at 128x128 pixels the pooling is the identity and this is the NFMP paper's network; any image of at
+    least 32x32 pixels works.
     """
 
-    channels = (3, 8, 16, 32, 64, 128)
-    out_dim = 128
     min_size = 32
 
-    def __init__(self) -> None:
+    def __init__(self, pixel_mean: torch.Tensor, pixel_scale: torch.Tensor, backbone: str = "dcgan") -> None:
         super().__init__()
-        layers: list[nn.Module] = []
-        for fan_in, fan_out in zip(self.channels[:-1], self.channels[1:]):
-            layers += [nn.Conv2d(fan_in, fan_out, 4, 2, 1, bias=False), nn.LeakyReLU(0.2)]
-        layers += [nn.AdaptiveAvgPool2d(4), nn.Conv2d(self.channels[-1], self.out_dim, 4, 1, 0, bias=False), nn.Flatten()]
-        self.net = nn.Sequential(*layers)
+        self.register_buffer("pixel_mean", pixel_mean.float().clone())
+        self.register_buffer("pixel_scale", pixel_scale.float().clone().reshape(()))
+        self.net, self.out_dim = IMAGE_BACKBONES[backbone]()
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.net(images)
+        return self.net((images - self.pixel_mean) / self.pixel_scale)
+
+
+def image_normalisation(images: torch.Tensor, mode: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``pixel_mean (3, H, W)`` and ``pixel_scale ()`` for training images ``(N, 3, H, W)`` in [0, 1].
+
+    ``mean-image``: the mean training image and the std of what is left, so the encoder sees only what differs
+    between scenes (in the simulated tasks a box or walls a few percent of the pixels) at unit scale; ``none``:
+    zero and one (the paper's raw [0, 1] input).
+    """
+    if mode == "none":
+        return torch.zeros(images.shape[1:]), torch.ones(())
+    mean = images.mean(0)
+    return mean, (images - mean).std().clamp_min(1e-3)
 
 
 class CNMP(nn.Module):
@@ -229,9 +336,14 @@ class _CNMPMethod(Method):
     """
 
     presets: ClassVar[dict[str, CNMPConfig]] = CNMP_PRESETS
+    pinned: ClassVar[dict[str, object]] = {}
+    """Options a named variant fixes (e.g. the NFMP paper's definition of a baseline); other values are refused."""
 
     def __init__(self, config: CNMPConfig | None = None) -> None:
         super().__init__(config)
+        wrong = {key: value for key, value in self.pinned.items() if getattr(self.config, key) != value}
+        if wrong:
+            raise ConfigError(f"{self.name} is defined by {self.pinned}; got {wrong} (use another method for those)")
         self.model: CNMP | None = None
         self.trajectory_mean = torch.zeros(0)
         self.trajectory_scale = torch.ones(0)
@@ -258,14 +370,26 @@ class _CNMPMethod(Method):
         self.model = CNMP(conditioner, cond_dim, len(self._fitted()["joint_names"]), self.config)
 
     def fit(
-        self, dataset: DemonstrationSet, run_dir: Path, *, seed: int = 0, device: str = "cpu", show_progress: bool = True
+        self,
+        dataset: DemonstrationSet,
+        run_dir: Path,
+        *,
+        seed: int = 0,
+        device: str = "cpu",
+        show_progress: bool = True,
+        monitor: Callable[[int, _CNMPMethod], None] | None = None,
     ) -> dict:
-        """Choose the budget on a validation split, train (again on every demo with ``refit``); save into ``run_dir``.
+        """Train with the config's budget and selection (:class:`CNMPConfig`) and save into ``run_dir``.
 
-        Returns ``{"steps", "best_step", "best_validation_error", "selection_steps", "refit", "seconds",
-        "validation_demos", "validation_history"}``: ``steps`` trained for the final weights, ``selection_steps``
-        run on the split before it stopped (validation error: mean joint error of the held-out demos in the
-        dataset's units, radians for joint angles).
+        ``monitor(step, self)``, when given, runs every ``validate_every`` steps of the run that gives the final
+        weights (and after its last step), with the model as it is at that step: the learning-curve hook of
+        ``benchmarks/bench_cnmp_curves.py``. It must not train the model.
+
+        Returns ``{"selection", "steps", "best_step", "history", "seconds", "seed", "device"}``: ``steps`` trained
+        for the final weights, ``history`` the ``[step, error]`` of the training demos predicted from their start
+        (mean joint error in the dataset's units, radians for joint angles). ``validation`` selection adds
+        ``best_validation_error``, ``selection_steps`` (run on the split before it stopped), ``refit``,
+        ``validation_demos`` and ``validation_history``.
         """
         config = self.config
         self._begin_fit(dataset, run_dir, config.trajectory_steps)
@@ -279,45 +403,76 @@ class _CNMPMethod(Method):
         self.start = torch.from_numpy(raw[:, 0].mean(axis=0)).float()
         trajectories = ((torch.from_numpy(raw).float() - self.trajectory_mean) / self.trajectory_scale).to(target_device)
         condition = self._dataset_condition(dataset).to(target_device)
-        train_index, val_index = validation_split(len(dataset), config.validation_every_nth)
+        every_demo = np.arange(len(dataset))
 
-        def validation_error() -> float:
-            predicted = self._predict_tensor(condition[torch.from_numpy(val_index).to(target_device)], config.trajectory_steps)
-            return float(joint_error(predicted, raw[val_index]).mean())
+        def error_of(index: np.ndarray) -> float:
+            predicted = self._predict_tensor(condition[torch.from_numpy(index).to(target_device)], config.trajectory_steps)
+            return float(joint_error(predicted, raw[index]).mean())
 
         history: list[list[float]] = []
+
+        def checkpoint(step: int, last: int) -> bool:
+            """Record the training demos' error (and call ``monitor``) every ``validate_every`` steps."""
+            if step % config.validate_every == 0 or step == last:
+                history.append([step, error_of(every_demo)])
+                if monitor is not None:
+                    monitor(step, self)
+            return False
+
+        self.training = {"selection": config.selection}
+        if config.selection == "validation":
+            steps = self._select_by_validation(trajectories, condition, error_of, seed, target_device, checkpoint, show_progress)
+        else:
+            steps = self._train(trajectories, condition, every_demo, config.steps, seed, target_device, checkpoint, show_progress)
+        self.model = self.model.cpu().eval().requires_grad_(False)
+        self.training.update(
+            steps=steps, best_step=steps, history=history, seconds=time.perf_counter() - started, seed=seed, device=device
+        )
+        self.save(run_dir)
+        return self.training
+
+    def _select_by_validation(
+        self,
+        trajectories: torch.Tensor,
+        condition: torch.Tensor,
+        error_of: Callable[[np.ndarray], float],
+        seed: int,
+        device: torch.device,
+        checkpoint: Callable[[int, int], bool],
+        show_progress: bool,
+    ) -> int:
+        """The ``validation`` selection: a split run with patience, then the refit on every demo (or the split
+        run's best weights). Fills the selection entries of ``self.training``; returns the final step count."""
+        config = self.config
+        count = len(trajectories)
+        train_index, val_index = validation_split(count, config.validation_every_nth)
+        validation_history: list[list[float]] = []
         best = {"error": float("inf"), "step": 0, "state": None}
 
-        def on_step(step: int) -> bool:
+        def on_step(step: int, last: int) -> bool:
             """Validate every ``validate_every`` steps; True stops the run (patience exhausted)."""
-            if step % config.validate_every and step != config.steps:
+            if step % config.validate_every and step != last:
                 return False
-            error = validation_error()
-            history.append([step, error])
+            error = error_of(val_index)
+            validation_history.append([step, error])
             if error < best["error"]:
                 best.update(error=error, step=step, state=copy.deepcopy(self.model.state_dict()))
             return config.patience > 0 and step - best["step"] >= config.patience * config.validate_every
 
-        selection_steps = self._train(trajectories, condition, train_index, config.steps, seed, target_device, on_step, show_progress)
-        if config.refit and len(val_index) and not np.array_equal(train_index, val_index):
-            self._train(trajectories, condition, np.arange(len(dataset)), best["step"], seed, target_device, None, show_progress)
+        selection_steps = self._train(trajectories, condition, train_index, config.steps, seed, device, on_step, show_progress)
+        refit = config.refit and len(val_index) and not np.array_equal(train_index, val_index)
+        if refit:
+            self._train(trajectories, condition, np.arange(count), best["step"], seed, device, checkpoint, show_progress)
         else:
             self.model.load_state_dict(best["state"])
-        self.model = self.model.cpu().eval().requires_grad_(False)
-        self.training = {
-            "steps": best["step"],
-            "best_step": best["step"],
-            "best_validation_error": best["error"],
-            "selection_steps": selection_steps,
-            "refit": config.refit,
-            "seconds": time.perf_counter() - started,
-            "validation_demos": [dataset.demos[i].name for i in val_index],
-            "validation_history": history,
-            "seed": seed,
-            "device": device,
-        }
-        self.save(run_dir)
-        return self.training
+        self.training.update(
+            best_validation_error=best["error"],
+            selection_steps=selection_steps,
+            refit=config.refit,
+            validation_demos=[self._fitted()["demo_names"][i] for i in val_index],
+            validation_history=validation_history,
+        )
+        return best["step"]
 
     def _train(
         self,
@@ -327,13 +482,14 @@ class _CNMPMethod(Method):
         steps: int,
         seed: int,
         device: torch.device,
-        on_step: Callable[[int], bool] | None,
+        on_step: Callable[[int, int], bool],
         show_progress: bool,
     ) -> int:
         """Build a fresh model (seeded) and train it on demos ``demo_index`` for at most ``steps`` steps.
 
-        ``trajectories (N, T, n)`` standardised, ``condition (N, ...)`` the conditioner's inputs; ``on_step(step)``
-        runs after each step and may stop the run by returning True. Returns the number of steps taken.
+        ``trajectories (N, T, n)`` standardised, ``condition (N, ...)`` the conditioner's inputs; ``on_step(step,
+        steps)`` runs after each step and may stop the run by returning True. The learning rate follows
+        ``lr_decay`` over the ``steps`` of this run. Returns the number of steps taken.
         """
         config = self.config
         torch.manual_seed(seed)
@@ -346,6 +502,10 @@ class _CNMPMethod(Method):
         step = 0
         with tqdm(total=steps, desc=self.name, disable=not show_progress, unit="step") as bar:
             while step < steps:
+                if config.lr_decay == "cosine":
+                    fraction = config.final_lr_fraction + (1 - config.final_lr_fraction) * 0.5 * (1 + np.cos(np.pi * step / steps))
+                    for group in optimizer.param_groups:
+                        group["lr"] = config.lr * fraction
                 step += 1
                 demos = demos_available[torch.randint(len(demos_available), (config.demos_per_step,), generator=generator)]
                 obs_index, obs_mask, target_index = sample_points(
@@ -353,7 +513,11 @@ class _CNMPMethod(Method):
                 )
                 demos, obs_index, obs_mask, target_index = (x.to(device) for x in (demos, obs_index, obs_mask, target_index))
                 rows = demos.unsqueeze(1)
-                mean, std = model(condition[demos], times[obs_index], trajectories[rows, obs_index], obs_mask, times[target_index])
+                # Demos are drawn with replacement: encode each distinct conditioning once (the scene CNN dominates).
+                distinct, inverse = demos.unique(return_inverse=True)
+                code = model.conditioner(condition[distinct])[inverse]
+                r = model.represent(code, times[obs_index], trajectories[rows, obs_index], obs_mask)
+                mean, std = model.decode(r, code, times[target_index])
                 loss = gaussian_nll(mean, std, trajectories[rows, target_index])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
@@ -362,7 +526,7 @@ class _CNMPMethod(Method):
                 optimizer.step()
                 bar.update(1)
                 bar.set_postfix(nll=f"{loss.item():.3g}")
-                if on_step is not None and on_step(step):
+                if on_step(step, steps):
                     break
         return step
 
@@ -433,10 +597,26 @@ class TPCNMP(_CNMPMethod):
 
 
 @register
+class TPCNMPEncoderOnly(TPCNMP):
+    """TP-CNMP as the NFMP paper defines it: the task parameters in the encoder observations only, never in the
+    decoder's target queries."""
+
+    name = "tp-cnmp-encoder"
+    pinned: ClassVar[dict[str, object]] = {"condition_decoder": False}
+    presets: ClassVar[dict[str, CNMPConfig]] = pinned_presets(CNMP_PRESETS, pinned)
+
+
+@register
 class CCNMP(_CNMPMethod):
     """CNMP conditioned on a CNN embedding of the scene image, trained end to end."""
 
     name = "c-cnmp"
+    presets: ClassVar[dict[str, CNMPConfig]] = CCNMP_PRESETS
+
+    def __init__(self, config: CNMPConfig | None = None) -> None:
+        super().__init__(config)
+        self.pixel_mean: torch.Tensor | None = None
+        self.pixel_scale: torch.Tensor | None = None
 
     def _check_dataset(self, dataset: DemonstrationSet) -> None:
         height, width = dataset.demos[0].scene.shape[:2]
@@ -447,14 +627,29 @@ class CCNMP(_CNMPMethod):
             )
 
     def _conditioner(self) -> tuple[nn.Module, int]:
-        return ImageEncoder(), ImageEncoder.out_dim
+        if self.pixel_mean is None:  # restoring: the checkpoint's buffers replace these
+            height, width, channels = self._fitted()["scene_shape"]
+            self.pixel_mean, self.pixel_scale = torch.zeros(channels, height, width), torch.ones(())
+        encoder = ImageEncoder(self.pixel_mean, self.pixel_scale, self.config.image_encoder)
+        return encoder, encoder.out_dim
 
     def _dataset_condition(self, dataset: DemonstrationSet) -> torch.Tensor:
-        return _images(dataset.scenes())
+        images = _images(dataset.scenes())
+        self.pixel_mean, self.pixel_scale = image_normalisation(images, self.config.image_normalisation)
+        return images
 
     def _predict_condition(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None) -> torch.Tensor:
         self._check_scenes(scenes)
         return _images(scenes)
+
+
+@register
+class CCNMPPaperEncoder(CCNMP):
+    """C-CNMP as the NFMP paper defines it: its DCGAN-style scene CNN, the image code in the encoder only."""
+
+    name = "c-cnmp-dcgan"
+    pinned: ClassVar[dict[str, object]] = {"image_encoder": "dcgan", "condition_decoder": False}
+    presets: ClassVar[dict[str, CNMPConfig]] = pinned_presets(CCNMP_PRESETS, pinned)
 
 
 def _images(scenes: np.ndarray) -> torch.Tensor:

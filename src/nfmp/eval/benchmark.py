@@ -49,7 +49,13 @@ FIGURE_SCENES = 6
 """Scenes per set shown in the reconstruction figure."""
 TRAJECTORY_SCENES = 3
 """Unseen scenes shown in the trajectory figure."""
-_LABELS = {"nfmp": "NFMP", "tp-cnmp": "TP-CNMP", "c-cnmp": "C-CNMP", "nearest": "nearest demo", "tp-interp": "TP-interp (oracle)"}
+_LABELS = {
+    "nfmp": "NFMP",
+    "tp-cnmp": "TP-CNMP",
+    "tp-cnmp-encoder": "TP-CNMP, encoder-only (NFMP paper)",
+    "c-cnmp": "C-CNMP",     "nearest": "nearest demo",
+    "tp-interp": "TP-interp (oracle)",
+}
 
 
 @dataclass(frozen=True)
@@ -72,7 +78,7 @@ class BenchmarkConfig:
 
     preset: str = "default"
     tasks: tuple[str, ...] = TASK_NAMES
-    methods: tuple[str, ...] = ("nfmp", "tp-cnmp", "c-cnmp", "nearest", "tp-interp")
+    methods: tuple[str, ...] = ("nfmp", "tp-cnmp", "tp-cnmp-encoder", "c-cnmp", "nearest", "tp-interp")
     seeds: int = 3
     method_preset: str = "demo"
     nfmp_overrides: tuple[str, ...] = ()
@@ -277,7 +283,7 @@ def _run_in_workers(out: Path, config: BenchmarkConfig, device: str, progress: b
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    cost = {"nfmp": 0, "c-cnmp": 1, "tp-cnmp": 2}
+    cost = {"nfmp": 0, "c-cnmp": 1, "tp-cnmp": 2, "tp-cnmp-encoder": 2}
     units = [(task, name, seed) for task in config.tasks for name in config.methods for seed in _seeds(name, config)]
     units.sort(key=lambda unit: (cost.get(unit[1], 3), -train_sizes[unit[0]]))
     threads = _threads_per_job(jobs)
@@ -425,19 +431,8 @@ def _caption(report: dict, seeds: int) -> str:
                 f"NFMP `{budget['preset']}` preset{overrides}: {budget['train']['steps']} training steps, "
                 f"{budget['tto']['steps']} TTO steps per scene, final weights"
             )
-        elif "validate_every" in budget:
-            chosen = ", ".join(
-                f"{task} {report['summary'][task][name][next(iter(sets))]['train_steps']['mean']:.0f}"
-                for task, sets in report["sets"].items()
-                if name in report["summary"].get(task, {})
-            )
-            stop = f", stopped after {budget['patience'] * budget['validate_every']} steps without improvement" if budget["patience"] else ""
-            refit = "then trained again on all demos for the best step count" if budget["refit"] else "the best weights kept"
-            budgets.append(
-                f"{_LABELS.get(name, name)} `{budget['preset']}` preset: at most {budget['steps']} steps at lr {budget['lr']:g}, "
-                f"validated every {min(budget['validate_every'], budget['steps'])} steps on held-out demo(s){stop}, {refit} "
-                f"(mean steps chosen: {chosen})"
-            )
+        elif "selection" in budget:
+            budgets.append(f"{_LABELS.get(name, name)} `{budget['preset']}` preset: " + _cnmp_budget_words(report, name, budget))
         else:
             budgets.append(f"{_LABELS.get(name, name)}: nothing trained")
     per_run = [seed for methods in report["results"].values() for sets in methods.values() for seed in next(iter(sets.values())).values()]
@@ -456,6 +451,25 @@ def _caption(report: dict, seeds: int) -> str:
         + "; ".join(budgets)
         + f". Machine: {report['machine']}; {_jobs_words(report)}. Wall time of this invocation: {report['wall_seconds']:.0f} s "
         f"(training time summed over all runs, earlier invocations included: {train_s:.0f} s)."
+    )
+
+
+def _cnmp_budget_words(report: dict, name: str, budget: dict) -> str:
+    """How a CNMP run was trained and selected, in words."""
+    conditioning = "conditioning in the encoder and every decoder query" if budget["condition_decoder"] else "conditioning in the encoder only"
+    if budget["selection"] == "final":
+        decay = f" with cosine decay to {budget['lr'] * budget['final_lr_fraction']:g}" if budget["lr_decay"] == "cosine" else ""
+        return f"{budget['steps']} steps at lr {budget['lr']:g}{decay}, final weights, {conditioning}"
+    chosen = ", ".join(
+        f"{task} {report['summary'][task][name][next(iter(sets))]['train_steps']['mean']:.0f}"
+        for task, sets in report["sets"].items()
+        if name in report["summary"].get(task, {})
+    )
+    stop = f", stopped after {budget['patience'] * budget['validate_every']} steps without improvement" if budget["patience"] else ""
+    refit = "then trained again on all demos for the best step count" if budget["refit"] else "the best weights kept"
+    return (
+        f"at most {budget['steps']} steps at lr {budget['lr']:g}, validated every {min(budget['validate_every'], budget['steps'])} "
+        f"steps on held-out demo(s){stop}, {refit} (mean steps chosen: {chosen}), {conditioning}"
     )
 
 

@@ -1,0 +1,142 @@
+"""Learning curves of the CNMP baselines on a benchmark task: training-demo and unseen-scene joint error (degrees)
+against the training step, over seeds, for one CNMP config. The budgets of the CNMP presets and the curves in
+docs/baselines.md come from this script.
+
+    # a task's datasets as `nfmp benchmark` writes them (DATA/train_3, DATA/test_4, ...)
+    .venv/bin/python benchmarks/bench_cnmp_curves.py run --data BENCH/data/peg-in-hole --method tp-cnmp \\
+        --preset demo [--set lr_decay=none --set steps=30000] [--seeds 3] [--threads 1] [--test test_4] \\
+        [--every 1000] --out curves/peg-tp.json
+    # one figure from several runs (one panel per file, three per row, train dashed, test solid, mean and range over seeds)
+    .venv/bin/python benchmarks/bench_cnmp_curves.py plot curves/*.json --out docs/baselines_curves.png
+
+``run`` prints the mean and the worst seed at every check and writes everything to ``--out`` (JSON). With the
+preset's cosine decay only the last row is what that budget gives (the learning rate is still high earlier); for a
+curve of the error against the budget, run with ``--set lr_decay=none``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nfmp.baselines import METHODS, CNMPConfig
+from nfmp.config import with_overrides
+from nfmp.data import load_dataset
+from nfmp.eval.benchmark import machine
+from nfmp.eval.metrics import joint_error, unit_factor
+
+
+def run(args: argparse.Namespace) -> None:
+    torch.set_num_threads(args.threads)
+    train_set = load_dataset(args.data / args.train)
+    test_set = load_dataset(args.data / args.test)
+    method_cls = METHODS[args.method]
+    config = with_overrides(method_cls.presets[args.preset], args.set + ([f"validate_every={args.every}"] if args.every else []))
+    if not isinstance(config, CNMPConfig):
+        raise SystemExit(f"{args.method} is not a CNMP method")
+    factor, _ = unit_factor(train_set.units)
+    steps = config.trajectory_steps
+    sets = {"train": train_set, "test": test_set}
+    expected = {name: dataset.trajectories(steps) for name, dataset in sets.items()}
+    seeds: dict[str, dict] = {}
+    for seed in range(args.seeds):
+        curve: dict[str, list[float]] = {"step": [], "train": [], "test": []}
+
+        def monitor(step: int, method) -> None:
+            curve["step"].append(step)
+            for name, dataset in sets.items():
+                predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), steps)
+                curve[name].append(float(joint_error(predicted, expected[name]).mean() * factor))
+
+        started = time.perf_counter()
+        with tempfile.TemporaryDirectory() as folder:
+            method_cls(config).fit(train_set, Path(folder) / "run", seed=seed, show_progress=False, monitor=monitor)
+        seeds[str(seed)] = {**curve, "seconds": time.perf_counter() - started}
+        print(f"seed {seed}: train {curve['train'][-1]:.2f} deg, {args.test} {curve['test'][-1]:.2f} deg, {seeds[str(seed)]['seconds']:.0f} s", flush=True)
+    report = {
+        "label": args.label or f"{args.method} {args.data.name} {' '.join(args.set)}".strip(),
+        "task": args.data.name,
+        "method": args.method,
+        "test_set": args.test,
+        "overrides": args.set,
+        "config": json.loads(json.dumps(config.__dict__)),
+        "machine": machine("cpu"),
+        "date": time.strftime("%Y-%m-%d"),
+        "seeds": seeds,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"{report['label']} ({report['machine']})")
+    print(f"| step | train mean | train max | {args.test} mean | {args.test} max |")
+    print("|---|---|---|---|---|")
+    for row, step in enumerate(next(iter(seeds.values()))["step"]):
+        train = np.array([s["train"][row] for s in seeds.values()])
+        test = np.array([s["test"][row] for s in seeds.values()])
+        print(f"| {step} | {train.mean():.2f} | {train.max():.2f} | {test.mean():.2f} | {test.max():.2f} |")
+
+
+def plot(args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    reports = [json.loads(Path(path).read_text()) for path in args.files]
+    columns = min(3, len(reports))
+    rows = -(-len(reports) // columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.2 * rows), squeeze=False)
+    for axis in axes.flat[len(reports):]:
+        axis.set_visible(False)
+    for axis, report in zip(axes.flat, reports):
+        seeds = list(report["seeds"].values())
+        steps = np.array(seeds[0]["step"])
+        for name, style in (("train", "--"), ("test", "-")):
+            values = np.array([s[name] for s in seeds])
+            label = "training demos" if name == "train" else report["test_set"]
+            axis.plot(steps, values.mean(0), style, label=label)
+            axis.fill_between(steps, values.min(0), values.max(0), alpha=0.2)
+        axis.set_yscale("log")
+        axis.set_title(report["label"], fontsize=8)
+        axis.set_xlabel("training step")
+        axis.grid(alpha=0.3, which="both")
+    for row in axes:
+        row[0].set_ylabel("joint error (deg)")
+    axes[0][0].legend(fontsize=7)
+    figure.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    runner = commands.add_parser("run", help="train over seeds and record the curves")
+    runner.add_argument("--data", type=Path, required=True, help="a task's data folder (holding train_3, test_4, ...)")
+    runner.add_argument("--method", default="tp-cnmp", choices=["tp-cnmp", "tp-cnmp-encoder", "c-cnmp"])
+    runner.add_argument("--preset", default="demo")
+    runner.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="CNMPConfig override (repeatable)")
+    runner.add_argument("--seeds", type=int, default=3)
+    runner.add_argument("--threads", type=int, default=1)
+    runner.add_argument("--train", default="train_3")
+    runner.add_argument("--test", default="test_4")
+    runner.add_argument("--every", type=int, help="check every N steps (default: the config's validate_every)")
+    runner.add_argument("--label")
+    runner.add_argument("--out", type=Path, required=True)
+    runner.set_defaults(handler=run)
+    plotter = commands.add_parser("plot", help="one panel per curves file")
+    plotter.add_argument("files", nargs="+")
+    plotter.add_argument("--out", type=Path, required=True)
+    plotter.set_defaults(handler=plot)
+    args = parser.parse_args()
+    args.handler(args)
+
+
+if __name__ == "__main__":
+    main()
