@@ -47,6 +47,12 @@ def tiny_config():
 
 
 @pytest.fixture(scope="session")
+def small_config() -> Config:
+    """The config of the shared trained model (:data:`SMALL_CONFIG`)."""
+    return SMALL_CONFIG
+
+
+@pytest.fixture(scope="session")
 def synthetic_train():
     return grid_dataset(3)
 

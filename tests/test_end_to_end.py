@@ -11,7 +11,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import SMALL_CONFIG
 from nfmp.eval.demo import nearest_demo_error
 from nfmp.eval.evaluate import evaluate
 from nfmp.infer import load_run
@@ -21,12 +20,12 @@ SEEDS = (0, 1, 2)
 
 
 @pytest.fixture(scope="module")
-def evaluations(trained_run, synthetic_train, synthetic_test, tmp_path_factory):
+def evaluations(trained_run, small_config, synthetic_train, synthetic_test, tmp_path_factory):
     """The evaluation on the 4x4 grid of the shared model (seed 0) and of the same config with seeds 1 and 2."""
     runs = [trained_run]
     for seed in SEEDS[1:]:
         run_dir = tmp_path_factory.mktemp("seeds") / f"seed_{seed}"
-        config = SMALL_CONFIG.replace(train=dataclasses.replace(SMALL_CONFIG.train, seed=seed))
+        config = small_config.replace(train=dataclasses.replace(small_config.train, seed=seed))
         train(synthetic_train, config, run_dir, show_progress=False)
         runs.append(load_run(run_dir))
     return [evaluate(run, synthetic_test) for run in runs]
