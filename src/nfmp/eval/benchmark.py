@@ -446,7 +446,7 @@ def _caption(report: dict, seeds: int) -> str:
         "error on the demos each method was fitted on, not generalisation; the other columns are unseen scenes "
         f"(test grids, and {config['random_scenes']} random off-grid scenes drawn with seed {config['random_seed']}). "
         "Joint error: per time step the L2 norm over the joints, averaged over 100 steps and the scenes. Success: the "
-        "predicted trajectory replayed in PyBullet (docs/benchmark.md). TP-CNMP and TP-interp see the true task "
+        "predicted trajectory replayed in PyBullet (docs/benchmark.md). Both TP-CNMP variants and TP-interp see the true task "
         f"parameters, which NFMP never does. Scenes {config['image_size']}×{config['image_size']} px. Budgets: "
         + "; ".join(budgets)
         + f". Machine: {report['machine']}; {_jobs_words(report)}. Wall time of this invocation: {report['wall_seconds']:.0f} s "
