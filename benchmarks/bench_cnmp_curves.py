@@ -17,6 +17,7 @@ curve of the error against the budget, run with ``--set lr_decay=none``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
@@ -38,8 +39,6 @@ def run(args: argparse.Namespace) -> None:
     test_set = load_dataset(args.data / args.test)
     method_cls = METHODS[args.method]
     config = with_overrides(method_cls.presets[args.preset], args.set + ([f"validate_every={args.every}"] if args.every else []))
-    if not isinstance(config, CNMPConfig):
-        raise SystemExit(f"{args.method} is not a CNMP method")
     factor, _ = unit_factor(train_set.units)
     steps = config.trajectory_steps
     sets = {"train": train_set, "test": test_set}
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> None:
         "method": args.method,
         "test_set": args.test,
         "overrides": args.set,
-        "config": json.loads(json.dumps(config.__dict__)),
+        "config": dataclasses.asdict(config),
         "machine": machine("cpu"),
         "date": time.strftime("%Y-%m-%d"),
         "seeds": seeds,
@@ -119,7 +118,8 @@ def main() -> None:
     commands = parser.add_subparsers(dest="command", required=True)
     runner = commands.add_parser("run", help="train over seeds and record the curves")
     runner.add_argument("--data", type=Path, required=True, help="a task's data folder (holding train_3, test_4, ...)")
-    runner.add_argument("--method", default="tp-cnmp", choices=["tp-cnmp", "tp-cnmp-encoder", "c-cnmp"])
+    cnmp_methods = [name for name, cls in METHODS.items() if isinstance(cls.presets["demo"], CNMPConfig)]
+    runner.add_argument("--method", default="tp-cnmp", choices=cnmp_methods)
     runner.add_argument("--preset", default="demo")
     runner.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="CNMPConfig override (repeatable)")
     runner.add_argument("--seeds", type=int, default=3)
