@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nfmp.baselines import CNMP_PRESETS, METHODS
 from nfmp.data.synthetic import grid_dataset
 from nfmp.eval.metrics import joint_error
+from nfmp.methods import CNMP_PRESETS, METHODS
 
 VALIDATION = dataclasses.replace(CNMP_PRESETS["demo"], selection="validation", lr_decay="none")
 CASES = {

@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nfmp.baselines import METHODS, CNMPConfig
 from nfmp.config import with_overrides
 from nfmp.data import load_dataset
 from nfmp.eval.benchmark import machine
 from nfmp.eval.metrics import joint_error, unit_factor
+from nfmp.methods import METHODS, CNMPConfig
 
 
 def run(args: argparse.Namespace) -> None:

@@ -65,7 +65,7 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
 
     def tto_seconds(steps: int) -> float:
         started = time.perf_counter()
-        test_time_optimise(trainer.model, trainer.modality, scenes, dataclasses.replace(config.tto, steps=steps), batch_size=16)
+        test_time_optimise(trainer.model, trainer.model.scene_modality, scenes, dataclasses.replace(config.tto, steps=steps), batch_size=16)
         return time.perf_counter() - started
 
     # TTO has a fixed part (scoring every training embedding to pick the start, the final full-image error) and a

@@ -23,10 +23,12 @@ from nfmp.config import preset, with_overrides
 from nfmp.data import load_dataset
 from nfmp.eval.metrics import joint_error
 from nfmp.infer import decode_motion, load_run, test_time_optimise
+from nfmp.motions import best_trajectories
+from nfmp.runs import MODEL_FILE
 from nfmp.sim.execute import execute_trajectories
 from nfmp.sim.tasks import get_task
 from nfmp.sim.world import World
-from nfmp.train import MODEL_FILE, train
+from nfmp.train import train
 
 SETS = ("train_3", "test_4", "random_20")
 
@@ -39,7 +41,7 @@ def oracle_embeddings(run, target: np.ndarray, steps: int = 400) -> torch.Tensor
     optimizer = torch.optim.Adam([logits], lr=0.05)
     times = torch.linspace(0, 1, goal.shape[1]).expand(len(goal), -1)
     for _ in range(steps):
-        loss = ((run.model.motion(times, torch.softmax(logits, 1) @ codes) - goal) ** 2).mean()
+        loss = ((run.model.motion_field(times, torch.softmax(logits, 1) @ codes) - goal) ** 2).mean()
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -68,7 +70,7 @@ def main() -> None:
     datasets = {name: load_dataset(args.data / name) for name in sets}
 
     def scored(dataset, embeddings) -> str:
-        predicted, _ = decode_motion(run.model, embeddings, 100)
+        predicted = best_trajectories(decode_motion(run.model, embeddings, 100)[0])
         error = np.degrees(joint_error(predicted, dataset.trajectories(100))).mean()
         success = execute_trajectories(task, dataset, predicted, world=world).success_rate
         return f"{error:.2f} deg, {100 * success:.0f} %"

@@ -25,13 +25,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import SMALL_CONFIG  # noqa: E402
 from test_baselines import CASES, STEPS  # noqa: E402
 
-from nfmp.baselines import METHODS  # noqa: E402
 from nfmp.data.synthetic import grid_dataset  # noqa: E402
 from nfmp.eval.benchmark import machine  # noqa: E402
 from nfmp.eval.demo import nearest_demo_error  # noqa: E402
 from nfmp.eval.evaluate import evaluate  # noqa: E402
 from nfmp.eval.metrics import joint_error  # noqa: E402
-from nfmp.infer import load_run  # noqa: E402
+from nfmp.methods import (
+    METHODS,  # noqa: E402
+    NFMPMethod,  # noqa: E402
+)
 from nfmp.train import train  # noqa: E402
 
 
@@ -52,7 +54,7 @@ def nfmp_ratio(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
     config = SMALL_CONFIG.replace(train=dataclasses.replace(SMALL_CONFIG.train, seed=seed))
     run_dir = folder / f"nfmp_{seed}_{torch.get_num_threads()}"
     train(train_set, config, run_dir, show_progress=False)
-    error = float(evaluate(load_run(run_dir), test_set).joint_error.mean())
+    error = float(evaluate(NFMPMethod.load(run_dir), test_set).joint_error.mean())
     return error, error / float(nearest_demo_error(train_set, test_set, STEPS).mean())
 
 

@@ -20,6 +20,7 @@ from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
 from nfmp.eval.metrics import joint_error
 from nfmp.infer import decode_motion, load_run, test_time_optimise
+from nfmp.motions import best_trajectories
 from nfmp.train import train
 
 SETTINGS = {
@@ -58,7 +59,7 @@ def main() -> None:
                 started = time.perf_counter()
                 result = test_time_optimise(run.model, run.modality, dataset.scenes(), config)
                 seconds = time.perf_counter() - started
-                motion, _ = decode_motion(run.model, result.embeddings, 100)
+                motion = best_trajectories(decode_motion(run.model, result.embeddings, 100)[0])
                 row.append((float(np.degrees(joint_error(motion, dataset.trajectories(100))).mean()), result, seconds))
             print(
                 f"| {label} | {row[0][0]:.2f} | {row[1][0]:.2f} | {row[1][1].reconstruction_error.mean():.2e} | {row[1][2]:.1f} |"

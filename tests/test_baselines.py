@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from nfmp.baselines import CCNMP_PRESETS, CNMP_PRESETS, METHODS, TPCNMP, Method, load_method
 from nfmp.checkpoint import save_checkpoint
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
 from nfmp.eval.metrics import joint_error
+from nfmp.methods import CCNMP_PRESETS, CNMP_PRESETS, METHODS, TPCNMP, Method, load_method
 
 DEG = 180.0 / np.pi
 STEPS = 100

@@ -9,7 +9,6 @@ import json
 import numpy as np
 import pytest
 
-from nfmp.baselines import METHODS, NFMPMethod, TPCNMP, load_method
 from nfmp.cli import main
 from nfmp.config import preset, with_overrides
 from nfmp.data import write_dataset
@@ -17,6 +16,7 @@ from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.benchmark import METRICS, BenchmarkConfig, run_benchmark
 from nfmp.infer import load_run
+from nfmp.methods import METHODS, TPCNMP, NFMPMethod, load_method
 
 TINY_NFMP = ("train.steps=10", "train.pixels_per_scene=64", "train.checkpoint_every=5", "tto.steps=3", "tto.pixels_per_scene=64")
 

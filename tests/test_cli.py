@@ -106,3 +106,42 @@ def test_every_command_has_help(capsys):
             main([command, "--help"])
         assert info.value.code == 0
         assert "usage: nfmp " + command in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def baseline_runs(folders):
+    for method, extra in (("tp-cnmp", ["--steps", "3"]), ("nearest", [])):
+        assert main(["train", str(folders / "train"), "--out", str(folders / method), "--method", method, "--preset", "demo", "--quiet", *extra]) == 0
+    return folders
+
+
+def test_predict_and_evaluate_take_a_baseline_run(baseline_runs, tmp_path, capsys):
+    folders, scene = baseline_runs, str(baseline_runs / "test" / "demo_001" / "scene.png")
+    out = tmp_path / "nearest.json"
+    assert main(["predict", str(folders / "nearest"), "--scene", scene, "--out", str(out), "--steps", "30"]) == 0
+    nearest = json.loads(out.read_text())
+    assert np.asarray(nearest["trajectories"]).shape == (1, 30, 3) and "reconstruction_mse" not in nearest["scenes"][0]
+    assert main(["predict", str(folders / "tp-cnmp"), "--scene", scene, "--out", str(tmp_path / "tp.csv")]) == 2
+    assert "needs the task parameters" in capsys.readouterr().err
+    out = tmp_path / "tp.csv"
+    assert main(["predict", str(folders / "tp-cnmp"), "--scene", scene, "--task-parameters", "x=0.33,y=0", "--out", str(out)]) == 0
+    assert out.read_text().splitlines()[0] == "scene,t,joint_1,joint_2,joint_3"
+    assert main(["predict", str(folders / "tp-cnmp"), "--scene", scene, "--task-parameters", "x=0.33", "--out", str(out)]) == 2
+    assert "expected exactly x, y" in capsys.readouterr().err
+    metrics = tmp_path / "metrics.json"
+    assert main(["evaluate", str(folders / "tp-cnmp"), "--data", str(folders / "test"), "--json", str(metrics)]) == 0
+    report = json.loads(metrics.read_text())
+    assert report["method"] == "tp-cnmp" and len(report["demos"]) == 16 and "scene_reconstruction_mse" not in report
+
+
+def test_inference_options_can_change_after_training(run_dir, baseline_runs, folders, tmp_path, capsys):
+    scene = str(folders / "test" / "demo_001" / "scene.png")
+    out = tmp_path / "p.json"
+    assert main(["predict", str(run_dir), "--scene", scene, "--out", str(out), "--set", "tto.steps=2", "--set", "tto.lr=0.05"]) == 0
+    capsys.readouterr()
+    assert main(["predict", str(run_dir), "--scene", scene, "--out", str(out), "--set", "train.steps=9"]) == 2
+    assert "only tto.* options can change after training" in capsys.readouterr().err
+    assert main(["evaluate", str(run_dir), "--data", str(folders / "test"), "--set", "tto.nope=1"]) == 2
+    assert "unknown option 'tto.nope'" in capsys.readouterr().err
+    assert main(["evaluate", str(folders / "nearest"), "--data", str(folders / "test"), "--set", "tto.steps=2"]) == 2
+    assert "nearest has no inference options" in capsys.readouterr().err

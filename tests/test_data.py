@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nfmp.data import Demonstration, DemonstrationSet, load_dataset, resample_trajectory, write_dataset
+from nfmp.data import Demonstration, DemonstrationSet, Trajectory, load_dataset, resample_trajectory, write_dataset
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import DatasetError
 
@@ -18,13 +18,16 @@ def _assert_same(a: DemonstrationSet, b: DemonstrationSet):
     for x, y in zip(a.demos, b.demos, strict=True):
         assert x.name == y.name and x.task_parameters == y.task_parameters
         assert np.array_equal(x.scene, y.scene)
-        assert np.array_equal(x.trajectory, y.trajectory) and np.array_equal(x.times, y.times)
+        assert len(x.trajectories) == len(y.trajectories)
+        for p, q in zip(x.trajectories, y.trajectories):
+            assert np.array_equal(p.values, q.values) and np.array_equal(p.times, q.times)
 
 
 @pytest.mark.parametrize("fmt", ["csv", "npy"])
 def test_write_then_read_round_trips_exactly(tmp_path, fmt):
     dataset = grid_dataset(3, size=16)
-    dataset.demos[0].trajectory += np.random.default_rng(0).normal(size=dataset.demos[0].trajectory.shape) * 1e-7
+    first = dataset.demos[0].trajectories[0]
+    first.values += np.random.default_rng(0).normal(size=first.values.shape) * 1e-7
     write_dataset(dataset, tmp_path / "data", trajectory_format=fmt)
     _assert_same(dataset, load_dataset(tmp_path / "data"))
 
@@ -32,7 +35,7 @@ def test_write_then_read_round_trips_exactly(tmp_path, fmt):
 def test_uneven_times_and_any_length_are_resampled(tmp_path):
     stamps = np.array([0.0, 0.5, 2.0, 4.0])  # seconds, uneven
     values = np.stack([stamps, -stamps], axis=1)
-    demo = Demonstration("a", np.zeros((4, 4, 3), np.uint8), values, times=stamps / 4.0)
+    demo = Demonstration("a", np.zeros((4, 4, 3), np.uint8), [Trajectory(values, stamps / 4.0)])
     dataset = DemonstrationSet("t", "rgb", ["p", "q"], "rad", [demo])
     write_dataset(dataset, tmp_path / "d")
     loaded = load_dataset(tmp_path / "d")
@@ -49,7 +52,7 @@ def test_csv_time_column_in_any_unit_is_normalised(tmp_path):
     path = root / "demo_000" / "trajectory.csv"
     path.write_text("t,joint_1,joint_2,joint_3\n10,0,0,0\n12,1,2,3\n14,2,4,6\n")
     loaded = load_dataset(root)
-    np.testing.assert_array_equal(loaded.demos[0].times, [0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(loaded.demos[0].trajectories[0].times, [0.0, 0.5, 1.0])
     np.testing.assert_allclose(loaded.trajectories(5)[0, :, 2], [0, 1.5, 3, 4.5, 6])
 
 
@@ -120,7 +123,7 @@ def test_unreadable_image(written):
 
 def test_scene_of_another_size(written):
     Image.fromarray(np.zeros((9, 8, 3), np.uint8)).save(written / "demo_003" / "scene.png")
-    _expect(written, "demo_003", "(9, 8, 3)")
+    _expect(written, "demo_003", "[9, 8, 3]", "must match")
 
 
 def test_missing_trajectory(written):

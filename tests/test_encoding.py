@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from nfmp.fields import FourierEncoding, band_weights
+from nfmp.fields import BandMask, CoarseToFine, FourierEncoding
 
 
 def test_encoding_shape_and_values():
@@ -37,16 +37,23 @@ def test_encoding_handles_leading_batch_dims():
     ],
 )
 def test_band_weights(alpha, expected):
-    torch.testing.assert_close(band_weights(alpha, 4), torch.tensor(expected), atol=1e-6, rtol=0)
+    torch.testing.assert_close(BandMask(alpha).weights(4), torch.tensor(expected), atol=1e-6, rtol=0)
+
+
+def test_coarse_to_fine_opens_every_band_at_open_at():
+    schedule = CoarseToFine(bands=8, open_at=0.5)
+    assert schedule.at(0.0) == BandMask(0.0)
+    assert schedule.at(0.25) == BandMask(4.0)
+    assert schedule.at(0.5) == schedule.at(1.0) == BandMask(8.0)
 
 
 def test_closed_bands_leave_only_the_raw_input():
     encoding = FourierEncoding(2, 5)
     x = torch.rand(7, 2)
-    out = encoding(x, alpha=0.0)
+    out = encoding(x, BandMask(0.0))
     assert torch.equal(out[:, :2], x)
     assert torch.count_nonzero(out[:, 2:]) == 0
-    partially = encoding(x, alpha=2.0)
+    partially = encoding(x, BandMask(2.0))
     assert torch.count_nonzero(partially[:, 2 + 2 * 4 :]) == 0  # bands 2..4 closed
     assert torch.count_nonzero(partially[:, 2 : 2 + 2 * 4]) > 0
 

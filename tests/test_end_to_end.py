@@ -13,7 +13,7 @@ import pytest
 
 from nfmp.eval.demo import nearest_demo_error
 from nfmp.eval.evaluate import evaluate
-from nfmp.infer import load_run
+from nfmp.methods import NFMPMethod
 from nfmp.train import train
 
 SEEDS = (0, 1, 2)
@@ -22,13 +22,13 @@ SEEDS = (0, 1, 2)
 @pytest.fixture(scope="module")
 def evaluations(trained_run, small_config, synthetic_train, synthetic_test, tmp_path_factory):
     """The evaluation on the 4x4 grid of the shared model (seed 0) and of the same config with seeds 1 and 2."""
-    runs = [trained_run]
+    methods = [NFMPMethod.load(trained_run.path)]
     for seed in SEEDS[1:]:
         run_dir = tmp_path_factory.mktemp("seeds") / f"seed_{seed}"
         config = small_config.replace(train=dataclasses.replace(small_config.train, seed=seed))
         train(synthetic_train, config, run_dir, show_progress=False)
-        runs.append(load_run(run_dir))
-    return [evaluate(run, synthetic_test) for run in runs]
+        methods.append(NFMPMethod.load(run_dir))
+    return [evaluate(method, synthetic_test) for method in methods]
 
 
 def test_nfmp_beats_the_nearest_demo_on_unseen_scenes(evaluations, synthetic_train, synthetic_test):

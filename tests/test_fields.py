@@ -6,8 +6,7 @@ import pytest
 import torch
 
 from nfmp.config import FieldConfig, HyperConfig
-from nfmp.fields import FourierEncoding, HyperNetwork, MLPShape, SharedMLP, batched_mlp
-from nfmp.scenes import SceneField
+from nfmp.fields import DeformedTemplateField, FourierEncoding, HyperNetwork, MLPShape, SharedMLP, batched_mlp
 
 
 @pytest.mark.parametrize("form", ["fused", "per-tensor"])
@@ -34,12 +33,12 @@ def test_hypernetwork_shapes_and_batched_mlp_matches_a_loop(form):
 @pytest.mark.parametrize("form", ["fused", "per-tensor"])
 def test_deformation_is_exactly_zero_at_init_for_any_embedding(form):
     torch.manual_seed(0)
-    field = SceneField(2, 3, 8, FieldConfig(16, 2, 4), FieldConfig(16, 2, 2), HyperConfig(form, 16, 2))
+    field = DeformedTemplateField(2, 3, 8, FieldConfig(16, 2, 4), FieldConfig(16, 2, 2), HyperConfig(form, 16, 2))
     coords = torch.rand(5, 100, 2) - 0.5
     z = torch.randn(5, 8) * 3.0
-    offsets = field.deformation(coords, z, alpha=None)
+    offsets = field.deformation(coords, z)
     assert torch.count_nonzero(offsets) == 0
-    values, offsets = field(coords, z, alpha=None)
+    values, offsets = field(coords, z)
     assert torch.count_nonzero(offsets) == 0
     # ... but it can learn: the generating weights of the last layer receive gradient.
     values.sum().backward()

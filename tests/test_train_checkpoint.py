@@ -31,7 +31,7 @@ def test_run_folder_contents_and_log(tmp_path, tiny_data, tiny_config):
     assert {p.name for p in run_dir.iterdir()} >= {"model.safetensors", "checkpoint.safetensors", "run.json", "log.jsonl"}
     records = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [1, 2, 3, 4, 5, 6]
-    assert set(records[0]) >= {"loss", "motion", "scene", "deformation", "embedding", "alpha"}
+    assert set(records[0]) >= {"loss", "motion", "scene", "deformation", "embedding", "open_bands"}
     assert all(np.isfinite(r["loss"]) for r in records)
     assert json.loads((run_dir / "run.json").read_text())["dataset"]["joint_names"] == tiny_data.joint_names
     assert not list(run_dir.glob("*.tmp"))

@@ -10,6 +10,8 @@ from nfmp.errors import DatasetError
 from nfmp.eval.metrics import joint_error
 from nfmp.infer import decode_motion, predict, render_scenes
 from nfmp.infer import test_time_optimise as optimise_scenes
+from nfmp.methods import NFMPMethod
+from nfmp.motions import best_trajectories
 
 DEG = 180.0 / np.pi
 
@@ -22,12 +24,12 @@ def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
     mixtures[1, [4, 5, 7]] = torch.tensor([0.5, 0.3, 0.2])
     mixtures[2, [2, 5]] = torch.tensor([0.5, 0.5])  # neighbours on the grid: the interpolation region
     targets = mixtures @ codes
-    scenes = render_scenes(trained_run, targets)
+    scenes = np.stack(render_scenes(trained_run, targets))
     result = optimise_scenes(model, modality, scenes, dataclasses.replace(trained_run.config.tto, steps=300))
-    expected_motion, _ = decode_motion(model, targets, 100)
-    found_motion, _ = decode_motion(model, result.embeddings, 100)
+    expected_motion = best_trajectories(decode_motion(model, targets, 100)[0])
+    found_motion = best_trajectories(decode_motion(model, result.embeddings, 100)[0])
     motion_error = joint_error(found_motion, expected_motion) * DEG
-    recovered = render_scenes(trained_run, result.embeddings).astype(np.float64)
+    recovered = np.stack(render_scenes(trained_run, result.embeddings)).astype(np.float64)
     pixel_rmse = np.sqrt(((recovered - scenes.astype(np.float64)) ** 2).mean(axis=(1, 2, 3)))
     assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-5)
     assert (pixel_rmse < 3.0).all(), pixel_rmse  # out of 255; measured 1.3-2.0
@@ -39,7 +41,9 @@ def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
 def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_train):
     result = optimise_scenes(trained_run.model, trained_run.modality, synthetic_train.scenes(), trained_run.config.tto)
     assert (result.weights.argmax(axis=1) == np.arange(len(synthetic_train))).sum() >= 8
-    found, _ = decode_motion(trained_run.model, result.embeddings, 100)
+    solutions, _ = decode_motion(trained_run.model, result.embeddings, 100)
+    assert all(s.trajectories.shape == (1, 100, 3) and s.costs.tolist() == [0.0] for s in solutions)
+    found = best_trajectories(solutions)
     assert (joint_error(found, synthetic_train.trajectories(100)) * DEG).mean() < 1.5
 
 
@@ -58,3 +62,12 @@ def test_prediction_at_any_resolution_and_scene_checks(trained_run, synthetic_te
     np.testing.assert_allclose(fine.trajectories[:, [0, -1]], coarse.trajectories[:, [0, -1]], atol=2e-3)
     with pytest.raises(DatasetError, match="trained on 32x32"):
         predict(trained_run, np.zeros((1, 16, 16, 3), np.uint8))
+
+
+
+def test_tto_options_change_at_inference(trained_run, synthetic_test):
+    method = NFMPMethod.load(trained_run.path)
+    method.configure_inference(["tto.steps=4", "tto.pixels_per_scene=256"])
+    prediction = method.infer(synthetic_test.scene_list()[:2], 20)
+    assert prediction.tto.loss_history.shape == (4, 2) and method.run.config.tto.pixels_per_scene == 256
+    assert prediction.trajectories.shape == (2, 20, 3) and len(prediction.solutions) == 2

@@ -52,20 +52,27 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
 
-    predict = commands.add_parser("predict", help="predict trajectories for new scenes", description="Test-time optimisation on each scene, then the decoded trajectory (CSV, JSON or NPY by the extension of --out).")
-    predict.add_argument("run", type=Path, metavar="RUN_DIR", help="a trained run folder")
+    predict = commands.add_parser(
+        "predict",
+        help="predict trajectories for new scenes",
+        description="Predict a trajectory for each scene with the method of RUN_DIR (NFMP: test-time optimisation, then the decoded motion); CSV, JSON or NPY by the extension of --out.",
+    )
+    predict.add_argument("run", type=Path, metavar="RUN_DIR", help="the run folder of any method")
     predict.add_argument("--scene", type=Path, action="append", required=True, metavar="FILE", help="a scene file (PNG for RGB); repeat for several")
+    predict.add_argument("--task-parameters", action="append", default=[], metavar="NAME=V,...", help="the task parameters of each --scene, in the same order (methods conditioned on them: tp-cnmp, tp-interp)")
     predict.add_argument("--out", type=Path, required=True, metavar="FILE", help="output .csv, .json or .npy")
     predict.add_argument("--steps", type=int, help="time steps of the output trajectory (default: the training resolution)")
-    predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
+    predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     predict.set_defaults(func=_predict)
 
-    evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Test-time optimisation on every test scene; joint error (per-step L2 over joints, averaged) and per-joint MAE.")
-    evaluate.add_argument("run", type=Path, metavar="RUN_DIR", help="a trained run folder")
+    evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Predict every test scene with the method of RUN_DIR; joint error (per-step L2 over joints, averaged; against the nearest demonstrated trajectory where a scene has several) and per-joint MAE.")
+    evaluate.add_argument("run", type=Path, metavar="RUN_DIR", help="the run folder of any method")
     evaluate.add_argument("--data", type=Path, required=True, metavar="TEST_DIR", help="test dataset folder")
     evaluate.add_argument("--json", type=Path, metavar="FILE", help="write the metrics as JSON")
     evaluate.add_argument("--execute", action="store_true", help="also replay the predictions in simulation (needs the sim extra and a simulated dataset)")
-    evaluate.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    evaluate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
+    evaluate.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     evaluate.set_defaults(func=_evaluate)
 
     reconstruct = commands.add_parser("reconstruct", help="render the learned scenes and an interpolation strip", description="Render the scene field for every training demo and for embeddings interpolated between two demos (PNG).")
@@ -140,9 +147,9 @@ def _train(args: argparse.Namespace) -> int:
 def _train_baseline(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from nfmp.baselines import METHODS
     from nfmp.data import load_dataset
     from nfmp.errors import ConfigError
+    from nfmp.methods import METHODS
 
     if args.method not in METHODS:
         raise ConfigError(f"unknown method {args.method!r}; choose one of {', '.join(METHODS)}")
@@ -159,39 +166,77 @@ def _train_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_for_inference(args: argparse.Namespace):
+    """The method of ``args.run`` with the ``--set`` inference options applied (NFMP on ``--device``)."""
+    from nfmp.device import resolve_device
+    from nfmp.errors import ConfigError
+    from nfmp.methods import NFMPMethod, load_method
+
+    method = load_method(args.run)
+    if isinstance(method, NFMPMethod):
+        method.run.model.to(resolve_device(args.device))
+    elif args.device != "cpu":
+        raise ConfigError(f"--device is for nfmp runs; {method.name} predicts on the CPU")
+    method.configure_inference(args.set)
+    return method
+
+
 def _predict(args: argparse.Namespace) -> int:
     from nfmp.data import read_scene_file
-    from nfmp.infer import load_run, predict
+    from nfmp.methods import NFMPMethod
     from nfmp.predictions import write_predictions
 
-    run = load_run(args.run, args.device)
-    scenes = np.stack([read_scene_file(path, run.model.spec.scene_modality) for path in args.scene])
-    prediction = predict(run, scenes, args.steps, show_progress=True)
+    method = _load_for_inference(args)
+    info = method.dataset
+    scenes = [read_scene_file(path, info["scene_modality"]) for path in args.scene]
+    parameters = _task_parameters(args.task_parameters, list(info["task_parameter_bounds"]), len(scenes))
+    steps = args.steps or info["trajectory_steps"]
     names = [str(p) for p in args.scene]
-    written = write_predictions(
-        args.out, prediction.trajectories, prediction.times, names, run.dataset["joint_names"], run.dataset["units"],
-        prediction.tto.reconstruction_error, prediction.tto.weights,
-    )
-    for name, error in zip(names, prediction.tto.reconstruction_error):
-        print(f"{name}: scene reconstruction MSE {error:.3e}")
-    print("wrote " + ", ".join(str(p) for p in written))
+    if isinstance(method, NFMPMethod):
+        prediction = method.infer(scenes, steps)
+        trajectories, times = prediction.trajectories, prediction.times
+        errors, weights = prediction.tto.reconstruction_error, prediction.tto.weights
+        for name, error in zip(names, errors):
+            print(f"{name}: scene reconstruction MSE {error:.3e}")
+    else:
+        trajectories, times = method.predict(scenes, parameters, steps), np.linspace(0.0, 1.0, steps)
+        errors = weights = None
+    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights)
+    print(f"{method.name}: wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _task_parameters(given: list[str], names: list[str], count: int) -> np.ndarray | None:
+    """``--task-parameters x=0.6,y=0.2`` (one per scene) as ``(count, m)`` in the training order, or ``None``."""
+    if not given:
+        return None
+    if len(given) != count:
+        raise NfmpError(f"got {len(given)} --task-parameters for {count} --scene; give one per scene, in the same order")
+    rows = []
+    for text in given:
+        pairs = dict(item.split("=", 1) for item in text.split(",") if "=" in item)
+        if sorted(pairs) != sorted(names):
+            raise NfmpError(f"--task-parameters {text!r}: expected exactly {', '.join(names)} (as name=value,...)")
+        try:
+            rows.append([float(pairs[name]) for name in names])
+        except ValueError:
+            raise NfmpError(f"--task-parameters {text!r}: the values must be numbers") from None
+    return np.array(rows)
 
 
 def _evaluate(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
     from nfmp.eval.evaluate import evaluate
-    from nfmp.infer import load_run
 
-    run = load_run(args.run, args.device)
+    method = _load_for_inference(args)
     dataset = load_dataset(args.data)
-    evaluation = evaluate(run, dataset, show_progress=True)
+    evaluation = evaluate(method, dataset, show_progress=True)
     print(evaluation.table())
     report = evaluation.to_dict()
     if args.execute:
         from nfmp.sim.execute import execute_trajectories
 
-        execution = execute_trajectories(dataset.task, dataset, evaluation.prediction.trajectories, progress=True)
+        execution = execute_trajectories(dataset.task, dataset, evaluation.trajectories, progress=True)
         print(execution.format_table())
         report["execution"] = execution.to_dict()
         report["success_rate"] = execution.success_rate
@@ -208,28 +253,39 @@ def _reconstruct(args: argparse.Namespace) -> int:
     from nfmp.infer import load_run, render_scenes
 
     run = load_run(args.run)
+    modality = run.modality
     codes = run.model.embeddings.detach()
-    renders = render_scenes(run, codes)
     names = run.dataset["demo_names"]
-    for name, image in zip(names, renders):
-        save_png(image, args.out / f"{name}.png")
-    rows = [list(renders)]
-    if args.data:
-        dataset = load_dataset(args.data)
-        if [d.name for d in dataset.demos] != names:
-            raise NfmpError(f"{args.data}: its demos are not the ones this run was trained on")
-        rows.insert(0, list(dataset.scenes()))
-    save_png(image_grid(rows), args.out / "training.png", scale=2)
     first, last = args.between or (0, len(names) - 1)
     for index in (first, last):
         if not 0 <= index < len(names):
             raise NfmpError(f"--between index {index} is outside 0..{len(names) - 1}")
     if args.frames < 2:
         raise NfmpError("--frames must be at least 2")
+    renders = render_scenes(run, codes)
+    args.out.mkdir(parents=True, exist_ok=True)
+    suffix = Path(modality.file_name).suffix
+    for name, render in zip(names, renders):
+        modality.write(render, args.out / f"{name}{suffix}")
+    rows = [renders]
+    if args.data:
+        dataset = load_dataset(args.data)
+        if [d.name for d in dataset.demos] != names:
+            raise NfmpError(f"{args.data}: its demos are not the ones this run was trained on")
+        rows.insert(0, dataset.scene_list())
     mix = torch.linspace(0.0, 1.0, args.frames).unsqueeze(1)
     strip = render_scenes(run, (1 - mix) * codes[first] + mix * codes[last])
-    save_png(image_grid([list(strip)]), args.out / "interpolation.png", scale=2)
-    print(f"wrote {len(names)} renders, training.png and interpolation.png ({names[first]} -> {names[last]}) to {args.out}")
+    written = f"{len(names)} renders"
+    previews = [[modality.preview(o) for o in row] for row in [*rows, strip]]
+    if all(p is not None for row in previews for p in row):
+        save_png(image_grid(previews[:-1]), args.out / "training.png", scale=2)
+        save_png(image_grid(previews[-1:]), args.out / "interpolation.png", scale=2)
+        written += ", training.png and interpolation.png"
+    else:
+        for k, render in enumerate(strip):
+            modality.write(render, args.out / f"interpolation_{k}{suffix}")
+        written += f" and {len(strip)} interpolation_<k>{suffix}"
+    print(f"wrote {written} ({names[first]} -> {names[last]}) to {args.out}")
     return 0
 
 

@@ -7,7 +7,9 @@ Every number the model, training and test-time optimisation use lives here.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass
+from typing import Any
 
 from nfmp.errors import ConfigError
 from nfmp.fields.hyper import HYPER_FORMS
@@ -33,13 +35,18 @@ class HyperConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Sizes of the NFMP model.
+    """What the NFMP model is made of, and its sizes.
 
-    ``open_bands_at`` is the training-progress fraction at which every band of the coarse-to-fine schedule is
-    open. All fields share one schedule in absolute frequency: band j of any field opens when band j of the
-    template does (the template has the most bands), so the deformation's few bands open early.
+    ``scene_modality`` names the registered scene modality (:data:`nfmp.scenes.SCENE_MODALITIES`; ``auto``: the
+    training dataset's, which the trained run then records) and ``motion_modality`` the motion modality
+    (:data:`nfmp.motions.MOTION_MODALITIES`); ``motion`` sizes the explicit motion field. ``open_bands_at`` is
+    the training-progress fraction at which every band of the coarse-to-fine schedule
+    (:class:`nfmp.fields.CoarseToFine`) is open. All fields share one schedule in absolute frequency: band j of
+    any field opens when band j of the field with the most bands does, so the deformation's few bands open early.
     """
 
+    scene_modality: str = "auto"
+    motion_modality: str = "explicit"
     embedding_dim: int = 128
     template: FieldConfig = FieldConfig(128, 3, 8)
     deformation: FieldConfig = FieldConfig(128, 3, 2)
@@ -52,9 +59,10 @@ class ModelConfig:
 class LossWeights:
     """``w1·motion + w2·scene + w3·deformation + w4·embedding``.
 
-    Terms: motion = MSE of standardised motion values (each joint divided by its spread in the training data);
-    scene = MSE of scene values (RGB in [-0.5, 0.5]); deformation = mean squared norm of the deformation
-    (normalised coordinates); embedding = mean over demos of ``‖z‖²``.
+    Terms: motion = the motion modality's loss (explicit: MSE of standardised motion values, each joint divided by
+    its spread in the training data); scene = the scene modality's loss (rgb: MSE of colours in [-0.5, 0.5]);
+    deformation = mean squared norm of the deformation (normalised coordinates); embedding = mean over scenes of
+    ``‖z‖²``.
     """
 
     motion: float = 1.0
@@ -122,11 +130,17 @@ class Config:
     @staticmethod
     def from_dict(data: dict) -> Config:
         """Rebuild a config from :meth:`to_dict` output; raise :class:`ConfigError` on unknown or missing keys."""
-        return _build(Config, data, "config")
+        return dataclass_from_dict(Config, data, "config")
 
     def validate(self) -> None:
+        from nfmp.motions import MOTION_MODALITIES
+        from nfmp.scenes import SCENE_MODALITIES
+
         m, t, o = self.model, self.train, self.tto
+        scenes, motions = ["auto", *SCENE_MODALITIES], list(MOTION_MODALITIES)
         checks = [
+            (m.scene_modality in scenes, f"model.scene_modality {m.scene_modality!r} is not a known scene modality; known: {', '.join(scenes)}"),
+            (m.motion_modality in motions, f"model.motion_modality {m.motion_modality!r} is not a known motion modality; known: {', '.join(motions)}"),
             (m.embedding_dim >= 1, "model.embedding_dim must be >= 1"),
             (m.hyper.form in HYPER_FORMS, f"model.hyper.form must be one of {HYPER_FORMS}, got {m.hyper.form!r}"),
             (0.0 < m.open_bands_at <= 1.0, "model.open_bands_at must be in (0, 1]"),
@@ -147,29 +161,29 @@ class Config:
                 raise ConfigError(message)
 
 
-def _build(cls: type, data: object, where: str) -> object:
+def dataclass_from_dict(cls: type, data: object, where: str) -> Any:
+    """Rebuild the (frozen) dataclass ``cls`` from ``dataclasses.asdict`` output, nested dataclasses included.
+
+    Strict: unknown and missing options raise :class:`ConfigError` naming them; JSON lists become tuples where the
+    field is a tuple.
+    """
     if not isinstance(data, dict):
         raise ConfigError(f"{where} must be an object, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ConfigError(f"{where}: unknown option(s) {', '.join(unknown)}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown, missing = sorted(set(data) - set(names)), sorted(set(names) - set(data))
+    if unknown or missing:
+        raise ConfigError(f"{where} ({cls.__name__}): unknown option(s) {unknown}, missing option(s) {missing}")
     kwargs = {}
-    for name, value in data.items():
-        nested = fields[name].type
-        nested_cls = _NESTED.get(nested) if isinstance(nested, str) else None
-        kwargs[name] = _build(nested_cls, value, f"{where}.{name}") if nested_cls else value
+    for name in names:
+        kind, value = hints[name], data[name]
+        if dataclasses.is_dataclass(kind):
+            value = dataclass_from_dict(kind, value, f"{where}.{name}")
+        elif typing.get_origin(kind) is tuple and isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
     return cls(**kwargs)
 
-
-_NESTED = {
-    "FieldConfig": FieldConfig,
-    "HyperConfig": HyperConfig,
-    "ModelConfig": ModelConfig,
-    "LossWeights": LossWeights,
-    "TrainConfig": TrainConfig,
-    "TTOConfig": TTOConfig,
-}
 
 PRESETS: dict[str, Config] = {
     "demo": Config(

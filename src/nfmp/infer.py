@@ -10,19 +10,24 @@ with Adam its whole trajectory, is independent of the others in the batch.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from nfmp.checkpoint import load_checkpoint, load_module_state
+from nfmp.checkpoint import load_module_state
 from nfmp.config import Config, TTOConfig
+from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
+from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP, ModelSpec
-from nfmp.scenes import SceneBank, SceneModality, modality_for
-from nfmp.train import MODEL_FILE, resolve_device
+from nfmp.motions import MotionSolutions, best_trajectories
+from nfmp.runs import read_run
+from nfmp.scenes import SceneBank, SceneModality
 
 
 @dataclass
@@ -32,7 +37,7 @@ class TrainedRun:
     Attributes:
         model: the network, in eval mode, parameters frozen.
         config: the run's configuration.
-        dataset: dataset summary (task, joint names, units, scene shape, demo names, ...).
+        dataset: dataset summary (:func:`nfmp.runs.dataset_summary`: task, joint names, units, scene signature, ...).
         path: the weights file it came from.
     """
 
@@ -41,9 +46,27 @@ class TrainedRun:
     dataset: dict
     path: Path
 
+    @classmethod
+    def restore(cls, tensors: dict[str, torch.Tensor], meta: dict, path: Path, device: str = "cpu") -> TrainedRun:
+        """Rebuild a run from its checkpoint's tensors and (upgraded, :func:`nfmp.runs.read_run`) metadata."""
+        try:
+            config = Config.from_dict(meta["config"])
+            spec = ModelSpec(**meta["spec"])
+            dataset = dict(meta["dataset"])
+        except (KeyError, TypeError, ConfigError) as err:
+            raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
+        try:
+            config.validate()
+            model = NFMP(config.model, spec)
+        except ConfigError as err:
+            raise CheckpointError(path, f"cannot be rebuilt here: {err}") from None
+        load_module_state(model, tensors, "model.", str(path))
+        model.eval().requires_grad_(False)
+        return cls(model.to(resolve_device(device)), config, dataset, path)
+
     @property
     def modality(self) -> SceneModality:
-        return modality_for(self.model.spec.scene_modality)
+        return self.model.scene_modality
 
     @property
     def device(self) -> torch.device:
@@ -69,48 +92,38 @@ class TTOResult:
 
 @dataclass
 class Prediction:
-    """Trajectories decoded for M scenes: ``trajectories (M, T, n)`` at ``times (T,)``, plus the TTO outcome."""
+    """Motions decoded for M scenes.
+
+    Attributes:
+        trajectories: ``(M, T, n)`` the best (lowest-cost) trajectory of each scene at ``times (T,)``.
+        times: ``(T,)`` in [0, 1].
+        tto: the test-time optimisation outcome.
+        solutions: per scene every trajectory the motion modality gave, with its cost.
+    """
 
     trajectories: np.ndarray
     times: np.ndarray
     tto: TTOResult
+    solutions: list[MotionSolutions]
 
 
 def load_run(path: str | os.PathLike, device: str = "cpu") -> TrainedRun:
     """Load a trained NFMP run from a run folder (or its ``model.safetensors``)."""
-    path = Path(path)
-    if path.is_dir():
-        weights = path / MODEL_FILE
-        if not weights.exists():
-            if (path / "checkpoint.safetensors").exists():
-                raise CheckpointError(path, "training has not finished (only checkpoint.safetensors); continue it with --resume")
-            raise CheckpointError(path, "no model.safetensors here; is this an nfmp run folder?")
-    else:
-        weights = path
-    tensors, meta = load_checkpoint(weights)
+    weights, tensors, meta = read_run(path)
     if meta.get("method", "nfmp") != "nfmp":
         raise CheckpointError(weights, f"holds a {meta.get('method')!r} model, not an NFMP one")
-    try:
-        config = Config.from_dict(meta["config"])
-        spec = ModelSpec(**meta["spec"])
-        dataset = dict(meta["dataset"])
-    except (KeyError, TypeError, ConfigError) as err:
-        raise CheckpointError(weights, f"metadata is incomplete or foreign ({err})") from None
-    model = NFMP(config.model, spec)
-    load_module_state(model, tensors, "model.", str(weights))
-    model.eval().requires_grad_(False)
-    return TrainedRun(model.to(resolve_device(device)), config, dataset, weights)
+    return TrainedRun.restore(tensors, meta, weights, device)
 
 
 def test_time_optimise(
     model: NFMP,
     modality: SceneModality,
-    scenes: np.ndarray,
+    scenes: Sequence[Any],
     config: TTOConfig,
     batch_size: int = 32,
     show_progress: bool = False,
 ) -> TTOResult:
-    """Find convex-hull embeddings for ``scenes (M, ...)`` by minimising the scene loss alone.
+    """Find convex-hull embeddings for M ``scenes`` (observations of ``modality``) by minimising the scene loss alone.
 
     Scenes are optimised ``batch_size`` at a time (every scene's optimisation is independent of the others).
     """
@@ -126,7 +139,7 @@ def test_time_optimise(
     )
 
 
-def _optimise_batch(model: NFMP, modality: SceneModality, scenes: np.ndarray, config: TTOConfig, offset: int, show_progress: bool) -> TTOResult:
+def _optimise_batch(model: NFMP, modality: SceneModality, scenes: Sequence[Any], config: TTOConfig, offset: int, show_progress: bool) -> TTOResult:
     device = model.embeddings.device
     bank = modality.bank(scenes).to(device)
     generator = torch.Generator().manual_seed(config.seed + offset)
@@ -138,9 +151,9 @@ def _optimise_batch(model: NFMP, modality: SceneModality, scenes: np.ndarray, co
         optimizer = torch.optim.Adam([logits], lr=config.lr)
         history = np.zeros((config.steps, len(scene_index)))
         for step in tqdm(range(config.steps), desc="test-time optimisation", disable=not show_progress, unit="step"):
-            progress = _tto_progress(step, config, model.config.open_bands_at)
+            mask = _tto_mask(step, config, model)
             coords, targets = bank.sample(scene_index, config.pixels_per_scene, generator)
-            values, _ = model.scene(coords, torch.softmax(logits, dim=1) @ train_codes, progress)
+            values, _ = model.scene(coords, torch.softmax(logits, dim=1) @ train_codes, mask)
             per_scene = modality.loss(values, targets)
             optimizer.zero_grad(set_to_none=True)
             per_scene.sum().backward()
@@ -179,56 +192,62 @@ def _initial_logits(model: NFMP, modality: SceneModality, bank: SceneBank, confi
     return scene_index, logits.requires_grad_(True)
 
 
-def _tto_progress(step: int, config: TTOConfig, open_bands_at: float) -> float | None:
-    """The training-progress equivalent of a TTO step for the coarse-to-fine mask; ``None`` = all bands open."""
+def _tto_mask(step: int, config: TTOConfig, model: NFMP) -> BandMask:
+    """The band mask at a TTO step: training's schedule replayed over the first ``anneal_until`` of the steps."""
     if config.anneal_until <= 0.0:
-        return None
-    return min(step / (config.anneal_until * config.steps), 1.0) * open_bands_at
+        return ALL_BANDS
+    return model.schedule.at(min(step / (config.anneal_until * config.steps), 1.0) * model.config.open_bands_at)
 
 
 def scene_reconstruction_error(
     model: NFMP, modality: SceneModality, bank: SceneBank, embeddings: torch.Tensor, scene_index: torch.Tensor | None = None, chunk: int = 16384
 ) -> np.ndarray:
-    """MSE of the scene field with ``embeddings (M, k)`` over every sample of scenes ``scene_index (M,)``: ``(M,)``."""
+    """The scene loss of the field with ``embeddings (M, k)`` over every sample of scenes ``scene_index (M,)``: ``(M,)``."""
     if scene_index is None:
         scene_index = torch.arange(len(embeddings))
     errors = []
     with torch.no_grad():
         for i, scene in enumerate(scene_index.tolist()):
-            coords, targets = bank.everything(torch.tensor([scene]))
+            coords, targets = bank.everything(scene)
             total = 0.0
             for start in range(0, coords.shape[1], chunk):
                 values, _ = model.scene(coords[:, start : start + chunk], embeddings[i : i + 1])
-                total += float(((values - targets[:, start : start + chunk]) ** 2).sum())
-            errors.append(total / targets.numel())
+                part = targets[:, start : start + chunk]
+                total += float(modality.loss(values, part)[0]) * part.shape[1]
+            errors.append(total / targets.shape[1])
     return np.array(errors)
 
 
-def render_scenes(run: TrainedRun, embeddings: torch.Tensor, shape: tuple[int, ...] | None = None, chunk: int = 16384) -> np.ndarray:
-    """Scenes rebuilt by the scene field for embeddings ``(M, k)``: ``(M, *shape)`` (default: the training shape)."""
-    shape = tuple(shape or run.dataset["scene_shape"])
-    coords = run.modality.render_coords(shape).to(run.device)
+def render_scenes(run: TrainedRun, embeddings: torch.Tensor, signature: list | None = None) -> list[Any]:
+    """The scenes the field describes for ``embeddings (M, k)``, exported by the run's scene modality (RGB:
+    images of the training size, or of ``signature``)."""
+    embeddings = embeddings.to(run.device)
+
+    def field(coords: torch.Tensor) -> torch.Tensor:
+        return run.model.scene(coords.to(run.device).expand(len(embeddings), -1, -1), embeddings)[0]
+
     with torch.no_grad():
-        values = torch.cat(
-            [run.model.scene(coords[start : start + chunk].expand(len(embeddings), -1, -1), embeddings)[0] for start in range(0, len(coords), chunk)],
-            dim=1,
-        )
-    return run.modality.values_to_scene(values, shape)
+        return run.modality.export(field, list(signature or run.dataset["scene_signature"]))
 
 
-def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Motion for embeddings ``(M, k)`` at ``steps`` evenly spaced times: ``(M, steps, n)`` and times ``(steps,)``."""
+def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int, init: np.ndarray | None = None) -> tuple[list[MotionSolutions], np.ndarray]:
+    """Every trajectory the motion field gives for ``embeddings (M, k)`` at ``steps`` evenly spaced times, and the
+    times ``(steps,)``; ``init (M, steps, n)`` are starting trajectories for motion modalities that optimise."""
     if steps < 2:
         raise ConfigError(f"need at least 2 time steps, got {steps}")
-    times = torch.linspace(0.0, 1.0, steps, device=embeddings.device)
-    with torch.no_grad():
-        motion = model.motion(times.expand(len(embeddings), -1), embeddings)
-    return motion.cpu().double().numpy(), times.cpu().double().numpy()
+    return model.motion_field.decode(embeddings, steps, init), np.linspace(0.0, 1.0, steps)
 
 
-def predict(run: TrainedRun, scenes: np.ndarray, steps: int | None = None, tto: TTOConfig | None = None, show_progress: bool = False) -> Prediction:
-    """TTO on ``scenes (M, ...)`` then the motion at ``steps`` time steps (default: the training resolution)."""
-    run.modality.check_compatible(scenes, tuple(run.dataset["scene_shape"]), "scene")
+def predict(
+    run: TrainedRun,
+    scenes: Sequence[Any],
+    steps: int | None = None,
+    tto: TTOConfig | None = None,
+    init: np.ndarray | None = None,
+    show_progress: bool = False,
+) -> Prediction:
+    """TTO on M ``scenes`` then the motion at ``steps`` time steps (default: the training resolution)."""
+    run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
     result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
-    trajectories, times = decode_motion(run.model, result.embeddings, steps or run.dataset["trajectory_steps"])
-    return Prediction(trajectories, times, result)
+    solutions, times = decode_motion(run.model, result.embeddings, steps or run.dataset["trajectory_steps"], init)
+    return Prediction(best_trajectories(solutions), times, result, solutions)

@@ -1,4 +1,5 @@
-"""NFMP: per-demo scene-motion embeddings, a scene field (template + deformation) and a motion field."""
+"""NFMP: one scene-motion embedding per training scene, a scene field (template + deformation) and a motion
+field, the modalities named by the config."""
 
 from __future__ import annotations
 
@@ -8,16 +9,21 @@ import torch
 from torch import nn
 
 from nfmp.config import ModelConfig
-from nfmp.motions import ExplicitMotionField
-from nfmp.scenes import SceneField
+from nfmp.errors import ConfigError
+from nfmp.fields import ALL_BANDS, BandMask, CoarseToFine, DeformedTemplateField
+from nfmp.motions import MotionModality, motion_modality
+from nfmp.scenes import SceneModality, scene_modality
 
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """What the model is built for, besides its sizes: enough to rebuild it from a checkpoint."""
+    """What the model is built for, besides its config: enough to rebuild it from a checkpoint.
+
+    ``num_demos`` training scenes (one embedding each), ``coord_dim -> value_dim`` the scene field,
+    ``motion_dim`` joints or coordinates of a motion.
+    """
 
     num_demos: int
-    scene_modality: str
     coord_dim: int
     value_dim: int
     motion_dim: int
@@ -30,40 +36,36 @@ class NFMP(nn.Module):
     """Neural Field Movement Primitives.
 
     Attributes:
-        embeddings: ``(N, k)`` one scene-motion embedding per training demo, initialised at zero.
-        scene_field: ``(coords (B, P, d), z (B, k)) -> values (B, P, c), offsets (B, P, d)``.
-        motion_field: ``(times (B, T), z (B, k)) -> motion (B, T, n)``.
+        embeddings: ``(N, k)`` one scene-motion embedding per training scene, initialised at zero.
+        scene_modality: the (stateless) scene modality the config names.
+        scene_field: ``(coords (B, P, d), z (B, k), mask) -> values (B, P, c), offsets (B, P, d)``.
+        motion_field: the motion modality the config names (:class:`nfmp.motions.MotionModality`).
+        schedule: the coarse-to-fine schedule of every field (:class:`nfmp.fields.CoarseToFine`).
     """
 
     def __init__(self, config: ModelConfig, spec: ModelSpec) -> None:
         super().__init__()
+        if config.scene_modality == "auto":
+            raise ConfigError("model.scene_modality is 'auto'; the trainer sets it from the dataset before building")
         self.config = config
         self.spec = spec
+        self.scene_modality: SceneModality = scene_modality(config.scene_modality)
+        if (spec.coord_dim, spec.value_dim) != (self.scene_modality.coord_dim, self.scene_modality.value_dim):
+            raise ConfigError(
+                f"the model spec's scene field is {spec.coord_dim} -> {spec.value_dim}, but {config.scene_modality!r} "
+                f"scenes are {self.scene_modality.coord_dim} -> {self.scene_modality.value_dim}"
+            )
         self.embeddings = nn.Parameter(torch.zeros(spec.num_demos, config.embedding_dim))
-        self.scene_field = SceneField(
+        self.scene_field = DeformedTemplateField(
             spec.coord_dim, spec.value_dim, config.embedding_dim, config.template, config.deformation, config.hyper
         )
-        self.motion_field = ExplicitMotionField(spec.motion_dim, config.embedding_dim, config.motion, config.hyper)
-        self._schedule_bands = max(config.template.bands, config.deformation.bands, config.motion.bands)
-
-    def alpha(self, progress: float | None) -> float | None:
-        """Coarse-to-fine state for a training-progress fraction in [0, 1] (``None``: all bands open)."""
-        if progress is None:
-            return None
-        return self._schedule_bands * min(max(progress / self.config.open_bands_at, 0.0), 1.0)
+        self.motion_field: MotionModality = motion_modality(config.motion_modality)(spec.motion_dim, config.embedding_dim, config)
+        self.schedule = CoarseToFine(max(self.scene_field.bands, self.motion_field.bands), config.open_bands_at)
 
     def network_parameters(self) -> list[nn.Parameter]:
         """Every trainable parameter except the embeddings."""
         return [p for name, p in self.named_parameters() if name != "embeddings"]
 
-    def scene(self, coords: torch.Tensor, z: torch.Tensor, progress: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def scene(self, coords: torch.Tensor, z: torch.Tensor, mask: BandMask = ALL_BANDS) -> tuple[torch.Tensor, torch.Tensor]:
         """Scene values ``(B, P, c)`` and deformation offsets ``(B, P, d)`` at ``coords (B, P, d)`` for ``z (B, k)``."""
-        return self.scene_field(coords, z, self.alpha(progress))
-
-    def motion(self, times: torch.Tensor, z: torch.Tensor, progress: float | None = None) -> torch.Tensor:
-        """Motion ``(B, T, n)`` in dataset units at ``times (B, T)`` in [0, 1] for ``z (B, k)``."""
-        return self.motion_field(times, z, self.alpha(progress))
-
-    def motion_standardised(self, times: torch.Tensor, z: torch.Tensor, progress: float | None = None) -> torch.Tensor:
-        """As :meth:`motion`, in standardised units (what the motion loss compares)."""
-        return self.motion_field.standardised(times, z, self.alpha(progress))
+        return self.scene_field(coords, z, mask)

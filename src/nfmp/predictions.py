@@ -21,14 +21,17 @@ def write_predictions(
     scene_names: list[str],
     joint_names: list[str],
     units: str,
-    reconstruction_error: np.ndarray,
+    reconstruction_error: np.ndarray | None = None,
     weights: np.ndarray | None = None,
 ) -> list[Path]:
     """Write ``trajectories (S, T, n)`` at ``times (T,)``; returns the files written.
 
+    ``reconstruction_error (S,)`` and ``weights (S, N_train)`` are NFMP's (scene reconstruction MSE after
+    test-time optimisation, convex weights on the training embeddings); other methods have neither.
+
     - ``.json``: ``{"joint_names", "units", "times", "trajectories" (S, T, n), "scenes": [{"scene",
       "reconstruction_mse", "weights"}]}``;
-    - ``.csv``: long format, one row per scene and time step: ``scene, reconstruction_mse, t, <joints...>``;
+    - ``.csv``: long format, one row per scene and time step: ``scene, [reconstruction_mse,] t, <joints...>``;
     - ``.npy``: the ``(S, T, n)`` array, with the scene names and errors in a sidecar ``<name>.json``.
     """
     path = Path(path)
@@ -37,8 +40,12 @@ def write_predictions(
         raise ConfigError(f"{path}: unknown output format {suffix!r}; use one of {', '.join(FORMATS)}")
     path.parent.mkdir(parents=True, exist_ok=True)
     scenes = [
-        {"scene": name, "reconstruction_mse": float(err), **({"weights": weights[i].tolist()} if weights is not None else {})}
-        for i, (name, err) in enumerate(zip(scene_names, reconstruction_error))
+        {
+            "scene": name,
+            **({"reconstruction_mse": float(reconstruction_error[i])} if reconstruction_error is not None else {}),
+            **({"weights": weights[i].tolist()} if weights is not None else {}),
+        }
+        for i, name in enumerate(scene_names)
     ]
     summary = {"joint_names": joint_names, "units": units, "times": times.tolist(), "scenes": scenes}
     if suffix == ".json":
@@ -51,8 +58,10 @@ def write_predictions(
         return [path, sidecar]
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["scene", "reconstruction_mse", "t", *joint_names])
-        for name, err, trajectory in zip(scene_names, reconstruction_error, trajectories):
+        scene_columns = ["scene", "reconstruction_mse"] if reconstruction_error is not None else ["scene"]
+        writer.writerow([*scene_columns, "t", *joint_names])
+        for i, (name, trajectory) in enumerate(zip(scene_names, trajectories)):
+            scene = [name, repr(float(reconstruction_error[i]))] if reconstruction_error is not None else [name]
             for stamp, row in zip(times, trajectory):
-                writer.writerow([name, repr(float(err)), repr(float(stamp)), *(repr(float(v)) for v in row)])
+                writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row)])
     return [path]

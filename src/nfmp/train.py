@@ -1,37 +1,29 @@
 """Training: the joint scene-motion loss, the schedule, logging, atomic checkpoints and exact resume.
 
-A run folder holds::
-
-    run.json                  config, model spec and dataset summary (for people; the weights carry a copy)
-    model.safetensors         final weights and metadata, written when training finishes
-    checkpoint.safetensors    full training state (weights, Adam state, sampler RNG, step) every N steps
-    log.jsonl                 one JSON line of losses per step (TensorBoard events too, when installed)
+The loss is the scene modality's loss plus the motion modality's loss plus the deformation and embedding
+regularisers (:class:`nfmp.config.LossWeights`). The run folder's layout is :mod:`nfmp.runs`'.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from nfmp.checkpoint import load_checkpoint, load_module_state, save_checkpoint
+from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DemonstrationSet
+from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
-from nfmp.scenes import SceneBank, modality_for
-
-MODEL_FILE = "model.safetensors"
-STATE_FILE = "checkpoint.safetensors"
-RUN_FILE = "run.json"
-LOG_FILE = "log.jsonl"
-_MIN_MOTION_SCALE = 1e-3
+from nfmp.runs import LOG_FILE, MODEL_FILE, STATE_FILE, dataset_summary, read_state, stamped, write_run, write_run_json
+from nfmp.scenes import SceneBank
 
 
 @dataclass
@@ -44,41 +36,22 @@ class TrainResult:
     seconds: float
 
 
-def resolve_device(name: str) -> torch.device:
-    """``cpu`` or ``cuda``; raise :class:`ConfigError` for anything else or a missing GPU."""
-    if name == "cpu":
-        return torch.device("cpu")
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise ConfigError("--device cuda was asked for, but PyTorch sees no CUDA GPU here")
-        return torch.device("cuda")
-    raise ConfigError(f"unknown device {name!r}; choose cpu or cuda")
-
-
-def dataset_summary(dataset: DemonstrationSet, trajectory_steps: int) -> dict:
-    """The dataset facts a trained model must remember (stored in its checkpoint)."""
-    return {
-        "task": dataset.task,
-        "scene_modality": dataset.scene_modality,
-        "joint_names": dataset.joint_names,
-        "units": dataset.units,
-        "scene_shape": list(dataset.demos[0].scene.shape),
-        "demo_names": [d.name for d in dataset.demos],
-        "trajectory_steps": trajectory_steps,
-        "task_parameter_bounds": {k: list(v) for k, v in dataset.task_parameter_bounds.items()},
-    }
+def resolved_config(config: Config, dataset: DemonstrationSet) -> Config:
+    """``config`` with ``model.scene_modality`` set to the dataset's (when ``auto``), or a :class:`ConfigError`
+    if it names another modality than the dataset's."""
+    named = config.model.scene_modality
+    if named == "auto":
+        return config.replace(model=dataclasses.replace(config.model, scene_modality=dataset.scene_modality))
+    if named != dataset.scene_modality:
+        raise ConfigError(f"model.scene_modality is {named!r} but the dataset's scenes are {dataset.scene_modality!r}")
+    return config
 
 
 def build_model(config: Config, dataset: DemonstrationSet) -> NFMP:
-    """A fresh model for ``dataset``, its motion standardisation set from the training trajectories."""
+    """A fresh model for ``dataset`` (``config`` resolved by :func:`resolved_config`), seeded by ``train.seed``."""
     torch.manual_seed(config.train.seed)
-    modality = modality_for(dataset.scene_modality)
-    spec = ModelSpec(len(dataset), dataset.scene_modality, modality.coord_dim, modality.value_dim, dataset.num_joints)
-    model = NFMP(config.model, spec)
-    motions = dataset.trajectories(config.train.trajectory_steps)
-    model.motion_field.mean.copy_(torch.from_numpy(motions.mean(axis=(0, 1))).float())
-    model.motion_field.scale.copy_(torch.from_numpy(np.maximum(motions.std(axis=(0, 1)), _MIN_MOTION_SCALE)).float())
-    return model
+    modality = dataset.modality
+    return NFMP(config.model, ModelSpec(len(dataset), modality.coord_dim, modality.value_dim, dataset.num_joints))
 
 
 class Trainer:
@@ -87,17 +60,14 @@ class Trainer:
     def __init__(self, dataset: DemonstrationSet, config: Config, run_dir: str | os.PathLike, device: str = "cpu") -> None:
         config.validate()
         dataset.validate("training dataset")
+        config = resolved_config(config, dataset)
         self.dataset = dataset
         self.config = config
         self.run_dir = Path(run_dir)
         self.device = resolve_device(device)
-        self.modality = modality_for(dataset.scene_modality)
         self.model = build_model(config, dataset).to(self.device)
-        self.bank: SceneBank = self.modality.bank(dataset.scenes()).to(self.device)
-        steps = config.train.trajectory_steps
-        self.times = torch.linspace(0.0, 1.0, steps, device=self.device)
-        motions = torch.from_numpy(dataset.trajectories(steps)).float().to(self.device)
-        self.motion_targets = self.model.motion_field.standardise(motions)  # (N, T, n)
+        self.bank: SceneBank = self.model.scene_modality.bank(dataset.scene_list()).to(self.device)
+        self.motion_targets = self.model.motion_field.prepare([d.trajectories for d in dataset.demos], config.train, self.device)
         self.optimizer = torch.optim.Adam(
             [
                 {"params": self.model.network_parameters(), "lr": config.train.lr_networks},
@@ -110,19 +80,19 @@ class Trainer:
             "method": "nfmp",
             "config": config.to_dict(),
             "spec": self.model.spec.to_dict(),
-            "dataset": dataset_summary(dataset, steps),
+            "dataset": dataset_summary(dataset, config.train.trajectory_steps),
         }
 
     def losses(self, demo_index: torch.Tensor, progress: float) -> dict[str, torch.Tensor]:
         """The weighted loss terms for the demos ``demo_index (B,)`` at training progress ``progress``."""
         train = self.config.train
+        mask = self.model.schedule.at(progress)
         coords, targets = self.bank.sample(demo_index, train.pixels_per_scene, self.generator)
         z = self.model.embeddings[demo_index]
-        values, offsets = self.model.scene(coords, z, progress)
-        motion = self.model.motion_standardised(self.times.expand(len(demo_index), -1), z, progress)
+        values, offsets = self.model.scene(coords, z, mask)
         terms = {
-            "motion": ((motion - self.motion_targets[demo_index]) ** 2).mean(),
-            "scene": self.modality.loss(values, targets).mean(),
+            "motion": self.model.motion_field.loss(z, self.motion_targets, demo_index, mask, self.generator),
+            "scene": self.model.scene_modality.loss(values, targets).mean(),
             "deformation": (offsets**2).sum(-1).mean(),
             "embedding": (z**2).sum(-1).mean(),
         }
@@ -166,7 +136,7 @@ class Trainer:
             while self.step < last:
                 step_start = time.perf_counter()
                 losses = self.train_step()
-                record = {"step": self.step, **losses, "alpha": self.model.alpha(self.step / total), "step_s": time.perf_counter() - step_start}
+                record = {"step": self.step, **losses, "open_bands": self.model.schedule.at(self.step / total).open_bands, "step_s": time.perf_counter() - step_start}
                 log.write(json.dumps(record) + "\n")
                 writer.add(losses, self.step)
                 bar.update(1)
@@ -192,22 +162,22 @@ class Trainer:
             if state_path.exists() or (self.run_dir / MODEL_FILE).exists():
                 raise CheckpointError(self.run_dir, "already holds a run; pass --resume to continue it or choose a new --out")
             (self.run_dir / LOG_FILE).write_text("")
-        (self.run_dir / RUN_FILE).write_text(json.dumps(self.meta, indent=2) + "\n")
+        write_run_json(self.run_dir, self.meta)
 
     def save_model(self) -> None:
         """Write the final weights (no optimiser state) to ``model.safetensors``."""
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
-        save_checkpoint(self.run_dir / MODEL_FILE, tensors, {**self.meta, "kind": "model", "step": self.step})
+        write_run(self.run_dir, tensors, {**self.meta, "kind": "model", "step": self.step})
 
     def save_state(self) -> None:
         """Write the full training state to ``checkpoint.safetensors``."""
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
         tensors.update(_optimizer_tensors(self.optimizer, self.model))
         tensors["rng.sampling"] = self.generator.get_state()
-        save_checkpoint(self.run_dir / STATE_FILE, tensors, {**self.meta, "kind": "training-state", "step": self.step})
+        save_checkpoint(self.run_dir / STATE_FILE, tensors, stamped({**self.meta, "kind": "training-state", "step": self.step}))
 
     def load_state(self, path: Path) -> None:
-        tensors, meta = load_checkpoint(path)
+        tensors, meta = read_state(path)
         if meta.get("kind") != "training-state":
             raise CheckpointError(path, "not a training-state checkpoint")
         if meta.get("config") != self.meta["config"]:

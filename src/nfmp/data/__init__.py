@@ -1,18 +1,18 @@
 """Demonstrations, the on-disk dataset format, validation and time resampling."""
 
 from nfmp.data.demonstration import (
-    SCENE_MODALITIES,
     Demonstration,
     DemonstrationSet,
+    Trajectory,
     normalise_times,
     resample_trajectory,
 )
 from nfmp.data.folder import load_dataset, read_scene_file, read_trajectory_file, write_dataset
 
 __all__ = [
-    "SCENE_MODALITIES",
     "Demonstration",
     "DemonstrationSet",
+    "Trajectory",
     "load_dataset",
     "normalise_times",
     "read_scene_file",

@@ -1,39 +1,59 @@
-"""In-memory demonstrations: a scene observation paired with the motion an expert made in it."""
+"""In-memory demonstrations: a scene observation paired with the motion (or motions) an expert made in it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from nfmp.errors import DatasetError
+from nfmp.errors import ConfigError, DatasetError
+from nfmp.scenes import SceneModality, scene_modality
 
-SCENE_MODALITIES = ("rgb",)
+
+@dataclass
+class Trajectory:
+    """One demonstrated motion.
+
+    Attributes:
+        values: ``(T, n)`` float64, one row per time stamp, one column per joint or coordinate.
+        times: ``(T,)`` strictly increasing time stamps normalised to [0, 1] (first 0, last 1); evenly spaced when
+            not given.
+    """
+
+    values: np.ndarray
+    times: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.values = np.asarray(self.values, dtype=np.float64)
+        if self.times is None:
+            self.times = np.linspace(0.0, 1.0, len(self.values))
+        self.times = np.asarray(self.times, dtype=np.float64)
+
+    def resampled(self, steps: int) -> np.ndarray:
+        """The values on ``linspace(0, 1, steps)``: ``(steps, n)``."""
+        return resample_trajectory(self.times, self.values, steps)
 
 
 @dataclass
 class Demonstration:
-    """One demonstration.
+    """One scene and the motion(s) an expert made in it.
 
     Attributes:
         name: unique name inside its dataset (also its folder name on disk).
-        scene: the scene observation; for the ``rgb`` modality an ``(H, W, 3)`` uint8 image.
-        trajectory: ``(T, n)`` float64 motion, one row per time stamp, one column per joint or coordinate.
-        times: ``(T,)`` strictly increasing time stamps normalised to [0, 1] (first 0, last 1).
+        scene: the scene observation, as its modality holds it (for ``rgb`` an ``(H, W, 3)`` uint8 image).
+        trajectories: one or more demonstrated motions in this scene (several when more than one is right,
+            e.g. around either end of a wall).
         task_parameters: optional named scalars describing the scene (used by baselines, never by NFMP).
     """
 
     name: str
-    scene: np.ndarray
-    trajectory: np.ndarray
-    times: np.ndarray | None = None
+    scene: Any
+    trajectories: list[Trajectory]
     task_parameters: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.trajectory = np.asarray(self.trajectory, dtype=np.float64)
-        if self.times is None:
-            self.times = np.linspace(0.0, 1.0, len(self.trajectory))
-        self.times = np.asarray(self.times, dtype=np.float64)
+        self.trajectories = list(self.trajectories)
         self.task_parameters = {str(k): float(v) for k, v in self.task_parameters.items()}
 
 
@@ -43,7 +63,7 @@ class DemonstrationSet:
 
     Attributes:
         task: task name (free text, e.g. ``peg-in-hole``).
-        scene_modality: one of :data:`SCENE_MODALITIES`.
+        scene_modality: the name of a registered scene modality (:data:`nfmp.scenes.SCENE_MODALITIES`).
         joint_names: one name per trajectory column.
         units: unit of the trajectory values (``rad`` for joint angles, ``m`` for positions).
         demos: the demonstrations.
@@ -70,13 +90,56 @@ class DemonstrationSet:
     def task_parameter_names(self) -> list[str]:
         return list(self.task_parameter_bounds)
 
+    @property
+    def modality(self) -> SceneModality:
+        """The scene modality object of :attr:`scene_modality`."""
+        return scene_modality(self.scene_modality)
+
+    @property
+    def has_several_trajectories(self) -> bool:
+        """Whether some scene has more than one demonstrated trajectory."""
+        return any(len(d.trajectories) > 1 for d in self.demos)
+
+    def scene_list(self) -> list[Any]:
+        """Every demo's scene observation, in order."""
+        return [d.scene for d in self.demos]
+
     def scenes(self) -> np.ndarray:
-        """All scenes stacked: ``(N, H, W, 3)`` uint8 for RGB."""
-        return np.stack([d.scene for d in self.demos])
+        """All scenes stacked by their modality (``(N, H, W, 3)`` uint8 for RGB)."""
+        return self.modality.stack(self.scene_list())
 
     def trajectories(self, steps: int) -> np.ndarray:
-        """All trajectories resampled onto ``linspace(0, 1, steps)``: ``(N, steps, n)`` float64."""
-        return np.stack([resample_trajectory(d.times, d.trajectory, steps) for d in self.demos])
+        """The trajectory of every demo resampled onto ``linspace(0, 1, steps)``: ``(N, steps, n)`` float64.
+
+        Only for datasets with one trajectory per scene; see :meth:`trajectory_groups` and
+        :meth:`one_trajectory_per_demo` otherwise.
+        """
+        if self.has_several_trajectories:
+            raise DatasetError(
+                "dataset", "some scenes have several trajectories; use trajectory_groups() (or one_trajectory_per_demo())"
+            )
+        return np.stack([d.trajectories[0].resampled(steps) for d in self.demos])
+
+    def trajectory_groups(self, steps: int) -> list[np.ndarray]:
+        """Per demo, its trajectories resampled onto ``linspace(0, 1, steps)``: ``[(K_i, steps, n), ...]``."""
+        return [np.stack([t.resampled(steps) for t in d.trajectories]) for d in self.demos]
+
+    def one_trajectory_per_demo(self) -> DemonstrationSet:
+        """The same data with one demo per (scene, trajectory) pair, for methods that take one motion per scene.
+
+        A scene with K trajectories becomes demos ``<name>#0 .. <name>#K-1``; a dataset that already has one
+        trajectory per scene is returned as it is.
+        """
+        if not self.has_several_trajectories:
+            return self
+        demos = [
+            Demonstration(f"{d.name}#{k}" if len(d.trajectories) > 1 else d.name, d.scene, [t], d.task_parameters)
+            for d in self.demos
+            for k, t in enumerate(d.trajectories)
+        ]
+        return DemonstrationSet(
+            self.task, self.scene_modality, self.joint_names, self.units, demos, self.task_parameter_bounds, self.metadata
+        )
 
     def task_parameter_matrix(self) -> np.ndarray:
         """``(N, m)`` task parameters in the order of :attr:`task_parameter_names`."""
@@ -85,11 +148,12 @@ class DemonstrationSet:
 
     def summary(self) -> str:
         """A few human-readable lines: task, counts, shapes, units and task-parameter bounds."""
-        lengths = sorted({len(d.trajectory) for d in self.demos})
-        values = np.concatenate([d.trajectory for d in self.demos])
+        every = [t for d in self.demos for t in d.trajectories]
+        lengths = sorted({len(t.values) for t in every})
+        values = np.concatenate([t.values for t in every])
         lines = [
-            f"task: {self.task}   scene modality: {self.scene_modality}   demos: {len(self)}",
-            f"scene shape: {self.demos[0].scene.shape}   time steps: {lengths[0]}..{lengths[-1]}",
+            f"task: {self.task}   scene modality: {self.scene_modality}   demos: {len(self)}   trajectories: {len(every)}",
+            f"scene: {self.modality.signature(self.demos[0].scene)}   time steps: {lengths[0]}..{lengths[-1]}",
             f"joints ({self.units}): " + ", ".join(
                 f"{n} [{lo:.3g}, {hi:.3g}]" for n, lo, hi in zip(self.joint_names, values.min(0), values.max(0))
             ),
@@ -100,8 +164,10 @@ class DemonstrationSet:
 
     def validate(self, where: str = "dataset") -> None:
         """Raise :class:`DatasetError` naming the demo and the problem if anything is inconsistent."""
-        if self.scene_modality not in SCENE_MODALITIES:
-            raise DatasetError(where, f"unknown scene modality {self.scene_modality!r}; known: {', '.join(SCENE_MODALITIES)}")
+        try:
+            modality = self.modality
+        except ConfigError as err:
+            raise DatasetError(where, str(err)) from None
         if not self.joint_names:
             raise DatasetError(where, "joint_names is empty")
         if len(set(self.joint_names)) != len(self.joint_names):
@@ -115,19 +181,25 @@ class DemonstrationSet:
         for low_high_name, (low, high) in self.task_parameter_bounds.items():
             if not (np.isfinite(low) and np.isfinite(high) and low <= high):
                 raise DatasetError(where, f"task parameter {low_high_name!r} has invalid bounds ({low}, {high})")
-        first_shape = self.demos[0].scene.shape
+        first = None
         for demo in self.demos:
-            _validate_demo(demo, self, f"{where}: demo {demo.name!r}")
-            if demo.scene.shape != first_shape:
+            _validate_demo(demo, self, modality, f"{where}: demo {demo.name!r}")
+            signature = modality.signature(demo.scene)
+            first = signature if first is None else first
+            if modality.one_signature and signature != first:
                 raise DatasetError(
                     f"{where}: demo {demo.name!r}",
-                    f"scene has shape {demo.scene.shape}, but the first demo's is {first_shape}; all scenes must match",
+                    f"scene has {signature}, but the first demo's has {first}; all {modality.name} scenes must match",
                 )
 
 
-def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, where: str) -> None:
-    validate_scene(demo.scene, dataset.scene_modality, where)
-    validate_trajectory(demo.trajectory, demo.times, dataset.num_joints, where)
+def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, modality: SceneModality, where: str) -> None:
+    modality.validate(demo.scene, where)
+    if not demo.trajectories:
+        raise DatasetError(where, "has no trajectory")
+    for index, trajectory in enumerate(demo.trajectories):
+        at = where if len(demo.trajectories) == 1 else f"{where} trajectory {index}"
+        validate_trajectory(trajectory.values, trajectory.times, dataset.num_joints, at)
     expected = set(dataset.task_parameter_bounds)
     given = set(demo.task_parameters)
     if given != expected:
@@ -138,19 +210,6 @@ def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, where: str) -
     for key, value in demo.task_parameters.items():
         if not np.isfinite(value):
             raise DatasetError(where, f"task parameter {key!r} is not finite ({value})")
-
-
-def validate_scene(scene: np.ndarray, modality: str, where: str) -> None:
-    """Check a scene array for ``modality``; raise :class:`DatasetError` otherwise."""
-    if modality == "rgb":
-        if scene.ndim != 3 or scene.shape[2] != 3:
-            raise DatasetError(where, f"an RGB scene must have shape (H, W, 3), got {scene.shape}")
-        if scene.dtype != np.uint8:
-            raise DatasetError(where, f"an RGB scene must be uint8, got {scene.dtype}")
-        if scene.shape[0] < 2 or scene.shape[1] < 2:
-            raise DatasetError(where, f"the image is too small: {scene.shape[1]}x{scene.shape[0]} pixels")
-    else:
-        raise DatasetError(where, f"unknown scene modality {modality!r}")
 
 
 def validate_trajectory(trajectory: np.ndarray, times: np.ndarray, num_joints: int, where: str) -> None:

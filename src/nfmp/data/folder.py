@@ -4,7 +4,8 @@ Layout::
 
     DATA_DIR/
       manifest.json
-      <demo name>/scene.png            RGB image (8-bit RGB; RGBA and grey are converted)
+      <demo name>/scene.png            the scene, in its modality's file format (``rgb``: an 8-bit RGB image;
+                                       RGBA and grey are converted)
       <demo name>/trajectory.csv       header row; optional first column ``t``; one column per joint
                   (or trajectory.npy)  (T, n) float array, time stamps evenly spaced
 
@@ -19,6 +20,10 @@ Layout::
                 "trajectory": "demo_000/trajectory.csv",
                 "task_parameters": {"x": 0.5, ...}}, ...]}
 
+A scene with several demonstrated motions lists them instead of ``"trajectory"``:
+``"trajectories": ["demo_000/trajectory_0.csv", "demo_000/trajectory_1.csv"]`` (one embedding for the scene, every
+trajectory a valid motion in it); ``"trajectory": F`` means ``"trajectories": [F]``.
+
 Time stamps in a CSV ``t`` column may be in any unit; they are normalised to [0, 1]. Trajectories may have any
 number of rows; :meth:`DemonstrationSet.trajectories` resamples them onto a common grid. Writing then reading a
 dataset gives back identical arrays.
@@ -31,12 +36,13 @@ import io
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 
-from nfmp.data.demonstration import Demonstration, DemonstrationSet, normalise_times
-from nfmp.errors import DatasetError
+from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory, normalise_times
+from nfmp.errors import ConfigError, DatasetError
+from nfmp.scenes import SceneModality, scene_modality
 
 MANIFEST_NAME = "manifest.json"
 FORMAT_NAME = "nfmp-dataset"
@@ -53,9 +59,8 @@ def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
     manifest = _read_manifest(manifest_path)
     joint_names = [str(n) for n in manifest["joint_names"]]
     bounds = _parse_bounds(manifest.get("task_parameter_bounds", {}), manifest_path)
-    demos = []
-    for index, entry in enumerate(manifest["demos"]):
-        demos.append(_read_demo(root, entry, index, manifest["scene_modality"], len(joint_names), manifest_path))
+    modality = _modality(manifest["scene_modality"], manifest_path)
+    demos = [_read_demo(root, entry, index, modality, len(joint_names), manifest_path) for index, entry in enumerate(manifest["demos"])]
     dataset = DemonstrationSet(
         task=str(manifest["task"]),
         scene_modality=str(manifest["scene_modality"]),
@@ -79,22 +84,18 @@ def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory
     dataset.validate("dataset to write")
     root = Path(path)
     root.mkdir(parents=True, exist_ok=True)
+    modality = dataset.modality
     entries = []
     for demo in dataset.demos:
-        folder = root / demo.name
-        folder.mkdir(parents=True, exist_ok=True)
-        scene_file = f"{demo.name}/scene.png"
-        Image.fromarray(demo.scene, mode="RGB").save(root / scene_file)
-        trajectory_file = f"{demo.name}/trajectory.{trajectory_format}"
-        if trajectory_format == "csv":
-            _write_trajectory_csv(root / trajectory_file, demo, dataset.joint_names)
-        else:
-            if not np.array_equal(demo.times, np.linspace(0.0, 1.0, len(demo.times))):
-                raise ValueError(f"demo {demo.name!r} has uneven time stamps; write it as csv")
-            np.save(root / trajectory_file, demo.trajectory, allow_pickle=False)
-        entries.append(
-            {"name": demo.name, "scene": scene_file, "trajectory": trajectory_file, "task_parameters": demo.task_parameters}
-        )
+        (root / demo.name).mkdir(parents=True, exist_ok=True)
+        scene_file = f"{demo.name}/{modality.file_name}"
+        modality.write(demo.scene, root / scene_file)
+        stems = ["trajectory"] if len(demo.trajectories) == 1 else [f"trajectory_{k}" for k in range(len(demo.trajectories))]
+        files = [f"{demo.name}/{stem}.{trajectory_format}" for stem in stems]
+        for trajectory, file in zip(demo.trajectories, files):
+            _write_trajectory(root / file, trajectory, dataset.joint_names, f"demo {demo.name!r}")
+        listed = {"trajectory": files[0]} if len(files) == 1 else {"trajectories": files}
+        entries.append({"name": demo.name, "scene": scene_file, **listed, "task_parameters": demo.task_parameters})
     manifest = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -113,21 +114,9 @@ def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory
     return manifest_path
 
 
-def read_scene_file(path: str | os.PathLike, modality: str = "rgb") -> np.ndarray:
-    """Read one scene file: for ``rgb`` a PNG/JPEG as an ``(H, W, 3)`` uint8 array."""
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(path, "scene file does not exist")
-    if modality != "rgb":
-        raise DatasetError(path, f"unknown scene modality {modality!r}")
-    try:
-        with Image.open(path) as image:
-            image.load()
-            if image.mode not in ("RGB", "RGBA", "L", "P"):
-                raise DatasetError(path, f"unsupported image mode {image.mode!r}; expected 8-bit RGB")
-            return np.asarray(image.convert("RGB"), dtype=np.uint8).copy()
-    except (UnidentifiedImageError, OSError, SyntaxError) as err:
-        raise DatasetError(path, f"unreadable image ({err})") from None
+def read_scene_file(path: str | os.PathLike, modality: str = "rgb") -> Any:
+    """Read one scene file of the named modality (for ``rgb`` a PNG/JPEG as an ``(H, W, 3)`` uint8 array)."""
+    return _modality(modality, Path(path)).read(Path(path))
 
 
 def read_trajectory_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, list[str] | None]:
@@ -190,27 +179,43 @@ def _parse_bounds(raw: object, manifest_path: Path) -> dict[str, tuple[float, fl
     return bounds
 
 
-def _read_demo(root: Path, entry: object, index: int, modality: str, num_joints: int, manifest_path: Path) -> Demonstration:
+def _modality(name: object, where: Path) -> SceneModality:
+    try:
+        return scene_modality(str(name))
+    except ConfigError as err:
+        raise DatasetError(where, str(err)) from None
+
+
+def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, num_joints: int, manifest_path: Path) -> Demonstration:
     where = f"{manifest_path}: demos[{index}]"
     if not isinstance(entry, dict):
-        raise DatasetError(where, "each demo must be an object with name, scene and trajectory")
-    for key in ("name", "scene", "trajectory"):
+        raise DatasetError(where, "each demo must be an object with name, scene and trajectory (or trajectories)")
+    for key in ("name", "scene"):
         if key not in entry:
             raise DatasetError(where, f"missing key {key!r}")
-    scene = read_scene_file(_inside(root, entry["scene"], where), modality)
-    trajectory_path = _inside(root, entry["trajectory"], where)
-    times, values, columns = read_trajectory_file(trajectory_path)
-    if columns is not None and len(columns) != num_joints:
-        raise DatasetError(trajectory_path, f"has {len(columns)} joint columns but the manifest declares {num_joints} joints")
-    if values.shape[1] != num_joints:
-        raise DatasetError(trajectory_path, f"has {values.shape[1]} columns but the manifest declares {num_joints} joints")
-    bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
-    if bad_rows.size:
-        raise DatasetError(trajectory_path, f"NaN or infinite values in data row(s) {(bad_rows[:5] + 1).tolist()}")
+    if ("trajectory" in entry) == ("trajectories" in entry):
+        raise DatasetError(where, "give exactly one of 'trajectory' (a file) and 'trajectories' (a list of files)")
+    files = [entry["trajectory"]] if "trajectory" in entry else entry["trajectories"]
+    if not isinstance(files, list) or not files:
+        raise DatasetError(where, f"'trajectories' must be a non-empty list of files, got {files!r}")
+    scene = modality.read(_inside(root, entry["scene"], where))
+    trajectories = [_read_checked_trajectory(_inside(root, file, where), num_joints) for file in files]
     parameters = entry.get("task_parameters", {})
     if not isinstance(parameters, dict):
         raise DatasetError(where, "task_parameters must be an object {name: value}")
-    return Demonstration(name=str(entry["name"]), scene=scene, trajectory=values, times=times, task_parameters=parameters)
+    return Demonstration(name=str(entry["name"]), scene=scene, trajectories=trajectories, task_parameters=parameters)
+
+
+def _read_checked_trajectory(path: Path, num_joints: int) -> Trajectory:
+    times, values, columns = read_trajectory_file(path)
+    if columns is not None and len(columns) != num_joints:
+        raise DatasetError(path, f"has {len(columns)} joint columns but the manifest declares {num_joints} joints")
+    if values.shape[1] != num_joints:
+        raise DatasetError(path, f"has {values.shape[1]} columns but the manifest declares {num_joints} joints")
+    bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad_rows.size:
+        raise DatasetError(path, f"NaN or infinite values in data row(s) {(bad_rows[:5] + 1).tolist()}")
+    return Trajectory(values, times)
 
 
 def _inside(root: Path, relative: object, where: str) -> Path:
@@ -252,9 +257,14 @@ def _read_trajectory_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]
     return times, values, header
 
 
-def _write_trajectory_csv(path: Path, demo: Demonstration, joint_names: list[str]) -> None:
+def _write_trajectory(path: Path, trajectory: Trajectory, joint_names: list[str], where: str) -> None:
+    if path.suffix == ".npy":
+        if not np.array_equal(trajectory.times, np.linspace(0.0, 1.0, len(trajectory.times))):
+            raise ValueError(f"{where} has uneven time stamps; write it as csv")
+        np.save(path, trajectory.values, allow_pickle=False)
+        return
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["t", *joint_names])
-        for stamp, row in zip(demo.times, demo.trajectory):
+        for stamp, row in zip(trajectory.times, trajectory.values):
             writer.writerow([repr(float(stamp)), *(repr(float(v)) for v in row)])

@@ -10,7 +10,7 @@ import itertools
 
 import numpy as np
 
-from nfmp.data.demonstration import Demonstration, DemonstrationSet
+from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory
 
 JOINT_NAMES = ["joint_1", "joint_2", "joint_3"]
 BOUNDS = {"x": (0.0, 1.0), "y": (0.0, 1.0)}
@@ -52,7 +52,7 @@ def grid_points(grid: int) -> list[tuple[float, float]]:
 def make_dataset(points: list[tuple[float, float]], size: int = 32, steps: int = 100, prefix: str = "demo") -> DemonstrationSet:
     """A dataset with one demo per (x, y) point."""
     demos = [
-        Demonstration(f"{prefix}_{i:03d}", render_scene(x, y, size), expert_motion(x, y, steps), task_parameters={"x": x, "y": y})
+        Demonstration(f"{prefix}_{i:03d}", render_scene(x, y, size), [Trajectory(expert_motion(x, y, steps))], {"x": x, "y": y})
         for i, (x, y) in enumerate(points)
     ]
     return DemonstrationSet(

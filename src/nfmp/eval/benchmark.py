@@ -32,14 +32,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nfmp.baselines import METHODS, CNMPConfig, Method, NFMPMethod, load_method
-from nfmp.config import with_overrides
+from nfmp.config import Config, with_overrides
 from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
-from nfmp.eval.metrics import joint_error, joint_mae, unit_factor
+from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
 from nfmp.infer import render_scenes
-from nfmp.train import MODEL_FILE
+from nfmp.methods import METHODS, CNMPConfig, Method, NFMPMethod, load_method
+from nfmp.runs import MODEL_FILE
+from nfmp.train import resolved_config
 
 TASK_NAMES = ("peg-in-hole", "wall-avoidance")
 METRICS = ("joint_error_deg", "joint_mae_deg", "success_rate", "train_seconds", "train_steps", "predict_seconds")
@@ -65,7 +66,7 @@ class BenchmarkConfig:
     Attributes:
         preset: the benchmark preset this came from (``quick`` or ``default``).
         tasks: simulated tasks (``peg-in-hole``, ``wall-avoidance``).
-        methods: names in :data:`nfmp.baselines.METHODS`.
+        methods: names in :data:`nfmp.methods.METHODS`.
         seeds: every method is fitted with seeds ``0 .. seeds-1``.
         method_preset: the preset of every method (``demo`` or ``paper``).
         nfmp_overrides: ``section.option=value`` assignments applied to NFMP's preset (as ``nfmp train --set``).
@@ -310,7 +311,7 @@ def _fitted(name: str, config: BenchmarkConfig, train_set: DemonstrationSet, run
     """
     if (run_dir / MODEL_FILE).exists():
         method = load_method(run_dir)
-        if _config_key(method) != _config_key(build_method(name, config)):
+        if _config_key(method, train_set) != _config_key(build_method(name, config), train_set):
             raise ConfigError(f"{run_dir} was fitted with another {name} config than this benchmark's; remove it or choose another --out")
         return method
     if run_dir.exists():
@@ -321,9 +322,11 @@ def _fitted(name: str, config: BenchmarkConfig, train_set: DemonstrationSet, run
     return method
 
 
-def _config_key(method: Method) -> dict:
-    """The method's config as plain data, without NFMP's training seed (the benchmark sets it per run)."""
-    key = json.loads(json.dumps(dataclasses.asdict(method.config)))
+def _config_key(method: Method, train_set: DemonstrationSet) -> dict:
+    """The method's config as plain data, NFMP's resolved for the training set and without its training seed
+    (the benchmark sets it per run)."""
+    config = resolved_config(method.config, train_set) if isinstance(method.config, Config) else method.config
+    key = json.loads(json.dumps(dataclasses.asdict(config)))
     key.get("train", {}).pop("seed", None)
     return key
 
@@ -342,16 +345,17 @@ def _scored(method: Method, datasets: dict[str, DemonstrationSet], task: str, wo
 def score(method: Method, dataset: DemonstrationSet, task: str, world=None) -> dict:
     """Predict every scene of ``dataset`` at the training resolution, score it against the expert and replay it.
 
-    Returns ``joint_error_deg`` and ``joint_mae_deg`` (means over scenes, and joints for the MAE), ``success_rate``
+    Returns ``joint_error_deg`` and ``joint_mae_deg`` (means over scenes, and joints for the MAE; against the nearest
+    demonstrated trajectory of a scene that has several), ``success_rate``
     (fraction of scenes the replayed prediction solves) and ``predict_seconds`` (the whole set, TTO included).
     """
     from nfmp.sim.execute import execute_trajectories
 
     steps = method.dataset["trajectory_steps"]
     started = time.perf_counter()
-    predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), steps)  # (S, T, n)
+    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps)  # (S, T, n)
     seconds = time.perf_counter() - started
-    expected = dataset.trajectories(steps)
+    expected = nearest_trajectories(predicted, dataset.trajectory_groups(steps))
     factor, _ = unit_factor(dataset.units)
     return {
         "joint_error_deg": float(joint_error(predicted, expected).mean() * factor),
@@ -524,7 +528,7 @@ def _scene_figures(folder: Path, task: str, method: NFMPMethod, datasets: dict[s
     ]
     picked = [(d, shown[name]) for name, d in list(datasets.items())[1:]]
     steps = run.dataset["trajectory_steps"]
-    prediction = method.infer(np.concatenate([d.scenes()[index] for d, index in picked]), steps)
+    prediction = method.infer([d.demos[i].scene for d, index in picked for i in index], steps)
     renders = iter(render_scenes(run, prediction.tto.embeddings))
     for dataset, index in picked:
         rows.append([bordered(image, "unseen") for image in dataset.scenes()[index]])

@@ -14,13 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from nfmp.baselines.reference import nearest_scene_indices
 from nfmp.config import Config, preset
 from nfmp.data import DemonstrationSet, load_dataset
-from nfmp.eval.evaluate import evaluate
+from nfmp.eval.evaluate import Evaluation, evaluate
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import joint_error, unit_factor
-from nfmp.infer import load_run, render_scenes
+from nfmp.infer import TrainedRun, render_scenes
+from nfmp.methods import NFMPMethod
+from nfmp.methods.reference import nearest_scene_indices
 from nfmp.train import train
 
 DEMO_TASK = "peg-in-hole"
@@ -57,15 +58,16 @@ def run_demo(out: Path, config: Config | None = None, image_size: int = 128, exe
     else:
         resume = (run_dir / "checkpoint.safetensors").exists()
         train(train_set, config, run_dir, resume=resume)
-    run = load_run(run_dir)
-    evaluation = evaluate(run, test_set, show_progress=True)
+    method = NFMPMethod.load(run_dir)
+    run = method.run
+    evaluation = evaluate(method, test_set, show_progress=True)
     steps = run.dataset["trajectory_steps"]
     reference = nearest_demo_error(train_set, test_set, steps)
     success = None
     if execute:
         from nfmp.sim.execute import execute_trajectories
 
-        report = execute_trajectories(DEMO_TASK, test_set, evaluation.prediction.trajectories, progress=True)
+        report = execute_trajectories(DEMO_TASK, test_set, evaluation.trajectories, progress=True)
         success = [s.success for s in report.scenes]
     _figures(out, run, train_set, test_set, evaluation)
     summary = {
@@ -106,7 +108,7 @@ def _table(test_set: DemonstrationSet, errors: np.ndarray, reference: np.ndarray
     return "\n".join([header, rule, *rows, "| " + " | ".join(overall) + " |"])
 
 
-def _figures(out: Path, run, train_set: DemonstrationSet, test_set: DemonstrationSet, evaluation) -> None:
+def _figures(out: Path, run: TrainedRun, train_set: DemonstrationSet, test_set: DemonstrationSet, evaluation: Evaluation) -> None:
     figures = out / "figures"
     train_renders = render_scenes(run, run.model.embeddings.detach())
     save_png(image_grid([list(train_set.scenes()), list(train_renders)]), figures / "train_reconstructions.png")
@@ -117,9 +119,9 @@ def _figures(out: Path, run, train_set: DemonstrationSet, test_set: Demonstratio
     factor, unit = unit_factor(test_set.units)
     plot_trajectories(
         figures / "test_trajectories.png",
-        evaluation.prediction.times,
-        evaluation.prediction.trajectories[shown] * factor,
-        test_set.trajectories(len(evaluation.prediction.times))[shown] * factor,
+        evaluation.times,
+        evaluation.trajectories[shown] * factor,
+        test_set.trajectories(len(evaluation.times))[shown] * factor,
         test_set.joint_names,
         [test_set.demos[i].name for i in shown],
         unit,

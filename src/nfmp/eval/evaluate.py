@@ -1,4 +1,7 @@
-"""Evaluate a trained run on a test dataset: TTO on every scene, then trajectory errors per demo and overall."""
+"""Evaluate a fitted method on a test dataset: predict every scene, then trajectory errors per demo and overall.
+
+A test scene with several demonstrated trajectories is scored against the one nearest the prediction.
+"""
 
 from __future__ import annotations
 
@@ -8,77 +11,99 @@ from dataclasses import dataclass
 import numpy as np
 
 from nfmp.data import DemonstrationSet
-from nfmp.eval.metrics import joint_error, joint_mae, unit_factor
-from nfmp.infer import Prediction, TrainedRun, predict
+from nfmp.errors import DatasetError
+from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
+from nfmp.infer import Prediction
+from nfmp.methods import Method, NFMPMethod
 
 
 @dataclass
 class Evaluation:
-    """Errors of a run's predictions on a test set, in reporting units (degrees for angles)."""
+    """Errors of a method's predictions on a test set, in reporting units (degrees for angles).
 
+    ``reconstruction_error`` and ``prediction`` (the full NFMP prediction: TTO embeddings, every solution) are
+    ``None`` for methods other than NFMP.
+    """
+
+    method: str
     unit: str
     joint_names: list[str]
     demo_names: list[str]
+    trajectories: np.ndarray  # (S, T, n) predicted, dataset units
+    times: np.ndarray  # (T,)
     joint_error: np.ndarray  # (S,)
     joint_mae: np.ndarray  # (S, n)
-    reconstruction_error: np.ndarray  # (S,)
-    prediction: Prediction
+    reconstruction_error: np.ndarray | None  # (S,)
+    prediction: Prediction | None
     seconds: float
 
     def to_dict(self) -> dict:
         """JSON form with top-level ``joint_error_<unit>`` (mean over demos) and ``joint_mae_<unit>`` (per joint)."""
         u = self.unit
-        return {
+        report = {
+            "method": self.method,
             f"joint_error_{u}": float(self.joint_error.mean()),
             f"joint_mae_{u}": {name: float(v) for name, v in zip(self.joint_names, self.joint_mae.mean(axis=0))},
             f"joint_mae_{u}_mean": float(self.joint_mae.mean()),
-            "scene_reconstruction_mse": float(self.reconstruction_error.mean()),
             "num_demos": len(self.demo_names),
             "seconds": self.seconds,
             "demos": [
-                {
-                    "name": name,
-                    f"joint_error_{u}": float(err),
-                    f"joint_mae_{u}": {j: float(v) for j, v in zip(self.joint_names, mae)},
-                    "scene_reconstruction_mse": float(rec),
-                }
-                for name, err, mae, rec in zip(self.demo_names, self.joint_error, self.joint_mae, self.reconstruction_error)
+                {"name": name, f"joint_error_{u}": float(err), f"joint_mae_{u}": {j: float(v) for j, v in zip(self.joint_names, mae)}}
+                for name, err, mae in zip(self.demo_names, self.joint_error, self.joint_mae)
             ],
         }
+        if self.reconstruction_error is not None:
+            report["scene_reconstruction_mse"] = float(self.reconstruction_error.mean())
+            for entry, rec in zip(report["demos"], self.reconstruction_error):
+                entry["scene_reconstruction_mse"] = float(rec)
+        return report
 
     def table(self) -> str:
         """A Markdown table: one row per demo and an overall row."""
-        u = self.unit
-        header = f"| demo | joint error ({u}) | " + " | ".join(f"{j} MAE" for j in self.joint_names) + " | scene MSE |"
-        rule = "|" + "---|" * (3 + len(self.joint_names))
+        u, scene = self.unit, self.reconstruction_error is not None
+        header = f"| demo | joint error ({u}) | " + " | ".join(f"{j} MAE" for j in self.joint_names) + (" | scene MSE |" if scene else " |")
+        rule = "|" + "---|" * (2 + len(self.joint_names) + scene)
+        rec = self.reconstruction_error if scene else [None] * len(self.demo_names)
         rows = [
-            f"| {name} | {err:.3f} | " + " | ".join(f"{v:.3f}" for v in mae) + f" | {rec:.2e} |"
-            for name, err, mae, rec in zip(self.demo_names, self.joint_error, self.joint_mae, self.reconstruction_error)
+            f"| {name} | {err:.3f} | " + " | ".join(f"{v:.3f}" for v in mae) + (f" | {r:.2e} |" if scene else " |")
+            for name, err, mae, r in zip(self.demo_names, self.joint_error, self.joint_mae, rec)
         ]
         overall = (
             f"| **overall** | **{self.joint_error.mean():.3f}** | "
             + " | ".join(f"{v:.3f}" for v in self.joint_mae.mean(axis=0))
-            + f" | {self.reconstruction_error.mean():.2e} |"
+            + (f" | {self.reconstruction_error.mean():.2e} |" if scene else " |")
         )
         return "\n".join([header, rule, *rows, overall])
 
 
-def evaluate(run: TrainedRun, dataset: DemonstrationSet, show_progress: bool = False) -> Evaluation:
-    """TTO on each scene of ``dataset``, decode at the training resolution and compare with its trajectories."""
-    if dataset.joint_names != run.dataset["joint_names"]:
-        raise ValueError(f"test joints {dataset.joint_names} differ from the training joints {run.dataset['joint_names']}")
+def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = False) -> Evaluation:
+    """Predict each scene of ``dataset`` at the training resolution and compare with its trajectories."""
+    info = method.dataset
+    if info is None:
+        raise RuntimeError(f"{method.name}: fit or load the method first")
+    if dataset.joint_names != info["joint_names"]:
+        raise DatasetError("test dataset", f"its joints {dataset.joint_names} differ from the training joints {info['joint_names']}")
     started = time.perf_counter()
-    steps = run.dataset["trajectory_steps"]
-    prediction = predict(run, dataset.scenes(), steps, show_progress=show_progress)
-    expected = dataset.trajectories(steps)
+    steps = info["trajectory_steps"]
+    prediction = None
+    if isinstance(method, NFMPMethod):
+        prediction = method.infer(dataset.scene_list(), steps)
+        trajectories, times = prediction.trajectories, prediction.times
+    else:
+        parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
+        trajectories, times = method.predict(dataset.scene_list(), parameters, steps), np.linspace(0.0, 1.0, steps)
+    expected = nearest_trajectories(trajectories, dataset.trajectory_groups(steps))
     factor, unit = unit_factor(dataset.units)
     return Evaluation(
+        method=method.name,
         unit=unit,
         joint_names=list(dataset.joint_names),
         demo_names=[d.name for d in dataset.demos],
-        joint_error=joint_error(prediction.trajectories, expected) * factor,
-        joint_mae=joint_mae(prediction.trajectories, expected) * factor,
-        reconstruction_error=prediction.tto.reconstruction_error,
+        trajectories=trajectories,
+        times=times,
+        joint_error=joint_error(trajectories, expected) * factor,
+        joint_mae=joint_mae(trajectories, expected) * factor,
+        reconstruction_error=None if prediction is None else prediction.tto.reconstruction_error,
         prediction=prediction,
         seconds=time.perf_counter() - started,
     )

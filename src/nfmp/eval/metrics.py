@@ -3,6 +3,9 @@
 - joint error: for each time step the L2 norm over joints of ``q_pred - q_true``, averaged over the steps
   (the paper's and the authors' metric); in degrees for angle trajectories.
 - per-joint mean absolute error, so that no one confuses the two.
+
+A scene with several demonstrated trajectories (more than one right motion) is scored against the one nearest
+the prediction in joint error (:func:`nearest_trajectories`); with one trajectory per scene that is the plain error.
 """
 
 from __future__ import annotations
@@ -34,3 +37,15 @@ def joint_mae(predicted: np.ndarray, expected: np.ndarray) -> np.ndarray:
 def _check_shapes(predicted: np.ndarray, expected: np.ndarray) -> None:
     if predicted.shape != expected.shape or predicted.ndim != 3:
         raise ValueError(f"expected two (S, T, n) arrays of the same shape, got {predicted.shape} and {expected.shape}")
+
+
+def nearest_trajectories(predicted: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
+    """For each predicted ``(T, n)`` of ``predicted (S, T, n)``, the trajectory of its scene's group
+    ``groups[s] (K_s, T, n)`` with the lowest joint error to it: ``(S, T, n)``."""
+    if len(groups) != len(predicted):
+        raise ValueError(f"got {len(predicted)} predictions for {len(groups)} scenes")
+    chosen = []
+    for prediction, group in zip(predicted, groups):
+        _check_shapes(np.broadcast_to(prediction, group.shape), group)
+        chosen.append(group[joint_error(np.broadcast_to(prediction, group.shape), group).argmin()])
+    return np.stack(chosen)

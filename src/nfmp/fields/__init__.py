@@ -1,10 +1,25 @@
-"""Neural-field building blocks: positional encodings, MLPs with shared or per-instance weights, hypernetworks.
+"""Neural-field building blocks: positional encodings, the coarse-to-fine schedule, MLPs with shared or
+per-instance weights, hypernetworks and the template + deformation field.
 
 Nothing here knows about scenes, motions or robots.
 """
 
-from nfmp.fields.encoding import FourierEncoding, band_weights
+from nfmp.fields.deformed import DeformedTemplateField
+from nfmp.fields.encoding import FourierEncoding
 from nfmp.fields.hyper import HYPER_FORMS, HyperNetwork
 from nfmp.fields.mlp import LayerParams, MLPShape, SharedMLP, batched_mlp
+from nfmp.fields.schedule import ALL_BANDS, BandMask, CoarseToFine
 
-__all__ = ["HYPER_FORMS", "FourierEncoding", "HyperNetwork", "LayerParams", "MLPShape", "SharedMLP", "band_weights", "batched_mlp"]
+__all__ = [
+    "ALL_BANDS",
+    "HYPER_FORMS",
+    "BandMask",
+    "CoarseToFine",
+    "DeformedTemplateField",
+    "FourierEncoding",
+    "HyperNetwork",
+    "LayerParams",
+    "MLPShape",
+    "SharedMLP",
+    "batched_mlp",
+]

@@ -1,4 +1,4 @@
-"""Fourier positional encoding with a coarse-to-fine band mask (BARF)."""
+"""Fourier positional encoding with a coarse-to-fine band mask (BARF, :mod:`nfmp.fields.schedule`)."""
 
 from __future__ import annotations
 
@@ -7,23 +7,14 @@ import math
 import torch
 from torch import nn
 
-
-def band_weights(alpha: float | None, bands: int) -> torch.Tensor:
-    """Coarse-to-fine weights ``(bands,)``: band j gets ``(1 - cos(pi * clamp(alpha - j, 0, 1))) / 2``.
-
-    ``alpha`` counts open bands (0: all closed, ``bands``: all open); ``None`` opens every band.
-    """
-    if alpha is None:
-        return torch.ones(bands)
-    offsets = torch.clamp(alpha - torch.arange(bands, dtype=torch.float32), 0.0, 1.0)
-    return (1.0 - torch.cos(math.pi * offsets)) / 2.0
+from nfmp.fields.schedule import ALL_BANDS, BandMask
 
 
 class FourierEncoding(nn.Module):
     """``Γ(x) = [x, cos(2^0 π x), sin(2^0 π x), …, cos(2^(L-1) π x), sin(2^(L-1) π x)]`` with band masks.
 
     The raw coordinates are always passed through unmasked; band j (both its cosine and sine, all input
-    dimensions) is scaled by :func:`band_weights`.
+    dimensions) is scaled by :meth:`BandMask.weights`.
     """
 
     def __init__(self, in_dim: int, bands: int) -> None:
@@ -38,7 +29,7 @@ class FourierEncoding(nn.Module):
     def out_dim(self) -> int:
         return self.in_dim * (1 + 2 * self.bands)
 
-    def forward(self, x: torch.Tensor, alpha: float | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, mask: BandMask = ALL_BANDS) -> torch.Tensor:
         """Encode ``x`` of shape ``(..., in_dim)`` into ``(..., in_dim * (1 + 2 * bands))``.
 
         Feature order after the raw input: for each band j, the cosines of all input dims, then their sines.
@@ -46,6 +37,6 @@ class FourierEncoding(nn.Module):
         if self.bands == 0:
             return x
         angles = x.unsqueeze(-2) * self.frequencies.unsqueeze(-1)  # (..., L, d)
-        weights = band_weights(alpha, self.bands).to(x.device, x.dtype).unsqueeze(-1)  # (L, 1)
+        weights = mask.weights(self.bands).to(x.device, x.dtype).unsqueeze(-1)  # (L, 1)
         features = torch.cat([torch.cos(angles) * weights, torch.sin(angles) * weights], dim=-1)  # (..., L, 2d)
         return torch.cat([x, features.flatten(-2)], dim=-1)

@@ -1,51 +1,119 @@
-"""The interface every scene modality implements (RGB image now; signed distance later)."""
+"""The interface of a scene modality (one kind of scene observation) and the sample banks fields train on.
+
+A scene modality is one complete plug-in: it reads and writes its observation files, validates observations
+with errors that say what is wrong, turns observations into a :class:`SceneBank` of field samples, owns the scene
+loss, and exports a field back into an observation (an image, a mesh). The core never looks inside an
+observation; it only passes them to their modality.
+"""
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
+from nfmp.errors import DatasetError
+
+FieldEvaluator = Callable[[torch.Tensor], torch.Tensor]
+"""``coords (P, coord_dim) -> values (M, P, value_dim)``: a trained scene field for M embeddings."""
+
 
 class SceneModality(ABC):
-    """How a scene observation becomes field samples, and how a field becomes an observation again.
+    """A kind of scene observation (e.g. an RGB image) and how a field models it.
 
-    A modality turns raw scenes into a :class:`SceneBank` of coordinates and target values, from which training
-    and test-time optimisation draw random samples each step.
+    Class attributes: ``name`` (registry key, written in manifests and checkpoints), ``coord_dim`` and
+    ``value_dim`` (the field maps ``coord_dim`` coordinates to ``value_dim`` values) and ``file_name`` (what a
+    scene file is called inside a demo's folder when a dataset is written). ``one_signature``: every
+    observation of a dataset must have the same :meth:`signature` (images of one size).
     """
 
-    name: str
-    coord_dim: int
-    value_dim: int
+    name: ClassVar[str]
+    coord_dim: ClassVar[int]
+    value_dim: ClassVar[int]
+    file_name: ClassVar[str]
+    one_signature: ClassVar[bool] = False
 
     @abstractmethod
-    def bank(self, scenes: np.ndarray) -> SceneBank:
-        """Convert raw scenes ``(N, ...)`` into samples for the field."""
+    def read(self, path: Path) -> Any:
+        """Read one observation file; raise :class:`DatasetError` naming ``path`` if it is missing or unreadable."""
+
+    @abstractmethod
+    def write(self, observation: Any, path: Path) -> None:
+        """Write one (valid) observation to ``path`` so that :meth:`read` gives it back exactly."""
+
+    @abstractmethod
+    def validate(self, observation: Any, where: str) -> None:
+        """Raise :class:`DatasetError` at ``where`` if ``observation`` is not a valid observation."""
+
+    @abstractmethod
+    def signature(self, observation: Any) -> list:
+        """What a trained model remembers about its training observations (JSON), e.g. an image's shape."""
+
+    @abstractmethod
+    def bank(self, observations: Sequence[Any]) -> SceneBank:
+        """Field samples (coordinates and target values) of each observation, in order."""
 
     @abstractmethod
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Per-scene loss ``(B,)`` from values ``(B, P, value_dim)``."""
+        """Per-scene loss ``(B,)`` of predicted values ``(B, P, value_dim)`` against targets of the same shape,
+        a mean over the P samples (so that a sum over chunks weighted by their size gives the whole scene's)."""
 
     @abstractmethod
-    def render_coords(self, shape: tuple[int, ...]) -> torch.Tensor:
-        """Coordinates ``(P, d)`` at which to evaluate the field to rebuild a scene of ``shape``."""
+    def export(self, field: FieldEvaluator, signature: list) -> list[Any]:
+        """The observations a trained field describes for M embeddings (e.g. images of ``signature``'s size)."""
+
+    def check_compatible(self, observations: Sequence[Any], signature: list, where: str) -> None:
+        """Raise :class:`DatasetError` if ``observations`` cannot be used with a model trained on ``signature``."""
+        for index, observation in enumerate(observations):
+            self.validate(observation, f"{where}[{index}]")
+            if self.signature(observation) != list(signature):
+                raise DatasetError(
+                    f"{where}[{index}]", f"has {self.signature(observation)}, the model was trained on {list(signature)}"
+                )
+
+    def preview(self, observation: Any) -> np.ndarray | None:
+        """An ``(H, W, 3)`` uint8 picture of an observation for figures, or ``None`` if the modality has none."""
+        return None
+
+    def stack(self, observations: Sequence[Any]) -> np.ndarray:
+        """Observations as one array ``(N, ...)`` for methods that compare them directly (nearest, C-CNMP)."""
+        try:
+            return np.stack([np.asarray(o) for o in observations])
+        except ValueError as err:
+            raise DatasetError("scenes", f"{self.name} observations of different sizes cannot be stacked ({err})") from None
+
+
+class SceneBank(ABC):
+    """Field samples of N scenes, from which training and test-time optimisation draw random batches."""
 
     @abstractmethod
-    def values_to_scene(self, values: torch.Tensor, shape: tuple[int, ...]) -> np.ndarray:
-        """Field values ``(M, P, c)`` at :meth:`render_coords` -> scenes ``(M, *shape)``."""
+    def __len__(self) -> int:
+        """Number of scenes."""
 
     @abstractmethod
-    def check_compatible(self, scenes: np.ndarray, reference_shape: tuple[int, ...], where: str) -> None:
-        """Raise if ``scenes`` cannot be used with a model trained on scenes of ``reference_shape``."""
+    def to(self, device: torch.device | str) -> SceneBank:
+        """The same bank on ``device``."""
+
+    @abstractmethod
+    def sample(self, scene_index: torch.Tensor, count: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """``count`` random samples (with replacement) of each scene in ``scene_index (B,)``:
+        coordinates ``(B, count, d)`` and target values ``(B, count, c)``."""
+
+    @abstractmethod
+    def everything(self, scene: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every sample of one scene: ``(1, P_scene, d)``, ``(1, P_scene, c)``."""
 
 
-class SceneBank:
-    """Field samples of N scenes: shared or per-scene coordinates and per-scene target values.
+class GridBank(SceneBank):
+    """Scenes sampled at the same coordinates (e.g. the pixel centres of images of one size).
 
     Attributes:
-        coords: ``(P_all, d)`` coordinates shared by every scene (e.g. pixel centres).
-        values: ``(N, P_all, c)`` target values.
+        coords: ``(P, d)`` coordinates shared by every scene.
+        values: ``(N, P, c)`` target values.
     """
 
     def __init__(self, coords: torch.Tensor, values: torch.Tensor) -> None:
@@ -55,17 +123,53 @@ class SceneBank:
     def __len__(self) -> int:
         return self.values.shape[0]
 
-    def to(self, device: torch.device | str) -> SceneBank:
-        return SceneBank(self.coords.to(device), self.values.to(device))
+    def to(self, device: torch.device | str) -> GridBank:
+        return GridBank(self.coords.to(device), self.values.to(device))
 
     def sample(self, scene_index: torch.Tensor, count: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """Draw ``count`` random samples (with replacement) per scene: ``(B, count, d)``, ``(B, count, c)``."""
         picks = torch.randint(self.coords.shape[0], (len(scene_index), count), generator=generator).to(self.coords.device)
-        coords = self.coords[picks]
-        values = self.values[scene_index.unsqueeze(1).to(self.values.device), picks]
-        return coords, values
+        return self.coords[picks], self.values[scene_index.unsqueeze(1).to(self.values.device), picks]
 
-    def everything(self, scene_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """All samples of the given scenes: ``(B, P_all, d)``, ``(B, P_all, c)``."""
-        coords = self.coords.unsqueeze(0).expand(len(scene_index), -1, -1)
-        return coords, self.values[scene_index.to(self.values.device)]
+    def everything(self, scene: int) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.coords.unsqueeze(0), self.values[scene : scene + 1]
+
+
+class PointBank(SceneBank):
+    """Scenes with their own coordinates, any number per scene (e.g. points near a surface).
+
+    Stored flat: ``coords (P_total, d)`` and ``values (P_total, c)``, scene ``i`` at rows
+    ``offsets[i] .. offsets[i + 1]``.
+    """
+
+    def __init__(self, coords: list[torch.Tensor], values: list[torch.Tensor]) -> None:
+        if len(coords) != len(values) or not coords:
+            raise ValueError(f"need one coordinate and one value array per scene, got {len(coords)} and {len(values)}")
+        if any(len(c) == 0 or len(c) != len(v) for c, v in zip(coords, values)):
+            raise ValueError("every scene needs at least one sample and as many values as coordinates")
+        self.coords = torch.cat(coords)
+        self.values = torch.cat(values)
+        self.sizes = torch.tensor([len(c) for c in coords])
+        self.offsets = torch.cat([torch.zeros(1, dtype=torch.long), self.sizes.cumsum(0)])
+
+    @classmethod
+    def _flat(cls, coords: torch.Tensor, values: torch.Tensor, sizes: torch.Tensor, offsets: torch.Tensor) -> PointBank:
+        bank = cls.__new__(cls)
+        bank.coords, bank.values, bank.sizes, bank.offsets = coords, values, sizes, offsets
+        return bank
+
+    def __len__(self) -> int:
+        return len(self.sizes)
+
+    def to(self, device: torch.device | str) -> PointBank:
+        return PointBank._flat(self.coords.to(device), self.values.to(device), self.sizes, self.offsets)
+
+    def sample(self, scene_index: torch.Tensor, count: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        scene_index = scene_index.cpu()
+        sizes = self.sizes[scene_index].unsqueeze(1)
+        within = (torch.rand(len(scene_index), count, generator=generator) * sizes).long().clamp(max=sizes - 1)
+        rows = (within + self.offsets[scene_index].unsqueeze(1)).to(self.coords.device)
+        return self.coords[rows], self.values[rows]
+
+    def everything(self, scene: int) -> tuple[torch.Tensor, torch.Tensor]:
+        rows = slice(int(self.offsets[scene]), int(self.offsets[scene + 1]))
+        return self.coords[rows].unsqueeze(0), self.values[rows].unsqueeze(0)

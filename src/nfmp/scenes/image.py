@@ -1,12 +1,18 @@
-"""RGB image scenes: pixel coordinates -> colour."""
+"""RGB image scenes (modality ``rgb``): a pixel's (row, column) -> its colour."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
+
 import numpy as np
 import torch
+from PIL import Image, UnidentifiedImageError
 
 from nfmp.errors import DatasetError
-from nfmp.scenes.base import SceneBank, SceneModality
+from nfmp.scenes.base import FieldEvaluator, GridBank, SceneModality
+
+_RENDER_CHUNK = 16384
 
 
 def pixel_grid(height: int, width: int) -> torch.Tensor:
@@ -30,33 +36,70 @@ def values_to_image(values: torch.Tensor, height: int, width: int) -> np.ndarray
 
 
 class RGBImageModality(SceneModality):
-    """Scenes are ``(H, W, 3)`` uint8 images; the field maps a pixel's (row, col) to its RGB colour."""
+    """Scenes are ``(H, W, 3)`` uint8 images, stored as PNG; every image of a dataset has the same size."""
 
     name = "rgb"
     coord_dim = 2
     value_dim = 3
+    file_name = "scene.png"
+    one_signature = True
 
-    def bank(self, scenes: np.ndarray) -> SceneBank:
-        if scenes.ndim != 4 or scenes.shape[-1] != 3 or scenes.dtype != np.uint8:
-            raise ValueError(f"expected (N, H, W, 3) uint8 images, got {scenes.shape} {scenes.dtype}")
-        return SceneBank(pixel_grid(scenes.shape[1], scenes.shape[2]), image_to_values(scenes))
+    def read(self, path: Path) -> np.ndarray:
+        """A PNG or JPEG file as ``(H, W, 3)`` uint8 (RGBA, grey and palette images are converted)."""
+        path = Path(path)
+        if not path.is_file():
+            raise DatasetError(path, "scene file does not exist")
+        try:
+            with Image.open(path) as image:
+                image.load()
+                if image.mode not in ("RGB", "RGBA", "L", "P"):
+                    raise DatasetError(path, f"unsupported image mode {image.mode!r}; expected 8-bit RGB")
+                return np.asarray(image.convert("RGB"), dtype=np.uint8).copy()
+        except (UnidentifiedImageError, OSError, SyntaxError) as err:
+            raise DatasetError(path, f"unreadable image ({err})") from None
+
+    def write(self, observation: np.ndarray, path: Path) -> None:
+        Image.fromarray(observation, mode="RGB").save(path)
+
+    def validate(self, observation: object, where: str) -> None:
+        if not isinstance(observation, np.ndarray):
+            raise DatasetError(where, f"an RGB scene must be a numpy array, got {type(observation).__name__}")
+        if observation.ndim != 3 or observation.shape[2] != 3:
+            raise DatasetError(where, f"an RGB scene must have shape (H, W, 3), got {observation.shape}")
+        if observation.dtype != np.uint8:
+            raise DatasetError(where, f"an RGB scene must be uint8, got {observation.dtype}")
+        if observation.shape[0] < 2 or observation.shape[1] < 2:
+            raise DatasetError(where, f"the image is too small: {observation.shape[1]}x{observation.shape[0]} pixels")
+
+    def signature(self, observation: np.ndarray) -> list:
+        """``[H, W, 3]``."""
+        return list(observation.shape)
+
+    def check_compatible(self, observations: Sequence[np.ndarray], signature: list, where: str) -> None:
+        for index, image in enumerate(observations):
+            self.validate(image, f"{where}[{index}]")
+            if list(image.shape) != list(signature):
+                raise DatasetError(
+                    f"{where}[{index}]",
+                    f"image is {image.shape[1]}x{image.shape[0]} pixels but the model was trained on "
+                    f"{signature[1]}x{signature[0]}; render or resize the scene to the training size",
+                )
+
+    def preview(self, observation: np.ndarray) -> np.ndarray:
+        """The image itself."""
+        return observation
+
+    def bank(self, observations: Sequence[np.ndarray]) -> GridBank:
+        images = self.stack(observations)
+        return GridBank(pixel_grid(images.shape[1], images.shape[2]), image_to_values(images))
 
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Mean squared colour error per scene (colours in [-0.5, 0.5])."""
         return ((predicted - target) ** 2).mean(dim=(1, 2))
 
-    def render_coords(self, shape: tuple[int, ...]) -> torch.Tensor:
-        return pixel_grid(shape[0], shape[1])
-
-    def values_to_scene(self, values: torch.Tensor, shape: tuple[int, ...]) -> np.ndarray:
-        return values_to_image(values, shape[0], shape[1])
-
-    def check_compatible(self, scenes: np.ndarray, reference_shape: tuple[int, ...], where: str) -> None:
-        if scenes.ndim != 4 or scenes.shape[-1] != 3:
-            raise DatasetError(where, f"expected RGB images, got an array of shape {scenes.shape[1:]}")
-        if tuple(scenes.shape[1:]) != tuple(reference_shape):
-            raise DatasetError(
-                where,
-                f"image is {scenes.shape[2]}x{scenes.shape[1]} pixels but the model was trained on "
-                f"{reference_shape[1]}x{reference_shape[0]}; render or resize the scene to the training size",
-            )
-
+    def export(self, field: FieldEvaluator, signature: list) -> list[np.ndarray]:
+        """Images of ``signature``'s size ``[H, W, 3]`` rendered from the field, one per embedding."""
+        height, width = int(signature[0]), int(signature[1])
+        coords = pixel_grid(height, width)
+        values = torch.cat([field(coords[start : start + _RENDER_CHUNK]) for start in range(0, len(coords), _RENDER_CHUNK)], dim=1)
+        return list(values_to_image(values, height, width))

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
-from pathlib import Path
 
 from nfmp.errors import NfmpError
 
@@ -98,7 +98,7 @@ def _run_execute(args: argparse.Namespace) -> int:
 
 def _predict_with_run(run_dir: Path, dataset) -> np.ndarray:
     """``(S, 100, 6)`` trajectories that the method trained in ``run_dir`` predicts for every scene of ``dataset``."""
-    from nfmp.baselines import load_method
+    from nfmp.methods import load_method
 
     method = load_method(run_dir)
     parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None

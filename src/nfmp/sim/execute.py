@@ -160,7 +160,7 @@ def execute_trajectories(
     if dataset.task != task.name:
         raise ConfigError(f"the dataset is for task {dataset.task!r}, not {task.name!r}")
     if trajectories is None:
-        trajectories = dataset.trajectories(len(dataset.demos[0].times))
+        trajectories = dataset.trajectories(len(dataset.demos[0].trajectories[0].times))
     trajectories = check_trajectories(trajectories, len(dataset))
     own_world = world is None
     world = world or World(task.robot_config())

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nfmp.data import Demonstration, DemonstrationSet, write_dataset
+from nfmp.data import Demonstration, DemonstrationSet, Trajectory, write_dataset
 from nfmp.errors import ConfigError
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE, CameraConfig
@@ -116,7 +116,7 @@ def _demo(task: Task, world: World, home: np.ndarray, name: str, parameters: dic
     result = execute_scene(task, world, name, parameters, motion.trajectory)
     if not result.success:
         raise ExpertError(f"{task.name} {parameters}: the expert's own trajectory fails: {'; '.join(result.reasons)}")
-    return Demonstration(name=name, scene=image, trajectory=motion.trajectory, task_parameters=parameters)
+    return Demonstration(name=name, scene=image, trajectories=[Trajectory(motion.trajectory)], task_parameters=parameters)
 
 
 def generate(task_name: str, out_dir: str | os.PathLike, **options) -> DemonstrationSet:

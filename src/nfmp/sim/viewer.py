@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> None:
     names = [d.name for d in dataset.demos]
     index = names.index(args.demo) if args.demo else 0
     demo = dataset.demos[index]
-    trajectory = load_trajectories(args.trajectories)[index] if args.trajectories else demo.trajectory
+    trajectory = load_trajectories(args.trajectories)[index] if args.trajectories else demo.trajectories[0].values
     view_trajectory(args.task, demo.task_parameters, trajectory, args.speed)
 
 

@@ -1,32 +1,31 @@
 """The interface every method (NFMP and its baselines) implements, the method registry, and checkpoint dispatch.
 
-A fitted method is written to a run folder::
+A fitted method is written to a run folder (:mod:`nfmp.runs`): ``model.safetensors`` holds its tensors (weights,
+or the stored training data of reference methods) and the metadata ``{"method", "config", "dataset",
+"training"}``. :func:`load_method` reads the folder of any method.
 
-    model.safetensors   tensors (weights, or the stored training data of reference methods) and JSON metadata
-                        {"method", "config", "dataset", "training"}
-    run.json            the same metadata, for people
-
-``task_parameters`` are always ``(M, m)`` raw values in the order of the training dataset's
-``task_parameter_bounds``; trajectories are ``(M, T, n)`` in the dataset's units.
+``scenes`` are a sequence of M observations of the training dataset's scene modality (for RGB an ``(M, H, W, 3)``
+uint8 array works too); ``task_parameters`` are always ``(M, m)`` raw values in the order of the training
+dataset's ``task_parameter_bounds``; trajectories are ``(M, T, n)`` in the dataset's units.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
-from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.config import dataclass_from_dict
 from nfmp.data import DemonstrationSet
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
-from nfmp.scenes import modality_for
-from nfmp.train import MODEL_FILE, RUN_FILE, dataset_summary
+from nfmp.runs import MODEL_FILE, dataset_summary, read_run, write_run
+from nfmp.scenes import scene_modality
 
 
 class Method(ABC):
@@ -38,7 +37,7 @@ class Method(ABC):
 
     Attributes:
         config: the method's frozen configuration.
-        dataset: summary of the dataset it was fitted on (:func:`nfmp.train.dataset_summary`), ``None`` before.
+        dataset: summary of the dataset it was fitted on (:func:`nfmp.runs.dataset_summary`), ``None`` before.
         training: what :meth:`fit` returned (steps, chosen step, seconds, ...), saved with the model.
     """
 
@@ -70,28 +69,31 @@ class Method(ABC):
         """Fit on ``dataset``, save into ``run_dir`` and return the training info (steps, best step, seconds)."""
 
     @abstractmethod
-    def predict(self, scenes: np.ndarray, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
-        """Trajectories for ``scenes (M, H, W, 3)`` / ``task_parameters (M, m)``: ``(M, steps, n)`` float64."""
+    def predict(self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
+        """Trajectories for M ``scenes`` / ``task_parameters (M, m)``: ``(M, steps, n)`` float64."""
 
     @abstractmethod
     def _tensors(self) -> dict[str, torch.Tensor]:
         """Everything :meth:`_restore` needs, as named CPU tensors."""
 
     @abstractmethod
-    def _restore(self, tensors: dict[str, torch.Tensor], where: str) -> None:
-        """Rebuild the fitted state from :meth:`_tensors` output (``self.config``/``self.dataset`` are set)."""
+    def _restore(self, tensors: dict[str, torch.Tensor], meta: dict, where: str) -> None:
+        """Rebuild the fitted state from :meth:`_tensors` output and the run's metadata (``self.config`` and
+        ``self.dataset`` are set)."""
+
+    def configure_inference(self, assignments: list[str]) -> None:
+        """Change inference options (``section.option=value``) of a fitted method; a method without any refuses."""
+        if assignments:
+            raise ConfigError(f"{self.name} has no inference options to set (got {', '.join(assignments)})")
 
     def save(self, run_dir: Path) -> None:
         """Write ``run_dir/model.safetensors`` (and ``run.json``)."""
-        run_dir = Path(run_dir)
-        meta = self._meta()
-        save_checkpoint(run_dir / MODEL_FILE, self._tensors(), meta)
-        (run_dir / RUN_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+        write_run(run_dir, self._tensors(), self._meta())
 
     @classmethod
     def load(cls, run_dir: Path) -> Method:
         """Load a method of this class from a run folder (or its ``model.safetensors``), on the CPU."""
-        path, tensors, meta = _read(run_dir)
+        path, tensors, meta = read_run(run_dir)
         if meta.get("method") != cls.name:
             raise CheckpointError(path, f"holds a {meta.get('method')!r} model, not a {cls.name!r} one")
         return cls._from_checkpoint(path, tensors, meta)
@@ -99,23 +101,26 @@ class Method(ABC):
     @classmethod
     def _from_checkpoint(cls, path: Path, tensors: dict[str, torch.Tensor], meta: dict) -> Method:
         try:
-            config = _config_from_dict(type(cls.presets["paper"]), meta["config"])
+            config = dataclass_from_dict(type(cls.presets["paper"]), meta["config"], "config")
             method = cls(config)
             method.dataset = dict(meta["dataset"])
             method.training = dict(meta.get("training", {}))
         except (KeyError, TypeError, ConfigError) as err:
             raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
-        method._restore(tensors, str(path))
+        method._restore(tensors, meta, str(path))
         return method
 
     # Helpers shared by the methods.
 
-    def _begin_fit(self, dataset: DemonstrationSet, run_dir: Path, trajectory_steps: int) -> None:
-        """Validate ``dataset``, refuse a folder that already holds a run, and remember the dataset summary."""
+    def _begin_fit(self, dataset: DemonstrationSet, run_dir: Path, trajectory_steps: int) -> DemonstrationSet:
+        """Validate ``dataset``, refuse a folder that already holds a run, remember the dataset summary, and return
+        the dataset with one trajectory per demo (:meth:`DemonstrationSet.one_trajectory_per_demo`)."""
         dataset.validate("training dataset")
         if (Path(run_dir) / MODEL_FILE).exists():
             raise CheckpointError(run_dir, "already holds a run; choose a new folder")
+        dataset = dataset.one_trajectory_per_demo()
         self.dataset = dataset_summary(dataset, trajectory_steps)
+        return dataset
 
     def _meta(self) -> dict:
         return {
@@ -130,16 +135,17 @@ class Method(ABC):
             raise RuntimeError(f"{self.name}: fit or load the method first")
         return self.dataset
 
-    def _check_scenes(self, scenes: np.ndarray | None) -> np.ndarray:
-        """Scenes must have the training scenes' modality and shape."""
+    def _check_scenes(self, scenes: Sequence[Any] | None) -> Sequence[Any]:
+        """Scenes must be observations of the training scenes' modality and compatible with them."""
         info = self._fitted()
         if scenes is None:
             raise DatasetError("scenes", f"{self.name} needs the scene observations, got None")
-        scenes = np.asarray(scenes)
-        if info["scene_modality"] == "rgb" and scenes.dtype != np.uint8:
-            raise DatasetError("scenes", f"RGB scenes must be uint8 images, got {scenes.dtype}")
-        modality_for(info["scene_modality"]).check_compatible(scenes, tuple(info["scene_shape"]), "scenes")
+        scene_modality(info["scene_modality"]).check_compatible(scenes, info["scene_signature"], "scenes")
         return scenes
+
+    def _stacked_scenes(self, scenes: Sequence[Any] | None) -> np.ndarray:
+        """:meth:`_check_scenes`, then the scenes as one array ``(M, ...)`` (their modality's :meth:`stack`)."""
+        return scene_modality(self._fitted()["scene_modality"]).stack(self._check_scenes(scenes))
 
     def _check_task_parameters(self, task_parameters: np.ndarray | None, scenes: np.ndarray | None) -> np.ndarray:
         """``(M, m)`` float64 raw task parameters (M = number of scenes, when given), or a :class:`DatasetError`."""
@@ -182,26 +188,6 @@ def require_tensor(tensors: dict[str, torch.Tensor], key: str, where: str) -> to
     return tensors[key]
 
 
-def _config_from_dict(cls: type, data: object) -> Any:
-    if not isinstance(data, dict):
-        raise ConfigError(f"config must be an object, got {type(data).__name__}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown, missing = sorted(set(data) - names), sorted(names - set(data))
-    if unknown or missing:
-        raise ConfigError(f"{cls.__name__}: unknown option(s) {unknown}, missing option(s) {missing}")
-    return cls(**data)
-
-
-def _read(run_dir: str | os.PathLike) -> tuple[Path, dict[str, torch.Tensor], dict]:
-    path = Path(run_dir)
-    if path.is_dir():
-        path = path / MODEL_FILE
-        if not path.exists():
-            raise CheckpointError(path.parent, "no model.safetensors here; is this a run folder?")
-    tensors, meta = load_checkpoint(path)
-    return path, tensors, meta
-
-
 METHODS: dict[str, type[Method]] = {}
 """Every registered method by name (filled by :func:`register`)."""
 
@@ -214,7 +200,7 @@ def register(cls: type[Method]) -> type[Method]:
 
 def load_method(run_dir: str | os.PathLike) -> Method:
     """Load whichever method a run folder (or ``model.safetensors``) holds, dispatching on its ``method`` metadata."""
-    path, tensors, meta = _read(run_dir)
+    path, tensors, meta = read_run(run_dir)
     name = meta.get("method")
     if name not in METHODS:
         raise CheckpointError(path, f"holds a model of unknown method {name!r}; known: {', '.join(METHODS)}")

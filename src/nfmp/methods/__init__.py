@@ -1,12 +1,12 @@
 """Baselines of the NFMP paper behind one :class:`Method` interface.
 
-``tp-cnmp`` and ``c-cnmp`` (:mod:`nfmp.baselines.cnmp`), ``nearest`` and ``tp-interp``
-(:mod:`nfmp.baselines.reference`), and NFMP itself as ``nfmp`` (:mod:`nfmp.baselines.nfmp_method`).
+``tp-cnmp`` and ``c-cnmp`` (:mod:`nfmp.methods.cnmp`), ``nearest`` and ``tp-interp``
+(:mod:`nfmp.methods.reference`), and NFMP itself as ``nfmp`` (:mod:`nfmp.methods.nfmp_method`).
 :func:`load_method` loads any of them from a run folder.
 """
 
-from nfmp.baselines.base import METHODS, Method, load_method, normalise_task_parameters
-from nfmp.baselines.cnmp import (
+from nfmp.methods.base import METHODS, Method, load_method, normalise_task_parameters
+from nfmp.methods.cnmp import (
     CCNMP,
     CCNMP_PRESETS,
     CNMP,
@@ -17,8 +17,8 @@ from nfmp.baselines.cnmp import (
     ImageEncoder,
     TPCNMPEncoderOnly,
 )
-from nfmp.baselines.nfmp_method import NFMPMethod
-from nfmp.baselines.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
+from nfmp.methods.nfmp_method import NFMPMethod
+from nfmp.methods.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
 
 __all__ = [
     "CCNMP",

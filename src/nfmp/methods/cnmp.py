@@ -37,19 +37,19 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from nfmp.baselines.base import (
+from nfmp.checkpoint import load_module_state
+from nfmp.data import DemonstrationSet
+from nfmp.device import resolve_device
+from nfmp.errors import ConfigError, DatasetError
+from nfmp.eval.metrics import joint_error
+from nfmp.fields.mlp import MLPShape, SharedMLP
+from nfmp.methods.base import (
     Method,
     normalise_task_parameters,
     register,
     require_task_parameters,
     require_tensor,
 )
-from nfmp.checkpoint import load_module_state
-from nfmp.data import DemonstrationSet
-from nfmp.errors import ConfigError, DatasetError
-from nfmp.eval.metrics import joint_error
-from nfmp.fields.mlp import MLPShape, SharedMLP
-from nfmp.train import resolve_device
 
 SELECTIONS = ("final", "validation")
 LR_DECAYS = ("cosine", "none")
@@ -392,7 +392,7 @@ class _CNMPMethod(Method):
         ``validation_demos`` and ``validation_history``.
         """
         config = self.config
-        self._begin_fit(dataset, run_dir, config.trajectory_steps)
+        dataset = self._begin_fit(dataset, run_dir, config.trajectory_steps)
         self._check_dataset(dataset)
         started = time.perf_counter()
         target_device = resolve_device(device)
@@ -565,7 +565,7 @@ class _CNMPMethod(Method):
         tensors.update(trajectory_mean=self.trajectory_mean, trajectory_scale=self.trajectory_scale, start=self.start)
         return tensors
 
-    def _restore(self, tensors: dict[str, torch.Tensor], where: str) -> None:
+    def _restore(self, tensors: dict[str, torch.Tensor], meta: dict, where: str) -> None:
         self.trajectory_mean = require_tensor(tensors, "trajectory_mean", where)
         self.trajectory_scale = require_tensor(tensors, "trajectory_scale", where)
         self.start = require_tensor(tensors, "start", where)
@@ -619,6 +619,8 @@ class CCNMP(_CNMPMethod):
         self.pixel_scale: torch.Tensor | None = None
 
     def _check_dataset(self, dataset: DemonstrationSet) -> None:
+        if dataset.scene_modality != "rgb":
+            raise DatasetError("training dataset", f"{self.name} reads RGB images, not {dataset.scene_modality!r} scenes")
         height, width = dataset.demos[0].scene.shape[:2]
         if min(height, width) < ImageEncoder.min_size:
             raise DatasetError(
@@ -628,7 +630,7 @@ class CCNMP(_CNMPMethod):
 
     def _conditioner(self) -> tuple[nn.Module, int]:
         if self.pixel_mean is None:  # restoring: the checkpoint's buffers replace these
-            height, width, channels = self._fitted()["scene_shape"]
+            height, width, channels = self._fitted()["scene_signature"]
             self.pixel_mean, self.pixel_scale = torch.zeros(channels, height, width), torch.ones(())
         encoder = ImageEncoder(self.pixel_mean, self.pixel_scale, self.config.image_encoder)
         return encoder, encoder.out_dim
@@ -639,8 +641,7 @@ class CCNMP(_CNMPMethod):
         return images
 
     def _predict_condition(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None) -> torch.Tensor:
-        self._check_scenes(scenes)
-        return _images(scenes)
+        return _images(self._stacked_scenes(scenes))
 
 
 @register

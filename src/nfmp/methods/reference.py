@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from scipy.interpolate import RBFInterpolator
 
-from nfmp.baselines.base import Method, normalise_task_parameters, register, require_task_parameters, require_tensor
 from nfmp.data import DemonstrationSet, resample_trajectory
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
+from nfmp.methods.base import Method, normalise_task_parameters, register, require_task_parameters, require_tensor
 
 RBF_KERNELS = ("thin_plate_spline", "cubic", "quintic", "linear")
 
@@ -80,7 +80,7 @@ class _StoredTrajectories(Method):
     ) -> dict:
         """Store the training data (``seed``, ``device`` and ``show_progress`` have no effect) and save it."""
         started = time.perf_counter()
-        self._begin_fit(dataset, run_dir, self.config.trajectory_steps)
+        dataset = self._begin_fit(dataset, run_dir, self.config.trajectory_steps)
         self.keys = self._dataset_keys(dataset)
         self.trajectories = dataset.trajectories(self.config.trajectory_steps)
         self._prepare()
@@ -98,7 +98,7 @@ class _StoredTrajectories(Method):
     def _tensors(self) -> dict[str, torch.Tensor]:
         return {"trajectories": torch.from_numpy(self.trajectories), self.key_name: torch.from_numpy(self.keys)}
 
-    def _restore(self, tensors: dict[str, torch.Tensor], where: str) -> None:
+    def _restore(self, tensors: dict[str, torch.Tensor], meta: dict, where: str) -> None:
         self.trajectories = require_tensor(tensors, "trajectories", where).numpy()
         self.keys = require_tensor(tensors, self.key_name, where).numpy()
         if len(self.keys) != len(self.trajectories):
@@ -125,7 +125,7 @@ class NearestDemo(_StoredTrajectories):
 
     def nearest(self, scenes: np.ndarray) -> np.ndarray:
         """Index of the closest training scene for each of ``scenes (M, H, W, 3)``: ``(M,)`` int."""
-        return nearest_scene_indices(self.keys, self._check_scenes(scenes))
+        return nearest_scene_indices(self.keys, self._stacked_scenes(scenes))
 
     def predict(self, scenes: np.ndarray, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
         """The nearest training demo's trajectory per scene, resampled to ``steps``: ``(M, steps, n)``."""

@@ -1,0 +1,113 @@
+"""Run folders: where every method's trained model is written and read, in one place.
+
+A run folder holds::
+
+    model.safetensors         the fitted model: tensors, and JSON metadata {"run_version", "method", "config",
+                              "dataset", "training", ...} in the same file's header (never pickle)
+    run.json                  the same metadata, for people
+    checkpoint.safetensors    NFMP only: the full training state every N steps (exact resume)
+    log.jsonl                 NFMP only: one JSON line of losses per step
+
+Run folders written before the modality plug-ins (run format 1) are upgraded on reading; a folder of a newer
+format, or one whose modality this installation does not know, is refused with a message that names it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.errors import CheckpointError
+
+MODEL_FILE = "model.safetensors"
+STATE_FILE = "checkpoint.safetensors"
+RUN_FILE = "run.json"
+LOG_FILE = "log.jsonl"
+RUN_VERSION = 2
+"""2: modalities named in the config, ``scene_signature`` in the dataset summary (1: RGB and explicit only)."""
+
+
+def dataset_summary(dataset, trajectory_steps: int) -> dict:
+    """The facts about a :class:`nfmp.data.DemonstrationSet` a fitted model must remember (stored with it)."""
+    return {
+        "task": dataset.task,
+        "scene_modality": dataset.scene_modality,
+        "joint_names": dataset.joint_names,
+        "units": dataset.units,
+        "scene_signature": dataset.modality.signature(dataset.demos[0].scene),
+        "demo_names": [d.name for d in dataset.demos],
+        "trajectory_steps": trajectory_steps,
+        "task_parameter_bounds": {k: list(v) for k, v in dataset.task_parameter_bounds.items()},
+    }
+
+
+def model_path(path: str | os.PathLike) -> Path:
+    """The ``model.safetensors`` of a run folder (or the file itself); :class:`CheckpointError` if there is none."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    weights = path / MODEL_FILE
+    if not weights.exists():
+        if (path / STATE_FILE).exists():
+            raise CheckpointError(path, "training has not finished (only checkpoint.safetensors); continue it with --resume")
+        raise CheckpointError(path, "no model.safetensors here; is this an nfmp run folder?")
+    return weights
+
+
+def read_run(path: str | os.PathLike) -> tuple[Path, dict[str, torch.Tensor], dict]:
+    """``(weights file, tensors, metadata)`` of a run folder or model file, the metadata upgraded to this format."""
+    weights = model_path(path)
+    tensors, meta = load_checkpoint(weights)
+    return weights, tensors, upgrade_meta(meta, weights)
+
+
+def read_state(path: Path) -> tuple[dict[str, torch.Tensor], dict]:
+    """A training-state checkpoint (``checkpoint.safetensors``), its metadata upgraded like :func:`read_run`'s."""
+    tensors, meta = load_checkpoint(path)
+    return tensors, upgrade_meta(meta, path)
+
+
+def write_run(run_dir: str | os.PathLike, tensors: dict[str, torch.Tensor], meta: dict) -> None:
+    """Write ``model.safetensors`` (atomically) and ``run.json`` into ``run_dir``."""
+    run_dir = Path(run_dir)
+    meta = stamped(meta)
+    save_checkpoint(run_dir / MODEL_FILE, tensors, meta)
+    write_run_json(run_dir, meta)
+
+
+def write_run_json(run_dir: Path, meta: dict) -> None:
+    """``run.json``: the run's metadata for people (the weights file carries the same)."""
+    (Path(run_dir) / RUN_FILE).write_text(json.dumps(stamped(meta), indent=2) + "\n")
+
+
+def stamped(meta: dict) -> dict:
+    """``meta`` with this run format's version."""
+    return {"run_version": RUN_VERSION, **meta}
+
+
+def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
+    """Bring run metadata of an older run format to :data:`RUN_VERSION`; refuse a newer one."""
+    version = meta.get("run_version", 1)
+    if not isinstance(version, int) or version > RUN_VERSION:
+        raise CheckpointError(where, f"was written by a newer nfmp (run format {version!r}); this one reads up to {RUN_VERSION}")
+    if version == 1:
+        meta = _upgrade_from_v1(meta)
+    return meta
+
+
+def _upgrade_from_v1(meta: dict) -> dict:
+    """v1: RGB scenes and explicit motion only; the scene's modality sat in the model spec and its shape was
+    ``scene_shape``. Entries that are missing are left missing, for the reader to report."""
+    meta = json.loads(json.dumps(meta))
+    dataset = meta.get("dataset")
+    if isinstance(dataset, dict) and "scene_shape" in dataset:
+        dataset["scene_signature"] = dataset.pop("scene_shape")
+    spec, config = meta.get("spec"), meta.get("config")
+    if isinstance(spec, dict) and "scene_modality" in spec and isinstance(config, dict) and isinstance(config.get("model"), dict):
+        config["model"] = {"scene_modality": spec.pop("scene_modality"), "motion_modality": "explicit", **config["model"]}
+    meta["run_version"] = RUN_VERSION
+    return meta

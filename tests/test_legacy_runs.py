@@ -1,0 +1,69 @@
+"""Run folders of the first run format (before the modality plug-ins) still load and predict as they did;
+folders of an unknown modality or a newer format are refused with a message naming it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.data import load_dataset
+from nfmp.errors import CheckpointError
+from nfmp.methods import load_method
+
+LEGACY = Path(__file__).parent / "data" / "legacy-v1"
+# nearest and tp-cnmp predict by fixed arithmetic; NFMP runs a test-time optimisation whose float rounding
+# differs between CPU kinds.
+TOLERANCE = {"nearest": 0.0, "tp-cnmp": 1e-6, "nfmp": 1e-4}
+
+
+@pytest.mark.parametrize("name", ["nfmp", "tp-cnmp", "nearest"])
+def test_a_format_1_run_predicts_what_it_predicted(name):
+    dataset = load_dataset(LEGACY / "dataset")
+    method = load_method(LEGACY / name)
+    expected = np.array(json.loads((LEGACY / "predictions.json").read_text())[name])
+    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), 16)
+    np.testing.assert_allclose(predicted, expected, atol=TOLERANCE[name], rtol=0)
+    assert method.dataset["scene_signature"] == [8, 8, 3]
+
+
+def test_a_format_1_nfmp_run_names_its_modalities():
+    method = load_method(LEGACY / "nfmp")
+    assert (method.config.model.scene_modality, method.config.model.motion_modality) == ("rgb", "explicit")
+
+
+def _rewritten(tmp_path: Path, change) -> Path:
+    folder = tmp_path / "run"
+    shutil.copytree(LEGACY / "nfmp", folder)
+    tensors, meta = load_checkpoint(folder / "model.safetensors")
+    change(meta)
+    save_checkpoint(folder / "model.safetensors", tensors, meta)
+    return folder
+
+
+def test_an_unknown_scene_modality_is_refused_by_name(tmp_path):
+    def to_sonar(meta):
+        meta["spec"]["scene_modality"] = "sonar"
+
+    with pytest.raises(CheckpointError, match="sonar") as info:
+        load_method(_rewritten(tmp_path, to_sonar))
+    assert "rgb" in str(info.value)  # the known ones are listed
+
+
+def test_an_unknown_motion_modality_is_refused_by_name(tmp_path):
+    def upgrade_and_rename(meta):
+        meta.update(run_version=2)
+        meta["config"]["model"].update(scene_modality=meta["spec"].pop("scene_modality"), motion_modality="spline")
+        meta["dataset"]["scene_signature"] = meta["dataset"].pop("scene_shape")
+
+    with pytest.raises(CheckpointError, match="spline"):
+        load_method(_rewritten(tmp_path, upgrade_and_rename))
+
+
+def test_a_newer_run_format_is_refused(tmp_path):
+    with pytest.raises(CheckpointError, match="newer nfmp"):
+        load_method(_rewritten(tmp_path, lambda meta: meta.update(run_version=99)))

@@ -1,0 +1,148 @@
+"""A third-party scene modality and motion modality, defined and registered in this file alone, train and predict
+through the public API and the command line: adding a modality needs no change to nfmp."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from nfmp.cli import main
+from nfmp.config import with_overrides
+from nfmp.data import Demonstration, DemonstrationSet, Trajectory, load_dataset, write_dataset
+from nfmp.errors import CheckpointError, DatasetError
+from nfmp.methods import load_method
+from nfmp.motions import MOTION_MODALITIES, MotionModality, MotionSolutions, register_motion_modality
+from nfmp.scenes import SCENE_MODALITIES, PointBank, SceneModality, register_scene_modality
+from nfmp.train import train
+
+
+class SignalScenes(SceneModality):
+    """A scene is a 1-D signal sampled anywhere: an ``(P, 2)`` float array of (position, value), any P."""
+
+    name, coord_dim, value_dim, file_name = "toy-signal", 1, 1, "signal.npy"
+
+    def read(self, path: Path) -> np.ndarray:
+        if not Path(path).is_file():
+            raise DatasetError(path, "signal file does not exist")
+        return np.load(path, allow_pickle=False)
+
+    def write(self, observation: np.ndarray, path: Path) -> None:
+        np.save(path, observation, allow_pickle=False)
+
+    def validate(self, observation, where: str) -> None:
+        if not (isinstance(observation, np.ndarray) and observation.ndim == 2 and observation.shape[1] == 2):
+            raise DatasetError(where, "a signal is a (P, 2) array of (position, value)")
+
+    def signature(self, observation) -> list:
+        return []  # any number of samples
+
+    def bank(self, observations) -> PointBank:
+        tensors = [torch.from_numpy(o).float() for o in observations]
+        return PointBank([t[:, :1] for t in tensors], [t[:, 1:] for t in tensors])
+
+    def loss(self, predicted, target):
+        return ((predicted - target) ** 2).mean(dim=(1, 2))
+
+    def export(self, field, signature) -> list[np.ndarray]:
+        positions = torch.linspace(-0.5, 0.5, 64).unsqueeze(1)
+        values = field(positions)  # (M, 64, 1)
+        return [np.concatenate([positions.numpy(), v.numpy()], axis=1) for v in values]
+
+
+class LineMotion(MotionModality):
+    """A motion is a straight line ``q(t) = a + b t`` whose (a, b) are a linear map of the embedding."""
+
+    name = "toy-line"
+
+    def __init__(self, motion_dim, embedding_dim, config) -> None:
+        super().__init__(motion_dim, embedding_dim, config)
+        self.head = nn.Linear(embedding_dim, 2 * motion_dim)
+
+    @property
+    def bands(self) -> int:
+        return 0
+
+    def _line(self, z, times):
+        a, b = self.head(z).chunk(2, dim=-1)
+        return a.unsqueeze(1) + b.unsqueeze(1) * times.view(1, -1, 1)
+
+    def prepare(self, groups, train, device):
+        steps = train.trajectory_steps
+        return torch.from_numpy(np.stack([g[0].resampled(steps) for g in groups])).float().to(device)
+
+    def loss(self, z, targets, scene_index, mask, generator):
+        times = torch.linspace(0.0, 1.0, targets.shape[1])
+        return ((self._line(z, times) - targets[scene_index]) ** 2).mean()
+
+    def decode(self, z, steps, init=None):
+        with torch.no_grad():
+            lines = self._line(z, torch.linspace(0.0, 1.0, steps)).double().numpy()
+        return [MotionSolutions(line[None], np.zeros(1)) for line in lines]
+
+
+def _signal(centre: float, samples: int, seed: int) -> np.ndarray:
+    positions = np.sort(np.random.default_rng(seed).uniform(-0.5, 0.5, samples))
+    return np.stack([positions, np.exp(-(((positions - centre) / 0.15) ** 2))], axis=1)
+
+
+@pytest.fixture
+def registered():
+    register_scene_modality(SignalScenes)
+    register_motion_modality(LineMotion)
+    yield
+    SCENE_MODALITIES.pop(SignalScenes.name)
+    MOTION_MODALITIES.pop(LineMotion.name)
+
+
+CENTRES = (-0.3, -0.1, 0.1, 0.3)
+
+
+def _dataset() -> DemonstrationSet:
+    demos = [
+        Demonstration(f"s{i}", _signal(c, 150 + 40 * i, i), [Trajectory(np.linspace(0.0, c, 30)[:, None])])
+        for i, c in enumerate(CENTRES)
+    ]
+    return DemonstrationSet("toy-reach", "toy-signal", ["q"], "m", demos)
+
+
+def test_a_third_party_modality_trains_and_predicts_through_the_public_api(registered, tiny_config, tmp_path):
+    write_dataset(_dataset(), tmp_path / "data")
+    dataset = load_dataset(tmp_path / "data")
+    assert (tmp_path / "data" / "s0" / "signal.npy").is_file() and len(dataset.demos[3].scene) == 270
+    config = with_overrides(
+        tiny_config(steps=400),
+        ["model.motion_modality=toy-line", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "tto.steps=60", "tto.lr=0.2", "train.trajectory_steps=30"],
+    )
+    result = train(dataset, config, tmp_path / "run", show_progress=False)
+    assert result.final_losses["motion"] < 1e-3
+
+    method = load_method(tmp_path / "run")
+    assert method.config.model.scene_modality == "toy-signal"
+    unseen = [_signal(c, 97, 100 + i) for i, c in enumerate(CENTRES)]  # other samples of the same signals
+    predicted = method.predict(unseen, None, 30)
+    assert predicted.shape == (4, 30, 1)
+    print("end points", predicted[:, -1, 0], "expected", CENTRES)
+    np.testing.assert_allclose(predicted[:, -1, 0], CENTRES, atol=0.05)
+
+    np.save(tmp_path / "new.npy", unseen[3], allow_pickle=False)
+    out = tmp_path / "prediction.json"
+    assert main(["predict", str(tmp_path / "run"), "--scene", str(tmp_path / "new.npy"), "--out", str(out)]) == 0
+    assert abs(json.loads(out.read_text())["trajectories"][0][-1][0] - 0.3) < 0.05
+    assert main(["reconstruct", str(tmp_path / "run"), "--out", str(tmp_path / "renders")]) == 0
+    assert np.load(tmp_path / "renders" / "s0.npy").shape == (64, 2)
+
+
+def test_a_run_of_an_unregistered_modality_is_refused_by_name(registered, tiny_config, tmp_path):
+    config = with_overrides(tiny_config(steps=2), ["model.motion_modality=toy-line", "train.trajectory_steps=30"])
+    train(_dataset(), config, tmp_path / "run", show_progress=False)
+    SCENE_MODALITIES.pop(SignalScenes.name)
+    try:
+        with pytest.raises(CheckpointError, match="toy-signal"):
+            load_method(tmp_path / "run")
+    finally:
+        register_scene_modality(SignalScenes)
