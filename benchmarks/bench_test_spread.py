@@ -2,10 +2,13 @@
 
 The same seed gives other floating-point results on another CPU model (AVX2 against AVX-512/AMX) or thread count,
 and a CNMP or NFMP fit can land far away from a tiny difference; a test limit must sit outside the whole spread.
-This fits every case of ``tests/test_baselines.py`` (synthetic task, 3x3 grid, scored on it and on the 4x4 grid)
-and the NFMP model of ``tests/test_end_to_end.py`` with every seed and thread count, and prints min / median / max:
+This fits every case of ``tests/test_baselines.py`` (synthetic task, 3x3 grid, scored on it and on the 4x4 grid),
+the NFMP model of ``tests/test_end_to_end.py``, the third-party toy modalities of ``tests/test_plugins.py``
+(``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
+``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
+error to the first one, rad) with every seed and thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp plugin grouped]
 """
 
 from __future__ import annotations
@@ -22,18 +25,19 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from conftest import SMALL_CONFIG  # noqa: E402
+from conftest import SMALL_CONFIG, _tiny_config  # noqa: E402
 from test_baselines import CASES, STEPS  # noqa: E402
+from test_grouped_demos import fit_grouped  # noqa: E402
+from test_plugins import CENTRES, LineMotion, SignalScenes, train_toy  # noqa: E402
 
 from nfmp.data.synthetic import grid_dataset  # noqa: E402
 from nfmp.eval.benchmark import machine  # noqa: E402
 from nfmp.eval.demo import nearest_demo_error  # noqa: E402
 from nfmp.eval.evaluate import evaluate  # noqa: E402
 from nfmp.eval.metrics import joint_error  # noqa: E402
-from nfmp.methods import (
-    METHODS,  # noqa: E402
-    NFMPMethod,  # noqa: E402
-)
+from nfmp.methods import METHODS, NFMPMethod  # noqa: E402
+from nfmp.motions import register_motion_modality  # noqa: E402
+from nfmp.scenes import register_scene_modality  # noqa: E402
 from nfmp.train import train  # noqa: E402
 
 
@@ -58,12 +62,34 @@ def nfmp_ratio(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
     return error, error / float(nearest_demo_error(train_set, test_set, STEPS).mean())
 
 
+def plugin_errors(seed: int, folder: Path) -> tuple[float, float]:
+    """test_plugins' worst end-point error over the unseen signals and its final motion loss."""
+    config = _tiny_config(steps=400, seed=seed)
+    motion_loss, predicted = train_toy(folder / f"plugin_{seed}_{torch.get_num_threads()}", config)
+    return float(np.abs(predicted[:, -1, 0] - np.array(CENTRES)).max()), motion_loss
+
+
+def grouped_errors(seed: int, folder: Path) -> tuple[float, float]:
+    """test_grouped_demos' worst error to a scene's mean trajectory and least error to its first one (rad)."""
+    _, to_mean, to_first = fit_grouped(folder / f"grouped_{seed}_{torch.get_num_threads()}", _tiny_config(steps=500), seed)
+    return float(to_mean.max()), float(to_first.min())
+
+
+LIMITS = {
+    "nfmp": "NFMP deg / ratio to nearest < 0.75",
+    "plugin": "end-point error < 0.06 / motion loss < 1e-3",
+    "grouped": "to the mean < 0.04 / to the first > 0.06",
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "plugin", "grouped"])
     args = parser.parse_args()
+    register_scene_modality(SignalScenes)
+    register_motion_modality(LineMotion)
     train_set, test_set = grid_dataset(3), grid_dataset(4)
     print(f"{machine('cpu').split(' with ')[0]}, {platform.machine()}; seeds {args.seeds}, threads {args.threads}")
     print("| case | limits | first value min / median / max | second value min / median / max |")
@@ -76,11 +102,15 @@ def main() -> None:
                 for seed in args.seeds:
                     if case == "nfmp":
                         values.append(nfmp_ratio(seed, train_set, test_set, Path(folder)))
+                    elif case == "plugin":
+                        values.append(plugin_errors(seed, Path(folder)))
+                    elif case == "grouped":
+                        values.append(grouped_errors(seed, Path(folder)))
                     else:
                         values.append(baseline_errors(case, seed, train_set, test_set, Path(folder)))
                     print(f"  {case} threads {threads} seed {seed}: {values[-1][0]:.3f} / {values[-1][1]:.3f}", file=sys.stderr, flush=True)
             table = np.array(values)
-            limits = "NFMP deg / ratio to nearest < 0.75" if case == "nfmp" else f"train < {CASES[case][2]}, test < {CASES[case][3]}"
+            limits = LIMITS.get(case) or f"train < {CASES[case][2]}, test < {CASES[case][3]}"
             cells = [f"{np.min(col):.2f} / {np.median(col):.2f} / {np.max(col):.2f}" for col in table.T]
             print(f"| {case} | {limits} | {cells[0]} | {cells[1]} |", flush=True)
 

@@ -59,19 +59,28 @@ def test_bad_trajectory_lists_are_refused(tmp_path, entry, message):
         load_dataset(tmp_path / "data")
 
 
-def test_an_explicit_field_learns_the_mean_of_a_scenes_trajectories_and_is_scored_on_the_nearest(tiny_config, tmp_path):
+GROUPED_OPTIONS = ["train.trajectory_steps=20", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "model.motion.hidden_width=32"]
+
+
+def fit_grouped(folder, config, seed: int = 0) -> tuple[NFMPMethod, np.ndarray, np.ndarray]:
+    """NFMP fitted on :func:`_grouped` with ``config`` (:data:`GROUPED_OPTIONS` applied): the method and, per scene,
+    the joint error (rad) of its decoded motion to the mean of the scene's two trajectories and to the first one
+    (also used by benchmarks/bench_test_spread.py)."""
     dataset = _grouped()
-    config = with_overrides(tiny_config(steps=500), ["train.trajectory_steps=20", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "model.motion.hidden_width=32"])
-    method = NFMPMethod(config)
-    method.fit(dataset, tmp_path / "run", show_progress=False)
-    assert method.run.model.embeddings.shape[0] == 4  # one embedding per scene, not per trajectory
+    method = NFMPMethod(with_overrides(config, GROUPED_OPTIONS))
+    method.fit(dataset, folder, seed=seed, show_progress=False)
     groups = dataset.trajectory_groups(20)
     decoded = np.stack([s.best for s in method.run.model.motion_field.decode(method.run.model.embeddings, 20)])
-    to_mean = joint_error(decoded, np.stack([g.mean(axis=0) for g in groups]))
-    to_first = joint_error(decoded, np.stack([g[0] for g in groups]))
-    print("error to the mean", to_mean, "to the first", to_first)
-    assert to_mean.max() < 0.04 and to_first.min() > 0.06  # pulled to their mean (0.1 rad from each)
+    return method, joint_error(decoded, np.stack([g.mean(axis=0) for g in groups])), joint_error(decoded, np.stack([g[0] for g in groups]))
 
+
+def test_an_explicit_field_learns_the_mean_of_a_scenes_trajectories_and_is_scored_on_the_nearest(tiny_config, tmp_path):
+    method, to_mean, to_first = fit_grouped(tmp_path / "run", tiny_config(steps=500))
+    assert method.run.model.embeddings.shape[0] == 4  # one embedding per scene, not per trajectory
+    print("error to the mean", to_mean, "to the first", to_first)
+    assert to_mean.max() < 0.04 and to_first.min() > 0.06  # pulled to their mean (0.1 rad from each); measured: at most 0.01 (BENCHMARKS.md)
+    dataset = _grouped()
+    groups = dataset.trajectory_groups(20)
     evaluation = evaluate(method, dataset)
     manual = np.minimum(*(joint_error(evaluation.trajectories, np.stack([g[k] for g in groups])) for k in (0, 1)))
     np.testing.assert_allclose(evaluation.joint_error, np.degrees(manual))

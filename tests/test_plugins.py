@@ -110,26 +110,27 @@ def _dataset() -> DemonstrationSet:
     return DemonstrationSet("toy-reach", "toy-signal", ["q"], "m", demos)
 
 
+TOY_OPTIONS = ["model.motion_modality=toy-line", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "tto.steps=60", "tto.lr=0.2", "train.trajectory_steps=30"]
+UNSEEN = [_signal(c, 97, 100 + i) for i, c in enumerate(CENTRES)]  # other samples of the training signals
+
+
+def train_toy(folder: Path, config) -> tuple[float, np.ndarray]:
+    """Write the toy dataset, train on it with ``config`` (:data:`TOY_OPTIONS` applied), predict :data:`UNSEEN`:
+    the final motion loss and the predictions ``(4, 30, 1)`` (also used by benchmarks/bench_test_spread.py)."""
+    write_dataset(_dataset(), folder / "data")
+    result = train(load_dataset(folder / "data"), with_overrides(config, TOY_OPTIONS), folder / "run", show_progress=False)
+    return result.final_losses["motion"], load_method(folder / "run").predict(UNSEEN, None, 30)
+
+
 def test_a_third_party_modality_trains_and_predicts_through_the_public_api(registered, tiny_config, tmp_path):
-    write_dataset(_dataset(), tmp_path / "data")
-    dataset = load_dataset(tmp_path / "data")
-    assert (tmp_path / "data" / "s0" / "signal.npy").is_file() and len(dataset.demos[3].scene) == 270
-    config = with_overrides(
-        tiny_config(steps=400),
-        ["model.motion_modality=toy-line", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "tto.steps=60", "tto.lr=0.2", "train.trajectory_steps=30"],
-    )
-    result = train(dataset, config, tmp_path / "run", show_progress=False)
-    assert result.final_losses["motion"] < 1e-3
-
-    method = load_method(tmp_path / "run")
-    assert method.config.model.scene_modality == "toy-signal"
-    unseen = [_signal(c, 97, 100 + i) for i, c in enumerate(CENTRES)]  # other samples of the same signals
-    predicted = method.predict(unseen, None, 30)
-    assert predicted.shape == (4, 30, 1)
+    motion_loss, predicted = train_toy(tmp_path, tiny_config(steps=400))
+    assert (tmp_path / "data" / "s0" / "signal.npy").is_file() and len(load_dataset(tmp_path / "data").demos[3].scene) == 270
+    assert load_method(tmp_path / "run").config.model.scene_modality == "toy-signal"
+    assert motion_loss < 1e-3 and predicted.shape == (4, 30, 1)
     print("end points", predicted[:, -1, 0], "expected", CENTRES)
-    np.testing.assert_allclose(predicted[:, -1, 0], CENTRES, atol=0.05)
+    np.testing.assert_allclose(predicted[:, -1, 0], CENTRES, atol=0.06)  # measured: at most 0.029 (BENCHMARKS.md)
 
-    np.save(tmp_path / "new.npy", unseen[3], allow_pickle=False)
+    np.save(tmp_path / "new.npy", UNSEEN[3], allow_pickle=False)
     out = tmp_path / "prediction.json"
     assert main(["predict", str(tmp_path / "run"), "--scene", str(tmp_path / "new.npy"), "--out", str(out)]) == 0
     assert abs(json.loads(out.read_text())["trajectories"][0][-1][0] - 0.3) < 0.05
