@@ -78,7 +78,7 @@ def test_an_explicit_field_learns_the_mean_of_a_scenes_trajectories_and_is_score
     method, to_mean, to_first = fit_grouped(tmp_path / "run", tiny_config(steps=500))
     assert method.run.model.embeddings.shape[0] == 4  # one embedding per scene, not per trajectory
     print("error to the mean", to_mean, "to the first", to_first)
-    assert to_mean.max() < 0.04 and to_first.min() > 0.06  # pulled to their mean (0.1 rad from each); measured: at most 0.01 (BENCHMARKS.md)
+    assert to_mean.max() < 0.04 and to_first.min() > 0.06  # pulled to their mean (0.1 rad from each); measured: at most 0.005 (BENCHMARKS.md)
     dataset = _grouped()
     groups = dataset.trajectory_groups(20)
     evaluation = evaluate(method, dataset)
