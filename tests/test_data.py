@@ -141,7 +141,7 @@ def test_nan_in_trajectory(written):
 
 def test_mismatched_joint_count(written):
     _rewrite_manifest(written, lambda m: m.update(joint_names=["a", "b"]))
-    _expect(written, "trajectory.csv", "3 joint columns", "2 joints")
+    _expect(written, "trajectory.csv", "do not match the manifest's joint_names ['a', 'b']", "missing ['a', 'b']")
 
 
 def test_ragged_csv_row(written):

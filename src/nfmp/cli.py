@@ -190,7 +190,9 @@ def _predict(args: argparse.Namespace) -> int:
     info = method.dataset
     scenes = [read_scene_file(path, info["scene_modality"]) for path in args.scene]
     parameters = _task_parameters(args.task_parameters, list(info["task_parameter_bounds"]), len(scenes))
-    steps = args.steps or info["trajectory_steps"]
+    steps = info["trajectory_steps"] if args.steps is None else args.steps
+    if steps < 2:
+        raise NfmpError(f"--steps must be at least 2, got {steps}")
     names = [str(p) for p in args.scene]
     if isinstance(method, NFMPMethod):
         prediction = method.infer(scenes, steps)

@@ -26,3 +26,7 @@ class CheckpointError(LocatedError):
 
 class ConfigError(NfmpError, ValueError):
     """An unknown preset, option or an invalid configuration value."""
+
+
+class UnsafeOutputError(NfmpError):
+    """A result that must not reach a robot, e.g. a trajectory with NaN or infinite values; nothing is written."""

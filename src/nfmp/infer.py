@@ -127,6 +127,8 @@ def test_time_optimise(
 
     Scenes are optimised ``batch_size`` at a time (every scene's optimisation is independent of the others).
     """
+    if config.starts > len(model.embeddings):
+        raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
     results = [
         _optimise_batch(model, modality, scenes[start : start + batch_size], config, start, show_progress)
         for start in range(0, len(scenes), batch_size)
@@ -247,7 +249,10 @@ def predict(
     show_progress: bool = False,
 ) -> Prediction:
     """TTO on M ``scenes`` then the motion at ``steps`` time steps (default: the training resolution)."""
+    steps = run.dataset["trajectory_steps"] if steps is None else steps
+    if steps < 2:
+        raise ConfigError(f"need at least 2 time steps, got {steps}")
     run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
     result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
-    solutions, times = decode_motion(run.model, result.embeddings, steps or run.dataset["trajectory_steps"], init)
+    solutions, times = decode_motion(run.model, result.embeddings, steps, init)
     return Prediction(best_trajectories(solutions), times, result, solutions)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nfmp.errors import ConfigError
+from nfmp.errors import ConfigError, UnsafeOutputError
 
 FORMATS = (".csv", ".json", ".npy")
 
@@ -24,7 +24,8 @@ def write_predictions(
     reconstruction_error: np.ndarray | None = None,
     weights: np.ndarray | None = None,
 ) -> list[Path]:
-    """Write ``trajectories (S, T, n)`` at ``times (T,)``; returns the files written.
+    """Write ``trajectories (S, T, n)`` at ``times (T,)``; returns the files written. Non-finite trajectories
+    are refused (:class:`UnsafeOutputError`) and nothing is written.
 
     ``reconstruction_error (S,)`` and ``weights (S, N_train)`` are NFMP's (scene reconstruction MSE after
     test-time optimisation, convex weights on the training embeddings); other methods have neither.
@@ -38,6 +39,9 @@ def write_predictions(
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise ConfigError(f"{path}: unknown output format {suffix!r}; use one of {', '.join(FORMATS)}")
+    bad = [name for name, trajectory in zip(scene_names, trajectories) if not np.isfinite(trajectory).all()]
+    if bad:
+        raise UnsafeOutputError(f"{path}: not written; the trajectories of {', '.join(bad)} have NaN or infinite values")
     path.parent.mkdir(parents=True, exist_ok=True)
     scenes = [
         {

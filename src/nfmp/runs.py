@@ -45,6 +45,12 @@ def dataset_summary(dataset, trajectory_steps: int) -> dict:
     }
 
 
+def check_run_folder(run_dir: str | os.PathLike) -> None:
+    """Refuse a run folder path that exists but is not a folder (e.g. ``--out`` names a file)."""
+    if Path(run_dir).exists() and not Path(run_dir).is_dir():
+        raise CheckpointError(run_dir, "exists and is not a folder; choose a folder for the run")
+
+
 def model_path(path: str | os.PathLike) -> Path:
     """The ``model.safetensors`` of a run folder (or the file itself); :class:`CheckpointError` if there is none."""
     path = Path(path)

@@ -22,7 +22,17 @@ from nfmp.data import DemonstrationSet
 from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
-from nfmp.runs import LOG_FILE, MODEL_FILE, STATE_FILE, dataset_summary, read_state, stamped, write_run, write_run_json
+from nfmp.runs import (
+    LOG_FILE,
+    MODEL_FILE,
+    STATE_FILE,
+    check_run_folder,
+    dataset_summary,
+    read_state,
+    stamped,
+    write_run,
+    write_run_json,
+)
 from nfmp.scenes import SceneBank
 
 
@@ -151,6 +161,7 @@ class Trainer:
         return TrainResult(self.run_dir, self.step, losses, time.perf_counter() - started)
 
     def _prepare_folder(self, resume: bool) -> None:
+        check_run_folder(self.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         state_path = self.run_dir / STATE_FILE
         if resume:

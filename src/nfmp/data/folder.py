@@ -6,7 +6,8 @@ Layout::
       manifest.json
       <demo name>/scene.png            the scene, in its modality's file format (``rgb``: an 8-bit RGB image;
                                        RGBA and grey are converted)
-      <demo name>/trajectory.csv       header row; optional first column ``t``; one column per joint
+      <demo name>/trajectory.csv       header row; optional first column ``t`` (or ``time``); one column per
+                                       joint, named as in ``joint_names`` (any order)
                   (or trajectory.npy)  (T, n) float array, time stamps evenly spaced
 
 ``manifest.json``::
@@ -24,7 +25,8 @@ A scene with several demonstrated motions lists them instead of ``"trajectory"``
 ``"trajectories": ["demo_000/trajectory_0.csv", "demo_000/trajectory_1.csv"]`` (one embedding for the scene, every
 trajectory a valid motion in it); ``"trajectory": F`` means ``"trajectories": [F]``.
 
-Time stamps in a CSV ``t`` column may be in any unit; they are normalised to [0, 1]. Trajectories may have any
+CSV columns are matched to ``joint_names`` by their header names (a missing or extra name is an error); a byte-order
+mark (spreadsheets write one) is ignored. Time stamps in a CSV ``t`` or ``time`` column may be in any unit; they are normalised to [0, 1]. Trajectories may have any
 number of rows; :meth:`DemonstrationSet.trajectories` resamples them onto a common grid. Writing then reading a
 dataset gives back identical arrays.
 """
@@ -47,6 +49,7 @@ from nfmp.scenes import SceneModality, scene_modality
 MANIFEST_NAME = "manifest.json"
 FORMAT_NAME = "nfmp-dataset"
 FORMAT_VERSION = 1
+TIME_COLUMNS = ("t", "time")
 _REQUIRED_KEYS = ("task", "scene_modality", "joint_names", "units", "demos")
 
 
@@ -60,7 +63,7 @@ def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
     joint_names = [str(n) for n in manifest["joint_names"]]
     bounds = _parse_bounds(manifest.get("task_parameter_bounds", {}), manifest_path)
     modality = _modality(manifest["scene_modality"], manifest_path)
-    demos = [_read_demo(root, entry, index, modality, len(joint_names), manifest_path) for index, entry in enumerate(manifest["demos"])]
+    demos = [_read_demo(root, entry, index, modality, joint_names, manifest_path) for index, entry in enumerate(manifest["demos"])]
     dataset = DemonstrationSet(
         task=str(manifest["task"]),
         scene_modality=str(manifest["scene_modality"]),
@@ -122,7 +125,8 @@ def read_scene_file(path: str | os.PathLike, modality: str = "rgb") -> Any:
 def read_trajectory_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, list[str] | None]:
     """Read a trajectory file: returns ``(times (T,), values (T, n), column names or None)``.
 
-    CSV files have a header; a first column named ``t`` gives time stamps, otherwise they are evenly spaced.
+    CSV files have a header; a first column named ``t`` or ``time`` gives time stamps, otherwise they are evenly
+    spaced.
     NPY files hold a float ``(T, n)`` array and are never unpickled.
     """
     path = Path(path)
@@ -186,7 +190,7 @@ def _modality(name: object, where: Path) -> SceneModality:
         raise DatasetError(where, str(err)) from None
 
 
-def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, num_joints: int, manifest_path: Path) -> Demonstration:
+def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, joint_names: list[str], manifest_path: Path) -> Demonstration:
     where = f"{manifest_path}: demos[{index}]"
     if not isinstance(entry, dict):
         raise DatasetError(where, "each demo must be an object with name, scene and trajectory (or trajectories)")
@@ -199,17 +203,25 @@ def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, n
     if not isinstance(files, list) or not files:
         raise DatasetError(where, f"'trajectories' must be a non-empty list of files, got {files!r}")
     scene = modality.read(_inside(root, entry["scene"], where))
-    trajectories = [_read_checked_trajectory(_inside(root, file, where), num_joints) for file in files]
+    trajectories = [_read_checked_trajectory(_inside(root, file, where), joint_names) for file in files]
     parameters = entry.get("task_parameters", {})
     if not isinstance(parameters, dict):
         raise DatasetError(where, "task_parameters must be an object {name: value}")
     return Demonstration(name=str(entry["name"]), scene=scene, trajectories=trajectories, task_parameters=parameters)
 
 
-def _read_checked_trajectory(path: Path, num_joints: int) -> Trajectory:
+def _read_checked_trajectory(path: Path, joint_names: list[str]) -> Trajectory:
+    """A trajectory file's values with its columns in the manifest's joint order (CSV columns are matched by name)."""
     times, values, columns = read_trajectory_file(path)
-    if columns is not None and len(columns) != num_joints:
-        raise DatasetError(path, f"has {len(columns)} joint columns but the manifest declares {num_joints} joints")
+    num_joints = len(joint_names)
+    if columns is not None:
+        missing = [name for name in joint_names if name not in columns]
+        extra = [name for name in columns if name not in joint_names]
+        if missing or extra or len(columns) != num_joints:
+            raise DatasetError(
+                path, f"its columns {columns} do not match the manifest's joint_names {joint_names} (missing {missing}, unexpected {extra})"
+            )
+        values = values[:, [columns.index(name) for name in joint_names]]
     if values.shape[1] != num_joints:
         raise DatasetError(path, f"has {values.shape[1]} columns but the manifest declares {num_joints} joints")
     bad_rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
@@ -229,7 +241,7 @@ def _inside(root: Path, relative: object, where: str) -> Path:
 
 def _read_trajectory_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is not part of the header
     except UnicodeDecodeError:
         raise DatasetError(path, "not a text CSV file") from None
     rows = [row for row in csv.reader(io.StringIO(text)) if row]
@@ -245,7 +257,7 @@ def _read_trajectory_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]
         except ValueError:
             raise DatasetError(path, f"line {line_number} has a non-numeric value: {row}") from None
     values = np.array(data, dtype=np.float64)
-    if header[0].lower() == "t":
+    if header[0].lower() in TIME_COLUMNS:
         stamps, values, header = values[:, 0], values[:, 1:], header[1:]
         if not np.isfinite(stamps).all():
             raise DatasetError(path, "the t column has NaN or infinite values")

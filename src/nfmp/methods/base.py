@@ -24,7 +24,7 @@ import torch
 from nfmp.config import dataclass_from_dict
 from nfmp.data import DemonstrationSet
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
-from nfmp.runs import MODEL_FILE, dataset_summary, read_run, write_run
+from nfmp.runs import MODEL_FILE, check_run_folder, dataset_summary, read_run, write_run
 from nfmp.scenes import scene_modality
 
 
@@ -116,6 +116,7 @@ class Method(ABC):
         """Validate ``dataset``, refuse a folder that already holds a run, remember the dataset summary, and return
         the dataset with one trajectory per demo (:meth:`DemonstrationSet.one_trajectory_per_demo`)."""
         dataset.validate("training dataset")
+        check_run_folder(run_dir)
         if (Path(run_dir) / MODEL_FILE).exists():
             raise CheckpointError(run_dir, "already holds a run; choose a new folder")
         dataset = dataset.one_trajectory_per_demo()

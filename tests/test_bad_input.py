@@ -1,0 +1,108 @@
+"""Bad input is refused with a message that names the file or option, exit code 2 and no traceback (issue 12,
+first part: damaged and non-finite weights, CSV columns by name, output and option checks)."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+import torch
+
+from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.cli import main
+from nfmp.data import load_dataset, write_dataset
+from nfmp.data.synthetic import grid_dataset
+from nfmp.errors import CheckpointError, ConfigError, DatasetError, UnsafeOutputError
+from nfmp.infer import load_run, predict
+from nfmp.predictions import write_predictions
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    write_dataset(grid_dataset(2, size=16, steps=20), root / "train")
+    assert main(["train", str(root / "train"), "--out", str(root / "run"), "--steps", "2", "--quiet", "--set", "train.pixels_per_scene=16", "--set", "tto.steps=2"]) == 0
+    return root
+
+
+def _scene(folders) -> str:
+    return str(folders / "train" / "demo_000" / "scene.png")
+
+
+def test_a_damaged_model_is_refused_not_turned_into_nan(folders, tmp_path, capsys):
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    data = bytearray((folders / "run" / "model.safetensors").read_bytes())
+    start = 8 + struct.unpack("<Q", bytes(data[:8]))[0]  # tensors begin after the JSON header
+    middle = (start + len(data)) // 2
+    data[middle : middle + 4000] = b"\xff" * min(4000, len(data) - middle)
+    (damaged / "model.safetensors").write_bytes(bytes(data))
+    out = tmp_path / "p.csv"
+    assert main(["predict", str(damaged), "--scene", _scene(folders), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "model.safetensors" in err and "damaged" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_non_finite_weights_are_refused_with_the_tensor_named(folders, tmp_path):
+    tensors, meta = load_checkpoint(folders / "run" / "model.safetensors")
+    tensors["model.embeddings"] = torch.full_like(tensors["model.embeddings"], float("nan"))
+    save_checkpoint(tmp_path / "model.safetensors", tensors, meta)  # a valid digest of NaN weights
+    with pytest.raises(CheckpointError, match="'model.embeddings' has NaN or infinite values"):
+        load_run(tmp_path / "model.safetensors")
+
+
+def test_non_finite_trajectories_are_never_written(tmp_path):
+    trajectories = np.zeros((2, 5, 3))
+    trajectories[1, 2, 0] = np.nan
+    for suffix in (".csv", ".json", ".npy"):
+        with pytest.raises(UnsafeOutputError, match="scene_b"):
+            write_predictions(tmp_path / f"p{suffix}", trajectories, np.linspace(0, 1, 5), ["scene_a", "scene_b"], ["a", "b", "c"], "rad")
+    assert list(tmp_path.iterdir()) == []
+
+
+def _csv(path, header, rows):
+    path.write_text(",".join(header) + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in rows) + "\n")
+
+
+def test_csv_columns_are_matched_by_name(tmp_path):
+    dataset = grid_dataset(2, size=8, steps=5)
+    write_dataset(dataset, tmp_path / "d")
+    values = dataset.demos[0].trajectories[0].values
+    times = np.linspace(0.0, 1.0, 5)
+    _csv(tmp_path / "d" / "demo_000" / "trajectory.csv", ["time", "joint_3", "joint_1", "joint_2"], np.column_stack([times, values[:, [2, 0, 1]]]))
+    np.testing.assert_array_equal(load_dataset(tmp_path / "d").demos[0].trajectories[0].values, values)
+    path = tmp_path / "d" / "demo_001" / "trajectory.csv"
+    path.write_text("\ufeff" + path.read_text())  # a spreadsheet's byte-order mark
+    np.testing.assert_array_equal(load_dataset(tmp_path / "d").demos[1].trajectories[0].values, dataset.demos[1].trajectories[0].values)
+    _csv(path, ["t", "joint_1", "joint_2", "elbow"], np.column_stack([times, values]))
+    with pytest.raises(DatasetError, match=r"demo_001/trajectory.csv: .*missing \['joint_3'\], unexpected \['elbow'\]"):
+        load_dataset(tmp_path / "d")
+
+
+def test_option_and_output_checks_come_before_any_work(folders, tmp_path, capsys):
+    out = tmp_path / "p.csv"
+    for steps in ("0", "1"):
+        assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(out), "--steps", steps]) == 2
+        assert f"--steps must be at least 2, got {steps}" in capsys.readouterr().err
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(out), "--set", "tto.starts=9"]) == 2
+    assert "tto.starts is 9 but the model has only 4 training scenes" in capsys.readouterr().err
+    (tmp_path / "file").write_text("")
+    assert main(["train", str(folders / "train"), "--out", str(tmp_path / "file"), "--steps", "1", "--quiet"]) == 2
+    assert "file: exists and is not a folder" in capsys.readouterr().err
+    assert main(["train", str(folders / "train"), "--out", str(tmp_path / "file"), "--method", "nearest", "--quiet"]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_test_set_of_other_joints_and_float_images_are_refused(folders, tmp_path, capsys):
+    other = grid_dataset(2, size=16, steps=20)
+    other.joint_names = ["a", "b", "c"]
+    write_dataset(other, tmp_path / "other")
+    assert main(["evaluate", str(folders / "run"), "--data", str(tmp_path / "other")]) == 2
+    assert "differ from the training joints" in capsys.readouterr().err
+    with pytest.raises(DatasetError, match="uint8"):
+        predict(load_run(folders / "run"), np.zeros((1, 16, 16, 3), np.float32))
+    with pytest.raises(ConfigError, match="at least 2 time steps"):
+        predict(load_run(folders / "run"), grid_dataset(2, size=16).scene_list(), steps=1)
