@@ -106,3 +106,31 @@ def test_a_test_set_of_other_joints_and_float_images_are_refused(folders, tmp_pa
         predict(load_run(folders / "run"), np.zeros((1, 16, 16, 3), np.float32))
     with pytest.raises(ConfigError, match="at least 2 time steps"):
         predict(load_run(folders / "run"), grid_dataset(2, size=16).scene_list(), steps=1)
+
+
+def test_writing_a_dataset_never_leaves_a_mix(tmp_path, monkeypatch):
+    import nfmp.data.folder as folder
+
+    write_dataset(grid_dataset(3, size=8, steps=5), tmp_path / "d")
+    with pytest.raises(DatasetError, match="already exists and is not an empty folder"):
+        write_dataset(grid_dataset(2, size=8, steps=5), tmp_path / "d")
+    before = load_dataset(tmp_path / "d")
+
+    calls = []
+
+    def killed(*args):  # the writer dies on the third trajectory
+        calls.append(args)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return original(*args)
+
+    original = folder._write_trajectory
+    monkeypatch.setattr(folder, "_write_trajectory", killed)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(grid_dataset(2, size=8, steps=5), tmp_path / "d", overwrite=True)
+    monkeypatch.undo()
+    after = load_dataset(tmp_path / "d")  # the old dataset, whole
+    assert [d.name for d in after.demos] == [d.name for d in before.demos] and len(after) == 9
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # no partial folder left
+    write_dataset(grid_dataset(2, size=8, steps=5), tmp_path / "d", overwrite=True)
+    assert len(load_dataset(tmp_path / "d")) == 4 and not (tmp_path / "d" / "demo_008").exists()  # no stale demos

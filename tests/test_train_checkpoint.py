@@ -63,12 +63,20 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step,
 
 def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data, tiny_config):
     Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False, stop_after=3)
-    with pytest.raises(CheckpointError, match="different configuration"):
-        Trainer(tiny_data, tiny_config(steps=9), tmp_path / "r").run(resume=True, show_progress=False)
+    with pytest.raises(CheckpointError, match=r"another configuration \(train.steps: 8 -> 9, train.seed: 0 -> 1\)"):
+        Trainer(tiny_data, tiny_config(steps=9, seed=1), tmp_path / "r").run(resume=True, show_progress=False)
     with pytest.raises(CheckpointError, match="no checkpoint"):
         Trainer(tiny_data, tiny_config(), tmp_path / "empty").run(resume=True, show_progress=False)
     with pytest.raises(CheckpointError, match="already holds a run"):
         Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False)
+
+
+def test_resume_drops_a_log_line_cut_short_by_a_crash(tmp_path, tiny_data, tiny_config):
+    Trainer(tiny_data, tiny_config(steps=6), tmp_path / "r").run(show_progress=False, stop_after=3)
+    log = tmp_path / "r" / "log.jsonl"
+    log.write_text(log.read_text() + '{"step": 4, "loss": 0.1')  # killed while writing step 4
+    Trainer(tiny_data, tiny_config(steps=6), tmp_path / "r").run(resume=True, show_progress=False)
+    assert [json.loads(line)["step"] for line in log.read_text().splitlines()] == [1, 2, 3, 4, 5, 6]
 
 
 def test_checkpoint_round_trips_bit_for_bit(tmp_path):

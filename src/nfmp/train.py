@@ -192,7 +192,8 @@ class Trainer:
         if meta.get("kind") != "training-state":
             raise CheckpointError(path, "not a training-state checkpoint")
         if meta.get("config") != self.meta["config"]:
-            raise CheckpointError(path, "was written with a different configuration; resume with the same preset and options")
+            changes = ", ".join(_differences(meta.get("config"), self.meta["config"])) or "its layout"
+            raise CheckpointError(path, f"was written with another configuration ({changes}); resume with the same preset and options")
         if meta.get("dataset") != self.meta["dataset"]:
             raise CheckpointError(path, "was trained on a different dataset")
         load_module_state(self.model, tensors, "model.", str(path))
@@ -240,10 +241,26 @@ def _load_optimizer_tensors(optimizer: torch.optim.Optimizer, model: torch.nn.Mo
         raise CheckpointError(where, f"optimizer state does not match the model ({err})") from None
 
 
+def _differences(saved: object, given: object, prefix: str = "") -> list[str]:
+    """``option: saved -> given`` for every option of two config dicts that differs (nested names dotted)."""
+    if isinstance(saved, dict) and isinstance(given, dict):
+        keys = list(dict.fromkeys([*saved, *given]))
+        return [d for k in keys for d in _differences(saved.get(k), given.get(k), f"{prefix}{k}.")]
+    return [] if saved == given else [f"{prefix[:-1]}: {saved!r} -> {given!r}"]
+
+
 def _truncate_log(path: Path, step: int) -> None:
+    """Keep the log lines up to ``step``; a line cut short by a crash (not valid JSON) is dropped."""
     if not path.exists():
         return
-    kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= step]
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(record, dict) and record.get("step", step + 1) <= step:
+            kept.append(line)
     path.write_text("".join(line + "\n" for line in kept))
 
 

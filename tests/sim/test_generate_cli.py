@@ -111,3 +111,14 @@ def test_commands_import_without_pybullet_and_print_the_install_hint(tmp_path):
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert "pip install 'nfmp[sim]'" in done.stderr
+
+
+def test_generate_refuses_a_folder_that_holds_something_unless_overwrite(peg_dir, tmp_path, capsys):
+    before = load_dataset(peg_dir)
+    assert _cli("generate", "peg-in-hole", "--grid", 2, "--out", peg_dir, "--image-size", 32) == 2
+    assert "already exists and is not an empty folder" in capsys.readouterr().err
+    assert [d.name for d in load_dataset(peg_dir).demos] == [d.name for d in before.demos]
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "stale_demo").mkdir()
+    assert _cli("generate", "peg-in-hole", "--grid", 2, "--out", tmp_path / "old", "--image-size", 32, "--overwrite") == 0
+    assert not (tmp_path / "old" / "stale_demo").exists() and len(load_dataset(tmp_path / "old")) == 4

@@ -37,6 +37,7 @@ import csv
 import io
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -77,16 +78,42 @@ def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
     return dataset
 
 
-def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory_format: str = "csv") -> Path:
-    """Write ``dataset`` to the folder ``path`` (created if needed) and return the manifest path.
+def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory_format: str = "csv", overwrite: bool = False) -> Path:
+    """Write ``dataset`` to the folder ``path`` and return the manifest path.
 
-    ``trajectory_format`` is ``csv`` (with a ``t`` column) or ``npy`` (evenly spaced demos only).
+    The folder is written beside ``path`` and renamed into place when complete, so an interrupted write leaves no
+    half-written dataset. A ``path`` that exists and is not an empty folder is refused unless ``overwrite``, which
+    replaces it whole (no stale demo folders stay behind). ``trajectory_format`` is ``csv`` (with a ``t`` column) or
+    ``npy`` (evenly spaced demos only).
     """
     if trajectory_format not in ("csv", "npy"):
         raise ValueError(f"trajectory_format must be 'csv' or 'npy', got {trajectory_format!r}")
     dataset.validate("dataset to write")
     root = Path(path)
-    root.mkdir(parents=True, exist_ok=True)
+    if root.exists() and not overwrite and (not root.is_dir() or any(root.iterdir())):
+        raise DatasetError(root, "already exists and is not an empty folder; choose a new folder or overwrite it (--overwrite)")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = root.parent / f".{root.name}.partial-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        _write_folder(dataset, staging, trajectory_format)
+        if root.exists():
+            retired = root.parent / f".{root.name}.replaced-{os.getpid()}"
+            os.replace(root, retired)
+            os.replace(staging, root)
+            if retired.is_dir():
+                shutil.rmtree(retired)
+            else:
+                retired.unlink()
+        else:
+            os.replace(staging, root)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return root / MANIFEST_NAME
+
+
+def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str) -> None:
+    root.mkdir(parents=True)
     modality = dataset.modality
     entries = []
     for demo in dataset.demos:
@@ -110,11 +137,7 @@ def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory
         "metadata": dataset.metadata,
         "demos": entries,
     }
-    manifest_path = root / MANIFEST_NAME
-    tmp = manifest_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-    os.replace(tmp, manifest_path)
-    return manifest_path
+    (root / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
 
 
 def read_scene_file(path: str | os.PathLike, modality: str = "rgb") -> Any:

@@ -35,7 +35,7 @@ def _dataset(task: str, grid: int, folder: Path, image_size: int) -> Demonstrati
             return dataset
     from nfmp.sim.generate import generate
 
-    return generate(task, folder, grid=grid, image_size=image_size, progress=True)
+    return generate(task, folder, overwrite=True, grid=grid, image_size=image_size, progress=True)
 
 
 def nearest_demo_error(train_set: DemonstrationSet, test_set: DemonstrationSet, steps: int) -> np.ndarray:

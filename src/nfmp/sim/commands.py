@@ -37,6 +37,7 @@ def register(subparsers) -> None:
     generate.add_argument("--random", type=int, metavar="N", help="instead of a grid, N scenes drawn uniformly in the bounds")
     generate.add_argument("--out", required=True, type=Path, help="dataset folder to write")
     generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
+    generate.add_argument("--overwrite", action="store_true", help="replace --out if it already holds something (it is replaced whole, once the new dataset is complete)")
     generate.add_argument("--image-size", type=int, default=128, help="scene image side in pixels (default 128)")
     generate.set_defaults(func=_run_generate)
 
@@ -67,7 +68,7 @@ def _run_generate(args: argparse.Namespace) -> int:
 
         grid = None if args.random is not None else args.grid
         dataset = generate(
-            args.task, args.out, grid=grid, random=args.random, seed=args.seed, image_size=args.image_size, progress=True
+            args.task, args.out, overwrite=args.overwrite, grid=grid, random=args.random, seed=args.seed, image_size=args.image_size, progress=True
         )
         print(f"wrote {len(dataset)} {args.task} demonstrations to {args.out}")
         return 0
