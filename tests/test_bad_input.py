@@ -3,6 +3,7 @@ first part: damaged and non-finite weights, CSV columns by name, output and opti
 
 from __future__ import annotations
 
+import json
 import struct
 
 import numpy as np
@@ -134,3 +135,62 @@ def test_writing_a_dataset_never_leaves_a_mix(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # no partial folder left
     write_dataset(grid_dataset(2, size=8, steps=5), tmp_path / "d", overwrite=True)
     assert len(load_dataset(tmp_path / "d")) == 4 and not (tmp_path / "d" / "demo_008").exists()  # no stale demos
+
+
+def test_motion_limits_name_the_scene_the_joint_and_scale_with_resolution():
+    from nfmp.safety import MotionLimits
+
+    limits = MotionLimits({"a": (-1.0, 1.0), "b": (-1.0, 1.0)}, max_joint_step=0.05)
+    slow = np.stack([np.linspace(0, 0.9, 100), np.zeros(100)], axis=1)  # 0.009 per step of 100 rows
+    assert limits.violations(slow[None], ["a", "b"], ["s"]) == []
+    fine = np.stack([np.linspace(0, 0.9, 1000), np.zeros(1000)], axis=1)
+    assert limits.violations(fine[None], ["a", "b"], ["s"]) == []  # the same motion at another resolution
+    outside = slow.copy()
+    outside[50, 1] = 1.5
+    jump = slow.copy()
+    jump[60:, 0] += 0.08
+    found = limits.violations(np.stack([outside, jump]), ["a", "b"], ["s0", "s1"])
+    assert any(f.startswith("s0: b reaches") and "outside its limits" in f for f in found)
+    assert any(f.startswith("s1: a moves") and "max_joint_step" in f for f in found)
+    with pytest.raises(UnsafeOutputError, match="--force"):
+        limits.enforce(outside[None], ["a", "b"], ["s0"], force=False)
+    assert limits.enforce(outside[None], ["a", "b"], ["s0"], force=True)
+
+
+def _limited(joint_limits, max_step=None):
+    dataset = grid_dataset(2, size=16, steps=20)
+    dataset.joint_limits, dataset.max_joint_step = joint_limits, max_step
+    return dataset
+
+
+def test_declared_limits_round_trip_and_must_hold_for_the_demos(tmp_path):
+    loose = {name: (-3.0, 3.0) for name in ("joint_1", "joint_2", "joint_3")}
+    write_dataset(_limited(loose, 0.5), tmp_path / "d")
+    loaded = load_dataset(tmp_path / "d")
+    assert loaded.joint_limits == loose and loaded.max_joint_step == 0.5
+    with pytest.raises(DatasetError, match="joint_limits names"):
+        write_dataset(_limited({"joint_1": (-3.0, 3.0)}), tmp_path / "e")
+    with pytest.raises(DatasetError, match="demo 'demo_000': joint_2 reaches"):
+        write_dataset(_limited(loose | {"joint_2": (0.0, 3.0)}), tmp_path / "e")
+    with pytest.raises(DatasetError, match="max_joint_step"):
+        write_dataset(_limited(loose, 0.001), tmp_path / "e")
+
+
+def test_predict_refuses_trajectories_outside_the_limits_unless_forced(tmp_path, capsys):
+    limits = {name: (-3.0, 3.0) for name in ("joint_1", "joint_2", "joint_3")}
+    write_dataset(_limited(limits), tmp_path / "train")
+    manifest = json.loads((tmp_path / "train" / "manifest.json").read_text())
+    assert main(["train", str(tmp_path / "train"), "--out", str(tmp_path / "run"), "--method", "nearest", "--quiet"]) == 0
+    # the run remembers the limits; tighten them as a robot with a narrower workspace would
+    from nfmp.checkpoint import load_checkpoint as read
+
+    tensors, meta = read(tmp_path / "run" / "model.safetensors")
+    assert meta["dataset"]["joint_limits"]["joint_1"] == [-3.0, 3.0]
+    meta["dataset"]["joint_limits"]["joint_1"] = [-3.0, 0.0]
+    save_checkpoint(tmp_path / "run" / "model.safetensors", tensors, meta)
+    scene, out = str(tmp_path / "train" / manifest["demos"][3]["scene"]), tmp_path / "p.csv"
+    assert main(["predict", str(tmp_path / "run"), "--scene", scene, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "joint_1 reaches" in err and "nothing written" in err and not out.exists()
+    assert main(["predict", str(tmp_path / "run"), "--scene", scene, "--out", str(out), "--force"]) == 0
+    assert "warning (--force)" in capsys.readouterr().err and out.exists()

@@ -64,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--steps", type=int, help="time steps of the output trajectory (default: the training resolution)")
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
+    predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
     predict.set_defaults(func=_predict)
 
     evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Predict every test scene with the method of RUN_DIR; joint error (per-step L2 over joints, averaged; against the nearest demonstrated trajectory where a scene has several) and per-joint MAE.")
@@ -203,6 +204,10 @@ def _predict(args: argparse.Namespace) -> int:
     else:
         trajectories, times = method.predict(scenes, parameters, steps), np.linspace(0.0, 1.0, steps)
         errors = weights = None
+    from nfmp.safety import MotionLimits
+
+    for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
+        print(f"warning (--force): {warning}", file=sys.stderr)
     written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights)
     print(f"{method.name}: wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -32,7 +32,11 @@ RUN_VERSION = 2
 
 
 def dataset_summary(dataset, trajectory_steps: int) -> dict:
-    """The facts about a :class:`nfmp.data.DemonstrationSet` a fitted model must remember (stored with it)."""
+    """The facts about a :class:`nfmp.data.DemonstrationSet` a fitted model must remember (stored with it); its
+    motion limits only when it declares them (:mod:`nfmp.safety`)."""
+    limits = {"joint_limits": {k: list(v) for k, v in dataset.joint_limits.items()}} if dataset.joint_limits else {}
+    if dataset.max_joint_step is not None:
+        limits["max_joint_step"] = dataset.max_joint_step
     return {
         "task": dataset.task,
         "scene_modality": dataset.scene_modality,
@@ -42,6 +46,7 @@ def dataset_summary(dataset, trajectory_steps: int) -> dict:
         "demo_names": [d.name for d in dataset.demos],
         "trajectory_steps": trajectory_steps,
         "task_parameter_bounds": {k: list(v) for k, v in dataset.task_parameter_bounds.items()},
+        **limits,
     }
 
 

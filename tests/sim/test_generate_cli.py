@@ -122,3 +122,19 @@ def test_generate_refuses_a_folder_that_holds_something_unless_overwrite(peg_dir
     (tmp_path / "old" / "stale_demo").mkdir()
     assert _cli("generate", "peg-in-hole", "--grid", 2, "--out", tmp_path / "old", "--image-size", 32, "--overwrite") == 0
     assert not (tmp_path / "old" / "stale_demo").exists() and len(load_dataset(tmp_path / "old")) == 4
+
+
+def test_execute_refuses_motions_outside_the_ur10_limits_unless_forced(peg_dir, tmp_path, capsys):
+    dataset = load_dataset(peg_dir)
+    assert dataset.joint_limits["elbow_joint"] == pytest.approx((-np.pi, np.pi)) and 0.1 < dataset.max_joint_step < 0.12
+    far = dataset.trajectories(100)
+    far[:, :, 1] += 50.0  # shoulder lift at +50 rad
+    jump = dataset.trajectories(100)
+    jump[:, 40:, 0] += 3.0  # a 3 rad jump in one step
+    for name, trajectories, fragment in (("far", far, "outside its limits"), ("jump", jump, "max_joint_step")):
+        np.save(tmp_path / f"{name}.npy", trajectories)
+        assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / f"{name}.npy") == 2
+        err = capsys.readouterr().err
+        assert fragment in err and "demo_000" in err
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "jump.npy", "--force") == 0
+    assert "warning (--force)" in capsys.readouterr().err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,6 +70,8 @@ class DemonstrationSet:
         demos: the demonstrations.
         task_parameter_bounds: optional ``{name: (low, high)}``; every demo then carries every name.
         metadata: free-form JSON-serialisable information (generator settings, provenance).
+        joint_limits: optional ``{joint: (low, high)}`` for every joint, in ``units`` (:mod:`nfmp.safety`).
+        max_joint_step: optional largest change of any joint per step of a 100-row trajectory (:mod:`nfmp.safety`).
     """
 
     task: str
@@ -78,6 +81,8 @@ class DemonstrationSet:
     demos: list[Demonstration]
     task_parameter_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    joint_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    max_joint_step: float | None = None
 
     def __len__(self) -> int:
         return len(self.demos)
@@ -137,9 +142,7 @@ class DemonstrationSet:
             for d in self.demos
             for k, t in enumerate(d.trajectories)
         ]
-        return DemonstrationSet(
-            self.task, self.scene_modality, self.joint_names, self.units, demos, self.task_parameter_bounds, self.metadata
-        )
+        return dataclasses.replace(self, demos=demos)
 
     def task_parameter_matrix(self) -> np.ndarray:
         """``(N, m)`` task parameters in the order of :attr:`task_parameter_names`."""
@@ -191,6 +194,28 @@ class DemonstrationSet:
                     f"{where}: demo {demo.name!r}",
                     f"scene has {signature}, but the first demo's has {first}; all {modality.name} scenes must match",
                 )
+        _validate_limits(self, where)
+
+
+def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
+    """Declared motion limits must be well formed, cover every joint, and hold for every demonstrated trajectory."""
+    from nfmp.safety import MotionLimits
+
+    if dataset.joint_limits:
+        if sorted(dataset.joint_limits) != sorted(dataset.joint_names):
+            raise DatasetError(where, f"joint_limits names {sorted(dataset.joint_limits)}, but the joints are {dataset.joint_names}")
+        for joint, (low, high) in dataset.joint_limits.items():
+            if not (np.isfinite(low) and np.isfinite(high) and low < high):
+                raise DatasetError(where, f"joint_limits[{joint!r}] must be finite with low < high, got ({low}, {high})")
+    step = dataset.max_joint_step
+    if step is not None and not (np.isfinite(step) and step > 0):
+        raise DatasetError(where, f"max_joint_step must be a positive number, got {step}")
+    limits = MotionLimits(dict(dataset.joint_limits), step)
+    for demo in dataset.demos:
+        for trajectory in demo.trajectories:
+            found = limits.violations(trajectory.values[None], dataset.joint_names, [f"demo {demo.name!r}"])
+            if found:
+                raise DatasetError(where, f"a demonstration breaks the declared limits: {found[0]}")
 
 
 def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, modality: SceneModality, where: str) -> None:

@@ -17,6 +17,8 @@ Layout::
      "joint_names": ["shoulder_pan", ...], "units": "rad",
      "task_parameter_bounds": {"x": [0.5, 0.8], ...},      # optional
      "metadata": {...},                                    # optional, free-form
+     "joint_limits": {"shoulder_pan": [-6.28, 6.28], ...}, # optional, every joint (nfmp.safety)
+     "max_joint_step": 0.109,                              # optional, per step of 100 rows (nfmp.safety)
      "demos": [{"name": "demo_000", "scene": "demo_000/scene.png",
                 "trajectory": "demo_000/trajectory.csv",
                 "task_parameters": {"x": 0.5, ...}}, ...]}
@@ -73,6 +75,8 @@ def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
         demos=demos,
         task_parameter_bounds=bounds,
         metadata=dict(manifest.get("metadata", {})),
+        joint_limits=_parse_bounds(manifest.get("joint_limits", {}), manifest_path, "joint_limits"),
+        max_joint_step=_parse_step(manifest.get("max_joint_step"), manifest_path),
     )
     dataset.validate(str(manifest_path))
     return dataset
@@ -135,6 +139,8 @@ def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str)
         "units": dataset.units,
         "task_parameter_bounds": {k: [float(lo), float(hi)] for k, (lo, hi) in dataset.task_parameter_bounds.items()},
         "metadata": dataset.metadata,
+        **({"joint_limits": {k: [float(lo), float(hi)] for k, (lo, hi) in dataset.joint_limits.items()}} if dataset.joint_limits else {}),
+        **({"max_joint_step": dataset.max_joint_step} if dataset.max_joint_step is not None else {}),
         "demos": entries,
     }
     (root / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
@@ -195,15 +201,23 @@ def _read_manifest(path: Path) -> dict:
     return manifest
 
 
-def _parse_bounds(raw: object, manifest_path: Path) -> dict[str, tuple[float, float]]:
+def _parse_bounds(raw: object, manifest_path: Path, key: str = "task_parameter_bounds") -> dict[str, tuple[float, float]]:
     if not isinstance(raw, dict):
-        raise DatasetError(manifest_path, "task_parameter_bounds must be an object {name: [low, high]}")
+        raise DatasetError(manifest_path, f"{key} must be an object {{name: [low, high]}}")
     bounds = {}
     for name, value in raw.items():
-        if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value)):
-            raise DatasetError(manifest_path, f"task_parameter_bounds[{name!r}] must be [low, high], got {value!r}")
+        if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            raise DatasetError(manifest_path, f"{key}[{name!r}] must be [low, high], got {value!r}")
         bounds[str(name)] = (float(value[0]), float(value[1]))
     return bounds
+
+
+def _parse_step(raw: object, manifest_path: Path) -> float | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, (int, float)) or isinstance(raw, bool):
+        raise DatasetError(manifest_path, f"max_joint_step must be a number, got {raw!r}")
+    return float(raw)
 
 
 def _modality(name: object, where: Path) -> SceneModality:

@@ -59,6 +59,7 @@ def register(subparsers) -> None:
         "or a trained run folder (any method of nfmp train), which then predicts every scene of the dataset",
     )
     execute.add_argument("--json", type=Path, metavar="OUT", help="also write the report as JSON")
+    execute.add_argument("--force", action="store_true", help="replay trajectories that leave the dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
     execute.set_defaults(func=_run_execute)
 
 
@@ -79,13 +80,20 @@ def _run_generate(args: argparse.Namespace) -> int:
 def _run_execute(args: argparse.Namespace) -> int:
     def run() -> int:
         from nfmp.data import load_dataset
-        from nfmp.sim.execute import execute_trajectories, load_trajectories
+        from nfmp.sim.execute import check_trajectories, execute_trajectories, load_trajectories
 
         dataset = load_dataset(args.data)
         if args.trajectories is not None and args.trajectories.is_dir():
             trajectories = _predict_with_run(args.trajectories, dataset)
         else:
             trajectories = load_trajectories(args.trajectories) if args.trajectories else None
+        if trajectories is not None:
+            from nfmp.safety import MotionLimits
+
+            limits = MotionLimits.of({"joint_limits": dataset.joint_limits, "max_joint_step": dataset.max_joint_step})
+            trajectories = check_trajectories(trajectories, len(dataset))
+            for warning in limits.enforce(trajectories, dataset.joint_names, [d.name for d in dataset.demos], args.force):
+                print(f"warning (--force): {warning}", file=sys.stderr)
         report = execute_trajectories(args.task, dataset, trajectories, progress=True)
         print(report.format_table())
         if args.json:

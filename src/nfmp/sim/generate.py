@@ -16,9 +16,10 @@ from nfmp.data import Demonstration, DemonstrationSet, Trajectory, write_dataset
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE, CameraConfig
-from nfmp.sim.execute import execute_scene, thresholds
+from nfmp.safety import STEP_ROWS
+from nfmp.sim.execute import EXECUTION_TIME, execute_scene, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
-from nfmp.sim.robot import ARM_JOINT_NAMES
+from nfmp.sim.robot import ARM_JOINT_NAMES, arm_joint_limits
 from nfmp.sim.tasks import Task, get_task
 from nfmp.sim.world import World
 
@@ -96,6 +97,7 @@ def generate_dataset(
         }
         | {"python": platform.python_version()},
     }
+    positions, velocities = arm_joint_limits()
     return DemonstrationSet(
         task=task.name,
         scene_modality="rgb",
@@ -104,6 +106,9 @@ def generate_dataset(
         demos=demos,
         task_parameter_bounds=task.bounds(),
         metadata=metadata,
+        joint_limits=positions,
+        # the slowest joint's speed limit over one step of a 100-row trajectory replayed in EXECUTION_TIME seconds
+        max_joint_step=min(velocities.values()) * EXECUTION_TIME / (STEP_ROWS - 1),
     )
 
 

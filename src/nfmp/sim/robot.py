@@ -119,6 +119,14 @@ def build_urdf(config: RobotConfig) -> str:
     return ET.tostring(robot, encoding="unicode")
 
 
+def arm_joint_limits() -> tuple[dict[str, tuple[float, float]], dict[str, float]]:
+    """The UR10's position limits ``{joint: (low, high)}`` (rad) and velocity limits ``{joint: rad/s}`` from its URDF."""
+    urdf = _parse_urdf(assets.ur10_urdf_path())
+    joints = {joint.get("name"): joint.find("limit") for joint in urdf.iter("joint") if joint.find("limit") is not None}
+    positions = {name: (float(joints[name].get("lower")), float(joints[name].get("upper"))) for name in ARM_JOINT_NAMES}
+    return positions, {name: float(joints[name].get("velocity")) for name in ARM_JOINT_NAMES}
+
+
 def _parse_urdf(path: Path) -> ET.Element:
     """Parse a URDF, declaring XML namespace prefixes it uses without declaring (airo-models uses ``drake:``)."""
     text = path.read_text()
