@@ -14,9 +14,9 @@ import numpy as np
 
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, write_dataset
 from nfmp.errors import ConfigError, DatasetError
+from nfmp.safety import STEP_ROWS
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE, CameraConfig
-from nfmp.safety import STEP_ROWS
 from nfmp.sim.execute import EXECUTION_TIME, execute_scene, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
 from nfmp.sim.robot import ARM_JOINT_NAMES, arm_joint_limits
