@@ -194,3 +194,45 @@ def test_predict_refuses_trajectories_outside_the_limits_unless_forced(tmp_path,
     assert "joint_1 reaches" in err and "nothing written" in err and not out.exists()
     assert main(["predict", str(tmp_path / "run"), "--scene", scene, "--out", str(out), "--force"]) == 0
     assert "warning (--force)" in capsys.readouterr().err and out.exists()
+
+
+def test_an_unwritable_output_is_an_error_message_not_a_traceback(folders, tmp_path, capsys):
+    (tmp_path / "a_file").write_text("")  # a path under a file cannot be created, even by root
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(tmp_path / "a_file" / "p.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "a_file" in err and "Traceback" not in err
+
+
+def test_the_npy_sidecar_never_replaces_another_file(folders, tmp_path, capsys):
+    (tmp_path / "p.json").write_text('{"mine": 1}')
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(tmp_path / "p.npy")]) == 2
+    assert "not an nfmp prediction sidecar" in capsys.readouterr().err and json.loads((tmp_path / "p.json").read_text()) == {"mine": 1}
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(tmp_path / "q.npy")]) == 0
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(tmp_path / "q.npy")]) == 0  # its own sidecar
+
+
+def test_one_scene_and_another_task_are_warned_about(folders, tiny_config, tmp_path, capsys):
+    from nfmp.train import train
+
+    with pytest.warns(UserWarning, match="one scene"):
+        train(grid_dataset(1, size=16, steps=20), tiny_config(steps=1), tmp_path / "one", show_progress=False)
+    other = grid_dataset(2, size=16, steps=20)
+    other.task = "another-task"
+    write_dataset(other, tmp_path / "other")
+    assert main(["evaluate", str(folders / "run"), "--data", str(tmp_path / "other")]) == 0
+    assert "was trained on task 'synthetic-reach'" in capsys.readouterr().err
+
+
+def test_a_failed_checkpoint_write_leaves_no_tmp(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    import nfmp.checkpoint as checkpoint
+
+    def full_disk(*args, **kwargs):
+        Path(args[1]).write_bytes(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(checkpoint, "save_file", full_disk)
+    with pytest.raises(OSError):
+        save_checkpoint(tmp_path / "m.safetensors", {"w": torch.zeros(2)}, {})
+    assert list(tmp_path.iterdir()) == []

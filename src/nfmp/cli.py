@@ -25,6 +25,10 @@ def main(argv: list[str] | None = None) -> int:
     except NfmpError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # unwritable or vanished paths: say which, without a traceback
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -237,6 +241,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     method = _load_for_inference(args)
     dataset = load_dataset(args.data)
+    if dataset.task != method.dataset["task"]:
+        print(f"warning: {args.run} was trained on task {method.dataset['task']!r}, {args.data} is {dataset.task!r}", file=sys.stderr)
     evaluation = evaluate(method, dataset, show_progress=True)
     print(evaluation.table())
     report = evaluation.to_dict()

@@ -33,7 +33,8 @@ def write_predictions(
     - ``.json``: ``{"joint_names", "units", "times", "trajectories" (S, T, n), "scenes": [{"scene",
       "reconstruction_mse", "weights"}]}``;
     - ``.csv``: long format, one row per scene and time step: ``scene, [reconstruction_mse,] t, <joints...>``;
-    - ``.npy``: the ``(S, T, n)`` array, with the scene names and errors in a sidecar ``<name>.json``.
+    - ``.npy``: the ``(S, T, n)`` array, with the scene names, times and errors in a sidecar ``<name>.json`` (which
+      replaces an earlier sidecar, but never another file).
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -56,8 +57,10 @@ def write_predictions(
         path.write_text(json.dumps({**summary, "trajectories": trajectories.tolist()}) + "\n")
         return [path]
     if suffix == ".npy":
-        np.save(path, trajectories, allow_pickle=False)
         sidecar = path.with_suffix(".json")
+        if sidecar.exists() and not _is_sidecar(sidecar):
+            raise ConfigError(f"{sidecar}: exists and is not an nfmp prediction sidecar; the .npy output writes its scene names and times there, so choose another --out")
+        np.save(path, trajectories, allow_pickle=False)
         sidecar.write_text(json.dumps(summary, indent=2) + "\n")
         return [path, sidecar]
     with open(path, "w", newline="") as handle:
@@ -69,3 +72,12 @@ def write_predictions(
             for stamp, row in zip(times, trajectory):
                 writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row)])
     return [path]
+
+
+def _is_sidecar(path: Path) -> bool:
+    """Whether ``path`` holds the JSON sidecar of an earlier ``.npy`` prediction."""
+    try:
+        content = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return isinstance(content, dict) and {"joint_names", "units", "times", "scenes"} <= set(content) and "trajectories" not in content

@@ -10,6 +10,7 @@ import dataclasses
 import json
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +71,8 @@ class Trainer:
     def __init__(self, dataset: DemonstrationSet, config: Config, run_dir: str | os.PathLike, device: str = "cpu") -> None:
         config.validate()
         dataset.validate("training dataset")
+        if len(dataset) == 1:
+            warnings.warn("the training dataset has one scene: test-time optimisation can only return its motion", stacklevel=2)
         config = resolved_config(config, dataset)
         self.dataset = dataset
         self.config = config

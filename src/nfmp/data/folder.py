@@ -194,10 +194,15 @@ def _read_manifest(path: Path) -> dict:
     missing = [k for k in _REQUIRED_KEYS if k not in manifest]
     if missing:
         raise DatasetError(path, f"missing required key(s): {', '.join(missing)}")
-    if not isinstance(manifest["joint_names"], list):
-        raise DatasetError(path, "joint_names must be a list of strings")
+    for key in ("task", "scene_modality", "units"):
+        if not isinstance(manifest[key], str):
+            raise DatasetError(path, f"{key} must be a string, got {manifest[key]!r}")
+    if not isinstance(manifest["joint_names"], list) or not all(isinstance(n, str) and n for n in manifest["joint_names"]):
+        raise DatasetError(path, "joint_names must be a list of non-empty strings")
     if not isinstance(manifest["demos"], list):
         raise DatasetError(path, "demos must be a list")
+    if not isinstance(manifest.get("metadata", {}), dict):
+        raise DatasetError(path, "metadata must be an object")
     return manifest
 
 
@@ -234,6 +239,8 @@ def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, j
     for key in ("name", "scene"):
         if key not in entry:
             raise DatasetError(where, f"missing key {key!r}")
+    if not isinstance(entry["name"], str) or not entry["name"]:
+        raise DatasetError(where, f"name must be a non-empty string, got {entry['name']!r}")
     if ("trajectory" in entry) == ("trajectories" in entry):
         raise DatasetError(where, "give exactly one of 'trajectory' (a file) and 'trajectories' (a list of files)")
     files = [entry["trajectory"]] if "trajectory" in entry else entry["trajectories"]
@@ -242,8 +249,8 @@ def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, j
     scene = modality.read(_inside(root, entry["scene"], where))
     trajectories = [_read_checked_trajectory(_inside(root, file, where), joint_names) for file in files]
     parameters = entry.get("task_parameters", {})
-    if not isinstance(parameters, dict):
-        raise DatasetError(where, "task_parameters must be an object {name: value}")
+    if not isinstance(parameters, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in parameters.values()):
+        raise DatasetError(where, f"task_parameters must be an object {{name: number}}, got {parameters!r}")
     return Demonstration(name=str(entry["name"]), scene=scene, trajectories=trajectories, task_parameters=parameters)
 
 
