@@ -236,3 +236,12 @@ def test_a_failed_checkpoint_write_leaves_no_tmp(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         save_checkpoint(tmp_path / "m.safetensors", {"w": torch.zeros(2)}, {})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_predict_can_write_real_time_and_says_its_units(folders, tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(out), "--steps", "11", "--duration", "5"]) == 0
+    content = json.loads(out.read_text())
+    assert content["time_unit"] == "s" and content["units"] == "rad" and content["times"][-1] == pytest.approx(5.0)
+    assert main(["predict", str(folders / "run"), "--scene", _scene(folders), "--out", str(out), "--duration", "-1"]) == 2
+    assert "--duration must be a positive number" in capsys.readouterr().err

@@ -66,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--task-parameters", action="append", default=[], metavar="NAME=V,...", help="the task parameters of each --scene, in the same order (methods conditioned on them: tp-cnmp, tp-interp)")
     predict.add_argument("--out", type=Path, required=True, metavar="FILE", help="output .csv, .json or .npy")
     predict.add_argument("--steps", type=int, help="time steps of the output trajectory (default: the training resolution)")
+    predict.add_argument("--duration", type=float, metavar="SECONDS", help="write times in seconds over a motion of this length (default: normalised time in [0, 1])")
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
@@ -198,6 +199,8 @@ def _predict(args: argparse.Namespace) -> int:
     steps = info["trajectory_steps"] if args.steps is None else args.steps
     if steps < 2:
         raise NfmpError(f"--steps must be at least 2, got {steps}")
+    if args.duration is not None and not (np.isfinite(args.duration) and args.duration > 0):
+        raise NfmpError(f"--duration must be a positive number of seconds, got {args.duration}")
     names = [str(p) for p in args.scene]
     if isinstance(method, NFMPMethod):
         prediction = method.infer(scenes, steps)
@@ -212,7 +215,10 @@ def _predict(args: argparse.Namespace) -> int:
 
     for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
         print(f"warning (--force): {warning}", file=sys.stderr)
-    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights)
+    if args.duration is not None:
+        times = times * args.duration
+    time_unit = "normalised" if args.duration is None else "s"
+    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights, time_unit)
     print(f"{method.name}: wrote " + ", ".join(str(p) for p in written))
     return 0
 

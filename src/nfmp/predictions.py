@@ -23,9 +23,11 @@ def write_predictions(
     units: str,
     reconstruction_error: np.ndarray | None = None,
     weights: np.ndarray | None = None,
+    time_unit: str = "normalised",
 ) -> list[Path]:
-    """Write ``trajectories (S, T, n)`` at ``times (T,)``; returns the files written. Non-finite trajectories
-    are refused (:class:`UnsafeOutputError`) and nothing is written.
+    """Write ``trajectories (S, T, n)`` (joint values in ``units``) at ``times (T,)`` (in ``time_unit``:
+    ``normalised`` for [0, 1], or ``s``); returns the files written. Non-finite trajectories are refused
+    (:class:`UnsafeOutputError`) and nothing is written.
 
     ``reconstruction_error (S,)`` and ``weights (S, N_train)`` are NFMP's (scene reconstruction MSE after
     test-time optimisation, convex weights on the training embeddings); other methods have neither.
@@ -52,7 +54,7 @@ def write_predictions(
         }
         for i, name in enumerate(scene_names)
     ]
-    summary = {"joint_names": joint_names, "units": units, "times": times.tolist(), "scenes": scenes}
+    summary = {"joint_names": joint_names, "units": units, "time_unit": time_unit, "times": times.tolist(), "scenes": scenes}
     if suffix == ".json":
         path.write_text(json.dumps({**summary, "trajectories": trajectories.tolist()}) + "\n")
         return [path]
