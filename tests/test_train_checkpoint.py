@@ -65,10 +65,26 @@ def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data, 
     Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False, stop_after=3)
     with pytest.raises(CheckpointError, match=r"another configuration \(train.steps: 8 -> 9, train.seed: 0 -> 1\)"):
         Trainer(tiny_data, tiny_config(steps=9, seed=1), tmp_path / "r").run(resume=True, show_progress=False)
+    with pytest.raises(CheckpointError, match="has already trained 3 steps; to continue it, train.steps must be at least 3"):
+        Trainer(tiny_data, tiny_config(steps=2), tmp_path / "r").run(resume=True, show_progress=False)
     with pytest.raises(CheckpointError, match="no checkpoint"):
         Trainer(tiny_data, tiny_config(), tmp_path / "empty").run(resume=True, show_progress=False)
     with pytest.raises(CheckpointError, match="already holds a run"):
         Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False)
+
+
+def test_resume_can_extend_a_run_and_keeps_its_schedule(tmp_path, tiny_data, tiny_config):
+    Trainer(tiny_data, tiny_config(steps=6), tmp_path / "r").run(show_progress=False)
+    Trainer(tiny_data, tiny_config(steps=6), tmp_path / "reference").run(show_progress=False)
+    result = Trainer(tiny_data, tiny_config(steps=9), tmp_path / "r").run(resume=True, show_progress=False)
+    assert result.steps == 9
+    records = [json.loads(line) for line in (tmp_path / "r" / "log.jsonl").read_text().splitlines()]
+    reference = [json.loads(line) for line in (tmp_path / "reference" / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == list(range(1, 10))
+    assert [r["loss"] for r in records[:6]] == [r["loss"] for r in reference]  # the first 6 steps are that run's
+    assert [r["open_bands"] for r in records[6:]] == [records[5]["open_bands"]] * 3  # the 6-step schedule, all open
+    meta = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert meta["config"]["train"]["steps"] == 9 and load_run(tmp_path / "r").config.train.steps == 9
 
 
 def test_resume_drops_a_log_line_cut_short_by_a_crash(tmp_path, tiny_data, tiny_config):

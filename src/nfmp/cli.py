@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--steps", type=int, help="training steps (default: the preset's); for tp-cnmp and c-cnmp their step budget")
     train.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
     train.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint (nfmp only)")
+    train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint, or extend a run with a larger --steps (its coarse-to-fine schedule keeps its length; nfmp only)")
     train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an nfmp config option, e.g. train.pixels_per_scene=2048 (repeatable; nfmp only)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)

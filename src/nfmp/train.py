@@ -89,6 +89,10 @@ class Trainer:
         )
         self.generator = torch.Generator().manual_seed(config.train.seed)
         self.step = 0
+        self.schedule_steps = config.train.steps
+        """The run length the coarse-to-fine schedule is laid out for: ``train.steps``, or the original length of a
+        run resumed with a larger ``train.steps`` (its schedule keeps its course; the extra steps train with every
+        band open)."""
         self.meta = {
             "method": "nfmp",
             "config": config.to_dict(),
@@ -127,7 +131,7 @@ class Trainer:
 
     def train_step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms as floats."""
-        progress = self.step / self.config.train.steps
+        progress = self.step / self.schedule_steps
         terms = self.losses(self._demo_batch(), progress)
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
@@ -149,7 +153,7 @@ class Trainer:
             while self.step < last:
                 step_start = time.perf_counter()
                 losses = self.train_step()
-                record = {"step": self.step, **losses, "open_bands": self.model.schedule.at(self.step / total).open_bands, "step_s": time.perf_counter() - step_start}
+                record = {"step": self.step, **losses, "open_bands": self.model.schedule.at(self.step / self.schedule_steps).open_bands, "step_s": time.perf_counter() - step_start}
                 log.write(json.dumps(record) + "\n")
                 writer.add(losses, self.step)
                 bar.update(1)
@@ -181,22 +185,29 @@ class Trainer:
     def save_model(self) -> None:
         """Write the final weights (no optimiser state) to ``model.safetensors``."""
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
-        write_run(self.run_dir, tensors, {**self.meta, "kind": "model", "step": self.step})
+        write_run(self.run_dir, tensors, {**self.meta, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps})
 
     def save_state(self) -> None:
         """Write the full training state to ``checkpoint.safetensors``."""
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
         tensors.update(_optimizer_tensors(self.optimizer, self.model))
         tensors["rng.sampling"] = self.generator.get_state()
-        save_checkpoint(self.run_dir / STATE_FILE, tensors, stamped({**self.meta, "kind": "training-state", "step": self.step}))
+        meta = {**self.meta, "kind": "training-state", "step": self.step, "schedule_steps": self.schedule_steps}
+        save_checkpoint(self.run_dir / STATE_FILE, tensors, stamped(meta))
 
     def load_state(self, path: Path) -> None:
         tensors, meta = read_state(path)
         if meta.get("kind") != "training-state":
             raise CheckpointError(path, "not a training-state checkpoint")
-        if meta.get("config") != self.meta["config"]:
-            changes = ", ".join(_differences(meta.get("config"), self.meta["config"])) or "its layout"
-            raise CheckpointError(path, f"was written with another configuration ({changes}); resume with the same preset and options")
+        saved, step = meta.get("config"), int(meta.get("step", 0))
+        changes = _differences(saved, self.meta["config"])
+        extended = [c for c in changes if c.startswith("train.steps:")]
+        if len(changes) > len(extended):
+            raise CheckpointError(
+                path, f"was written with another configuration ({', '.join(changes)}); resume with the same options (only train.steps may grow)"
+            )
+        if extended and self.config.train.steps < step:
+            raise CheckpointError(path, f"has already trained {step} steps; to continue it, train.steps must be at least {step}")
         if meta.get("dataset") != self.meta["dataset"]:
             raise CheckpointError(path, "was trained on a different dataset")
         load_module_state(self.model, tensors, "model.", str(path))
@@ -204,7 +215,8 @@ class Trainer:
         if "rng.sampling" not in tensors:
             raise CheckpointError(path, "has no sampler RNG state")
         self.generator.set_state(tensors["rng.sampling"])
-        self.step = int(meta["step"])
+        self.step = step
+        self.schedule_steps = int(meta.get("schedule_steps", saved["train"]["steps"]))
 
 
 def train(
