@@ -189,8 +189,9 @@ def _load_for_inference(args: argparse.Namespace):
 
 def _predict(args: argparse.Namespace) -> int:
     from nfmp.data import read_scene_file
-    from nfmp.methods import NFMPMethod
+    from nfmp.eval.evaluate import predict_scenes
     from nfmp.predictions import write_predictions
+    from nfmp.safety import MotionLimits
 
     method = _load_for_inference(args)
     info = method.dataset
@@ -202,17 +203,12 @@ def _predict(args: argparse.Namespace) -> int:
     if args.duration is not None and not (np.isfinite(args.duration) and args.duration > 0):
         raise NfmpError(f"--duration must be a positive number of seconds, got {args.duration}")
     names = [str(p) for p in args.scene]
-    if isinstance(method, NFMPMethod):
-        prediction = method.infer(scenes, steps)
-        trajectories, times = prediction.trajectories, prediction.times
+    trajectories, times, prediction = predict_scenes(method, scenes, parameters, steps)
+    errors = weights = None
+    if prediction is not None:
         errors, weights = prediction.tto.reconstruction_error, prediction.tto.weights
         for name, error in zip(names, errors):
             print(f"{name}: scene reconstruction MSE {error:.3e}")
-    else:
-        trajectories, times = method.predict(scenes, parameters, steps), np.linspace(0.0, 1.0, steps)
-        errors = weights = None
-    from nfmp.safety import MotionLimits
-
     for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
         print(f"warning (--force): {warning}", file=sys.stderr)
     if args.duration is not None:

@@ -6,7 +6,9 @@ A test scene with several demonstrated trajectories is scored against the one ne
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +78,17 @@ class Evaluation:
         return "\n".join([header, rule, *rows, overall])
 
 
+def predict_scenes(
+    method: Method, scenes: Sequence[Any], task_parameters: np.ndarray | None, steps: int
+) -> tuple[np.ndarray, np.ndarray, Prediction | None]:
+    """Any method's trajectories ``(M, steps, n)`` for M scenes, their times ``(steps,)`` in [0, 1], and for NFMP
+    its whole :class:`nfmp.infer.Prediction` (TTO embeddings and reconstruction errors; ``None`` otherwise)."""
+    if isinstance(method, NFMPMethod):
+        prediction = method.infer(scenes, steps)
+        return prediction.trajectories, prediction.times, prediction
+    return method.predict(scenes, task_parameters, steps), np.linspace(0.0, 1.0, steps), None
+
+
 def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = False) -> Evaluation:
     """Predict each scene of ``dataset`` at the training resolution and compare with its trajectories."""
     info = method.dataset
@@ -85,13 +98,8 @@ def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = Fa
         raise DatasetError("test dataset", f"its joints {dataset.joint_names} differ from the training joints {info['joint_names']}")
     started = time.perf_counter()
     steps = info["trajectory_steps"]
-    prediction = None
-    if isinstance(method, NFMPMethod):
-        prediction = method.infer(dataset.scene_list(), steps)
-        trajectories, times = prediction.trajectories, prediction.times
-    else:
-        parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
-        trajectories, times = method.predict(dataset.scene_list(), parameters, steps), np.linspace(0.0, 1.0, steps)
+    parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
+    trajectories, times, prediction = predict_scenes(method, dataset.scene_list(), parameters, steps)
     expected = nearest_trajectories(trajectories, dataset.trajectory_groups(steps))
     factor, unit = unit_factor(dataset.units)
     return Evaluation(
