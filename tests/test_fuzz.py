@@ -95,7 +95,8 @@ def test_any_trajectory_npy(dtype, shape, fill, truncate):
         manifest["demos"][0]["trajectory"] = "demo_000/trajectory.npy"
         (root / "manifest.json").write_text(json.dumps(manifest))
         path = root / "demo_000" / "trajectory.npy"
-        array = np.full(shape, fill if dtype not in ("U3", "object") else "a").astype(dtype)
+        with np.errstate(invalid="ignore"):  # NaN cast to an integer dtype is part of the fuzz
+            array = np.full(shape, fill if dtype not in ("U3", "object") else "a").astype(dtype)
         np.save(path, array, allow_pickle=True)  # an object array is pickled: the loader must refuse it unread
         if truncate:
             path.write_bytes(path.read_bytes()[: truncate])
