@@ -2,8 +2,9 @@
 out-of-distribution flag (issue 12) has to separate.
 
 For the NFMP runs of a finished generalisation benchmark (``nfmp benchmark generalisation --out DIR``), prints per
-task the TTO reconstruction MSE of the training scenes (with their own learned embeddings, and after TTO), of the
-unseen test grids and random scenes, and of scenes that no training scene resembles: all white, all black, uniform
+task the TTO reconstruction MSE of the training scenes (with their own learned embeddings, after TTO, and after a
+leave-one-out TTO on the hull of the other training embeddings, which imitates an unseen scene), of the unseen
+test grids and random scenes, and of scenes that no training scene resembles: all white, all black, uniform
 noise, and a training scene shifted 20 pixels sideways (its objects moved outside anything seen):
 
     .venv/bin/python benchmarks/bench_ood_probe.py --bench DIR [--seed 0]
@@ -15,11 +16,25 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from nfmp.data import load_dataset
 from nfmp.eval.benchmark import machine
 from nfmp.infer import scene_reconstruction_error
 from nfmp.methods import load_method
+
+
+def leave_one_out_errors(method, scenes: list) -> np.ndarray:
+    """TTO error of training scene i on the convex hull of the other training embeddings, for every i: ``(N,)``."""
+    model, errors = method.run.model, []
+    codes = model.embeddings
+    try:
+        for i, scene in enumerate(scenes):
+            model.embeddings = torch.nn.Parameter(torch.cat([codes[:i], codes[i + 1 :]]), requires_grad=False)
+            errors.append(method.infer([scene], 100).tto.reconstruction_error[0])
+    finally:
+        model.embeddings = codes
+    return np.array(errors)
 
 
 def main() -> None:
@@ -35,7 +50,11 @@ def main() -> None:
         run, data = method.run, args.bench / "data" / task_dir.name
         train = load_dataset(data / "train_3")
         own = scene_reconstruction_error(run.model, run.modality, run.modality.bank(train.scene_list()), run.model.embeddings.detach())
-        rows = {"training, own embeddings": own, "training, after TTO": method.infer(train.scene_list(), 100).tto.reconstruction_error}
+        rows = {
+            "training, own embeddings": own,
+            "training, after TTO": method.infer(train.scene_list(), 100).tto.reconstruction_error,
+            "training, leave-one-out TTO": leave_one_out_errors(method, train.scene_list()),
+        }
         for folder in sorted(p for p in data.iterdir() if p.name != "train_3"):
             rows[f"unseen {folder.name}"] = method.infer(load_dataset(folder).scene_list(), 100).tto.reconstruction_error
         height, width, _ = train.demos[0].scene.shape
