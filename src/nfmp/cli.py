@@ -203,7 +203,7 @@ def _predict(args: argparse.Namespace) -> int:
     if args.duration is not None and not (np.isfinite(args.duration) and args.duration > 0):
         raise NfmpError(f"--duration must be a positive number of seconds, got {args.duration}")
     names = [str(p) for p in args.scene]
-    trajectories, times, prediction = predict_scenes(method, scenes, parameters, steps)
+    trajectories, times, prediction = predict_scenes(method, scenes, parameters, steps, show_progress=True)
     errors = weights = None
     if prediction is not None:
         errors, weights = prediction.tto.reconstruction_error, prediction.tto.weights

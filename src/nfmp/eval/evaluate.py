@@ -79,12 +79,12 @@ class Evaluation:
 
 
 def predict_scenes(
-    method: Method, scenes: Sequence[Any], task_parameters: np.ndarray | None, steps: int
+    method: Method, scenes: Sequence[Any], task_parameters: np.ndarray | None, steps: int, show_progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray, Prediction | None]:
     """Any method's trajectories ``(M, steps, n)`` for M scenes, their times ``(steps,)`` in [0, 1], and for NFMP
     its whole :class:`nfmp.infer.Prediction` (TTO embeddings and reconstruction errors; ``None`` otherwise)."""
     if isinstance(method, NFMPMethod):
-        prediction = method.infer(scenes, steps)
+        prediction = method.infer(scenes, steps, show_progress=show_progress)
         return prediction.trajectories, prediction.times, prediction
     return method.predict(scenes, task_parameters, steps), np.linspace(0.0, 1.0, steps), None
 
@@ -99,7 +99,7 @@ def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = Fa
     started = time.perf_counter()
     steps = info["trajectory_steps"]
     parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
-    trajectories, times, prediction = predict_scenes(method, dataset.scene_list(), parameters, steps)
+    trajectories, times, prediction = predict_scenes(method, dataset.scene_list(), parameters, steps, show_progress)
     expected = nearest_trajectories(trajectories, dataset.trajectory_groups(steps))
     factor, unit = unit_factor(dataset.units)
     return Evaluation(

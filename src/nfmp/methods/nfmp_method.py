@@ -72,13 +72,13 @@ class NFMPMethod(Method):
         if self.run is not None:
             self.run.config = self.config
 
-    def infer(self, scenes: Sequence[Any], steps: int, init: np.ndarray | None = None) -> Prediction:
+    def infer(self, scenes: Sequence[Any], steps: int, init: np.ndarray | None = None, show_progress: bool = False) -> Prediction:
         """Test-time optimisation on M ``scenes``, then the motion at ``steps`` time steps: the whole
         :class:`nfmp.infer.Prediction` (best trajectories ``(M, steps, n)``, every solution with its cost, TTO
         embeddings and reconstruction errors)."""
         if self.run is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
-        return predict(self.run, self._check_scenes(scenes), steps, init=init)
+        return predict(self.run, self._check_scenes(scenes), steps, init=init, show_progress=show_progress)
 
     def predict(self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
         """The best trajectory ``(M, steps, n)`` for each of M ``scenes``; NFMP ignores ``task_parameters``."""
