@@ -33,6 +33,11 @@ class MotionLimits:
         step = summary.get("max_joint_step")
         return cls(limits, None if step is None else float(step))
 
+    @classmethod
+    def of_dataset(cls, dataset) -> MotionLimits:
+        """The limits a :class:`nfmp.data.DemonstrationSet` declares."""
+        return cls(dict(dataset.joint_limits), dataset.max_joint_step)
+
     def violations(self, trajectories: np.ndarray, joint_names: list[str], scene_names: list[str]) -> list[str]:
         """One line per trajectory of ``trajectories (S, T, n)`` that leaves the limits, naming scene and joint."""
         found = []

@@ -7,9 +7,10 @@ from nfmp.data.demonstration import (
     normalise_times,
     resample_trajectory,
 )
-from nfmp.data.folder import load_dataset, read_scene_file, read_trajectory_file, write_dataset
+from nfmp.data.folder import check_dataset_folder, load_dataset, read_scene_file, read_trajectory_file, write_dataset
 
 __all__ = [
+    "check_dataset_folder",
     "Demonstration",
     "DemonstrationSet",
     "Trajectory",

@@ -210,7 +210,7 @@ def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
     step = dataset.max_joint_step
     if step is not None and not (np.isfinite(step) and step > 0):
         raise DatasetError(where, f"max_joint_step must be a positive number, got {step}")
-    limits = MotionLimits(dict(dataset.joint_limits), step)
+    limits = MotionLimits.of_dataset(dataset)
     for demo in dataset.demos:
         for trajectory in demo.trajectories:
             found = limits.violations(trajectory.values[None], dataset.joint_names, [f"demo {demo.name!r}"])

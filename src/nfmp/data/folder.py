@@ -94,8 +94,7 @@ def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory
         raise ValueError(f"trajectory_format must be 'csv' or 'npy', got {trajectory_format!r}")
     dataset.validate("dataset to write")
     root = Path(path)
-    if root.exists() and not overwrite and (not root.is_dir() or any(root.iterdir())):
-        raise DatasetError(root, "already exists and is not an empty folder; choose a new folder or overwrite it (--overwrite)")
+    check_dataset_folder(root, overwrite)
     root.parent.mkdir(parents=True, exist_ok=True)
     staging = root.parent / f".{root.name}.partial-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
@@ -114,6 +113,13 @@ def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return root / MANIFEST_NAME
+
+
+def check_dataset_folder(path: str | os.PathLike, overwrite: bool) -> None:
+    """Refuse to write a dataset to ``path`` if it exists and is not an empty folder, unless ``overwrite``."""
+    root = Path(path)
+    if root.exists() and not overwrite and (not root.is_dir() or any(root.iterdir())):
+        raise DatasetError(root, "already exists and is not an empty folder; choose a new folder or overwrite it (--overwrite)")
 
 
 def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str) -> None:

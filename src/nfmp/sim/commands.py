@@ -90,7 +90,7 @@ def _run_execute(args: argparse.Namespace) -> int:
         if trajectories is not None:
             from nfmp.safety import MotionLimits
 
-            limits = MotionLimits.of({"joint_limits": dataset.joint_limits, "max_joint_step": dataset.max_joint_step})
+            limits = MotionLimits.of_dataset(dataset)
             trajectories = check_trajectories(trajectories, len(dataset))
             for warning in limits.enforce(trajectories, dataset.joint_names, [d.name for d in dataset.demos], args.force):
                 print(f"warning (--force): {warning}", file=sys.stderr)

@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import os
 import platform
-from pathlib import Path
 
 import numpy as np
 
-from nfmp.data import Demonstration, DemonstrationSet, Trajectory, write_dataset
-from nfmp.errors import ConfigError, DatasetError
+from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset_folder, write_dataset
+from nfmp.errors import ConfigError
 from nfmp.safety import STEP_ROWS
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE, CameraConfig
@@ -127,9 +126,7 @@ def _demo(task: Task, world: World, home: np.ndarray, name: str, parameters: dic
 def generate(task_name: str, out_dir: str | os.PathLike, overwrite: bool = False, **options) -> DemonstrationSet:
     """:func:`generate_dataset` with ``options``, then write the dataset to ``out_dir`` atomically (a non-empty
     ``out_dir`` is refused unless ``overwrite``, see :func:`nfmp.data.write_dataset`); returns the dataset."""
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not overwrite and (not out_dir.is_dir() or any(out_dir.iterdir())):
-        raise DatasetError(out_dir, "already exists and is not an empty folder; choose a new folder or pass --overwrite")
+    check_dataset_folder(out_dir, overwrite)  # before the generation, not after it
     dataset = generate_dataset(task_name, **options)
     write_dataset(dataset, out_dir, overwrite=overwrite)
     return dataset
