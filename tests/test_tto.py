@@ -71,3 +71,31 @@ def test_tto_options_change_at_inference(trained_run, synthetic_test):
     prediction = method.infer(synthetic_test.scene_list()[:2], 20)
     assert prediction.tto.loss_history.shape == (4, 2) and method.run.config.tto.pixels_per_scene == 256
     assert prediction.trajectories.shape == (2, 20, 3) and len(prediction.solutions) == 2
+
+
+def test_a_scenes_result_does_not_depend_on_the_rest_of_the_batch(trained_run, synthetic_test):
+    """Each scene samples from its own generator seeded from its content and is computed one row at a time: alone,
+    in a batch, at another position, split across batches or with two starts, its result is bit for bit the same."""
+    model, modality, config = trained_run.model, trained_run.modality, trained_run.config.tto
+    scenes = synthetic_test.scene_list()[:5]
+    together = optimise_scenes(model, modality, scenes, config)
+    alone = optimise_scenes(model, modality, scenes[2:3], config)
+    reversed_order = optimise_scenes(model, modality, scenes[::-1], config)
+    split = optimise_scenes(model, modality, scenes, config, batch_size=2)
+    for other, order in ((alone, [2]), (reversed_order, [4, 3, 2, 1, 0]), (split, [0, 1, 2, 3, 4])):
+        assert np.array_equal(together.weights[order], other.weights)
+        assert np.array_equal(together.reconstruction_error[order], other.reconstruction_error)
+        assert torch.equal(together.embeddings[order], other.embeddings)
+    # another seed draws other samples: the weights move (so the check above is not vacuous)
+    reseeded = optimise_scenes(model, modality, scenes, dataclasses.replace(config, seed=1))
+    assert np.abs(together.weights - reseeded.weights).max() > 1e-3
+
+
+def test_leave_one_out_keeps_a_training_scene_off_its_own_embedding(trained_run, synthetic_train):
+    model, modality, config = trained_run.model, trained_run.modality, trained_run.config.tto
+    scenes = synthetic_train.scene_list()[:3]
+    result = optimise_scenes(model, modality, scenes, config, leave_out=[0, 1, 2])
+    assert (result.weights[np.arange(3), [0, 1, 2]] == 0.0).all()
+    assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-5)
+    own = optimise_scenes(model, modality, scenes, config)
+    assert (result.reconstruction_error > own.reconstruction_error).all()

@@ -4,11 +4,13 @@ and motion decoding at any time resolution.
 TTO freezes the networks and, for each new scene, optimises logits ``a (N_train,)`` so that
 ``z = softmax(a) @ Z_train`` reconstructs the scene; the motion is then decoded from ``z``. Many scenes are
 optimised together in one batch: each scene's loss is summed (not averaged) so that every scene's gradient, and
-with Adam its whole trajectory, is independent of the others in the batch.
+with Adam its whole trajectory, is independent of the others in the batch, and each scene draws its samples from
+its own generator seeded from its content, so that its result does not depend on its place in the input.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -122,15 +124,24 @@ def test_time_optimise(
     config: TTOConfig,
     batch_size: int = 32,
     show_progress: bool = False,
+    leave_out: Sequence[int] | None = None,
 ) -> TTOResult:
     """Find convex-hull embeddings for M ``scenes`` (observations of ``modality``) by minimising the scene loss alone.
 
-    Scenes are optimised ``batch_size`` at a time (every scene's optimisation is independent of the others).
+    Scenes are optimised ``batch_size`` at a time. Each scene's pixel samples come from its own generator, seeded
+    from ``config.seed`` and the scene's content, so its result does not depend on the other scenes of the call.
+    ``leave_out (M,)`` removes one training embedding from each scene's hull (leave-one-out fits of the training
+    scenes, :func:`calibrate_scene_error_bound`); its weight is then exactly 0.
     """
-    if config.starts > len(model.embeddings):
+    if config.starts > len(model.embeddings) - (leave_out is not None):
         raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
+    if leave_out is not None and len(leave_out) != len(scenes):
+        raise ValueError(f"leave_out needs one training index per scene, got {len(leave_out)} for {len(scenes)} scenes")
     results = [
-        _optimise_batch(model, modality, scenes[start : start + batch_size], config, start, show_progress)
+        _optimise_batch(
+            model, modality, scenes[start : start + batch_size], config, show_progress,
+            None if leave_out is None else leave_out[start : start + batch_size],
+        )
         for start in range(0, len(scenes), batch_size)
     ]
     return TTOResult(
@@ -141,22 +152,29 @@ def test_time_optimise(
     )
 
 
-def _optimise_batch(model: NFMP, modality: SceneModality, scenes: Sequence[Any], config: TTOConfig, offset: int, show_progress: bool) -> TTOResult:
+def _optimise_batch(
+    model: NFMP, modality: SceneModality, scenes: Sequence[Any], config: TTOConfig, show_progress: bool, leave_out: Sequence[int] | None
+) -> TTOResult:
     device = model.embeddings.device
     bank = modality.bank(scenes).to(device)
-    generator = torch.Generator().manual_seed(config.seed + offset)
+    digests = [modality.content_digest(scene) for scene in scenes]
     train_codes = model.embeddings.detach()
+    hull = torch.zeros(len(scenes), len(train_codes), device=device)  # (M, N_train): 0 inside a scene's hull, -inf outside
+    if leave_out is not None:
+        hull[torch.arange(len(scenes)), torch.as_tensor(list(leave_out), dtype=torch.long)] = -torch.inf
     frozen = [p.requires_grad for p in model.parameters()]
     model.requires_grad_(False)
     try:
-        scene_index, logits = _initial_logits(model, modality, bank, config, generator)
-        optimizer = torch.optim.Adam([logits], lr=config.lr)
+        scene_index, logits = _initial_logits(model, modality, bank, config, [_generator(config.seed, "rank", d) for d in digests], hull)
+        generators = [_generator(config.seed, f"start {s}", d) for s in range(config.starts) for d in digests]
+        rows = [row.clone().requires_grad_(True) for row in logits.split(1)]  # one optimised tensor per start
+        hull_rows = hull.repeat(config.starts, 1).split(1)
+        optimizer = torch.optim.Adam(rows, lr=config.lr)
         history = np.zeros((config.steps, len(scene_index)))
         for step in tqdm(range(config.steps), desc="test-time optimisation", disable=not show_progress, unit="step"):
             mask = _tto_mask(step, config, model)
-            coords, targets = bank.sample(scene_index, config.pixels_per_scene, generator)
-            values, _ = model.scene(coords, torch.softmax(logits, dim=1) @ train_codes, mask)
-            per_scene = modality.loss(values, targets)
+            coords, targets = bank.sample_each(scene_index, config.pixels_per_scene, generators)
+            per_scene = _scene_losses(model, modality, coords, targets, _hull_embeddings(rows, hull_rows, train_codes)[1], mask)
             optimizer.zero_grad(set_to_none=True)
             per_scene.sum().backward()
             optimizer.step()
@@ -165,15 +183,40 @@ def _optimise_batch(model: NFMP, modality: SceneModality, scenes: Sequence[Any],
         for param, flag in zip(model.parameters(), frozen):
             param.requires_grad_(flag)
     with torch.no_grad():
-        weights = torch.softmax(logits, dim=1)
-        embeddings = weights @ train_codes
+        weights, embeddings = _hull_embeddings(rows, hull_rows, train_codes)
         errors = scene_reconstruction_error(model, modality, bank, embeddings, scene_index)
     best = errors.reshape(config.starts, len(scenes)).argmin(axis=0) * len(scenes) + np.arange(len(scenes))
     return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best])
 
 
-def _initial_logits(model: NFMP, modality: SceneModality, bank: SceneBank, config: TTOConfig, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """Starting points: the ``starts`` training embeddings that best explain each scene, as boosted logits.
+def _hull_embeddings(rows: list[torch.Tensor], hull: Sequence[torch.Tensor], codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Convex weights ``(B, N_train)`` from logit ``rows`` (B of ``(1, N_train)``) inside ``hull`` (B of ``(1,
+    N_train)``, 0 or -inf), and the embeddings ``(B, k)`` they give over ``codes (N_train, k)``; one row at a time,
+    like :func:`_scene_losses`."""
+    weights = [torch.softmax(row + inside, dim=1) for row, inside in zip(rows, hull)]
+    return torch.cat(weights), torch.cat([w @ codes for w in weights])
+
+
+def _scene_losses(
+    model: NFMP, modality: SceneModality, coords: torch.Tensor, targets: torch.Tensor, embeddings: torch.Tensor, mask: BandMask
+) -> torch.Tensor:
+    """The scene loss ``(B,)`` of ``embeddings (B, k)`` at samples ``coords (B, P, d)``, ``targets (B, P, c)``, one
+    row at a time: batched products round differently with the batch size and Adam amplifies that rounding over a
+    TTO, so a batched row would depend on its neighbours (one row at a time costs about 1.8x, BENCHMARKS.md)."""
+    return torch.cat([modality.loss(model.scene(coords[i : i + 1], embeddings[i : i + 1], mask)[0], targets[i : i + 1]) for i in range(len(embeddings))])
+
+
+def _generator(seed: int, purpose: str, digest: bytes) -> torch.Generator:
+    """A generator for one scene's samples, seeded from the TTO seed, what it is for and the scene's content."""
+    key = hashlib.sha256(f"{seed} {purpose} ".encode() + digest).digest()
+    return torch.Generator().manual_seed(int.from_bytes(key[:8], "little") >> 1)
+
+
+def _initial_logits(
+    model: NFMP, modality: SceneModality, bank: SceneBank, config: TTOConfig, generators: list[torch.Generator], hull: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Starting points: the ``starts`` training embeddings of its ``hull (M, N_train)`` that best explain each
+    scene (scored on samples drawn with that scene's generator), as boosted logits.
 
     Returns the scene index of each start ``(starts * M,)`` (start-major) and the logits ``(starts * M, N_train)``.
     """
@@ -183,15 +226,15 @@ def _initial_logits(model: NFMP, modality: SceneModality, bank: SceneBank, confi
     if config.init == "uniform":
         if config.starts != 1:
             raise ConfigError("tto.init 'uniform' has a single starting point; set tto.starts to 1")
-        return scene_index, logits.requires_grad_(True)
-    coords, targets = bank.sample(torch.arange(count, device=codes.device), config.pixels_per_scene, generator)
+        return scene_index, logits
+    coords, targets = bank.sample_each(torch.arange(count, device=codes.device), config.pixels_per_scene, generators)
     with torch.no_grad():
         losses = torch.stack(
-            [modality.loss(model.scene(coords, code.expand(count, -1))[0], targets) for code in codes], dim=1
+            [_scene_losses(model, modality, coords, targets, code.expand(count, -1), ALL_BANDS) for code in codes], dim=1
         )  # (M, N_train)
-    ranked = losses.argsort(dim=1)[:, : config.starts]  # (M, starts)
+    ranked = (losses - hull).argsort(dim=1)[:, : config.starts]  # (M, starts); a left-out embedding ranks last
     logits[torch.arange(len(logits)), ranked.T.reshape(-1)] = config.init_logit
-    return scene_index, logits.requires_grad_(True)
+    return scene_index, logits
 
 
 def _tto_mask(step: int, config: TTOConfig, model: NFMP) -> BandMask:

@@ -65,3 +65,14 @@ def test_walls_missing_the_goal_fails(walls):
     result = execute_scene(task, world, "short", parameters, short)
     assert not result.success and any("from the goal" in r for r in result.reasons)
     assert np.isfinite(result.details["goal_error_mm"])
+
+
+def test_peg_failure_reason_and_offsets_agree(peg):
+    """The reason names the per-axis offsets the slot test uses, and the details carry the same numbers (plus
+    their distance)."""
+    task, world = peg
+    result = _replay_other(task, world, {"x": 0.7, "y": 0.0}, {"x": 0.7, "y": 0.2})
+    dx, dy = result.details["tip_offset_x_mm"], result.details["tip_offset_y_mm"]
+    assert abs(dy + 200) < 15 and abs(dx) < 15, (dx, dy)  # planned 200 mm to the -y side of this box
+    assert f"{dx:+.0f} mm in x and {dy:+.0f} mm in y" in " ".join(result.reasons), result.reasons
+    assert result.details["tip_offset_mm"] == pytest.approx(np.hypot(dx, dy))

@@ -8,6 +8,7 @@ observation; it only passes them to their modality.
 
 from __future__ import annotations
 
+import hashlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -75,6 +76,13 @@ class SceneModality(ABC):
                     f"{where}[{index}]", f"has {self.signature(observation)}, the model was trained on {list(signature)}"
                 )
 
+    def content_digest(self, observation: Any) -> bytes:
+        """A digest of an observation's content (SHA-256): equal observations give equal digests, wherever they
+        come from. Test-time optimisation seeds each scene's sampling from it. The default hashes the array the
+        observation is; a modality whose observations are not arrays overrides it."""
+        array = np.ascontiguousarray(observation)
+        return hashlib.sha256(f"{array.dtype.str}{array.shape}".encode() + array.tobytes()).digest()
+
     def preview(self, observation: Any) -> np.ndarray | None:
         """An ``(H, W, 3)`` uint8 picture of an observation for figures, or ``None`` if the modality has none."""
         return None
@@ -102,6 +110,14 @@ class SceneBank(ABC):
     def sample(self, scene_index: torch.Tensor, count: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """``count`` random samples (with replacement) of each scene in ``scene_index (B,)``:
         coordinates ``(B, count, d)`` and target values ``(B, count, c)``."""
+
+    def sample_each(self, scene_index: torch.Tensor, count: int, generators: Sequence[torch.Generator]) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`sample` with one generator per entry of ``scene_index (B,)``, so that each row's samples depend
+        only on its own generator (not on the other rows): ``(B, count, d)``, ``(B, count, c)``."""
+        if len(generators) != len(scene_index):
+            raise ValueError(f"need one generator per sampled scene, got {len(generators)} for {len(scene_index)}")
+        rows = [self.sample(scene_index[i : i + 1], count, generator) for i, generator in enumerate(generators)]
+        return torch.cat([coords for coords, _ in rows]), torch.cat([values for _, values in rows])
 
     @abstractmethod
     def everything(self, scene: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -102,11 +102,17 @@ class PegInHole(Task):
         depth = TABLE_TOP_Z + c.box_height - tip[2]
         reasons = self.contact_failures(log, ["box"], c.force_limit)
         if np.max(np.abs(offset)) > c.slot_width / 2:
-            reasons.append(f"peg tip ends {1000 * np.max(np.abs(offset)):.0f} mm off the slot centre (outside the slot)")
+            dx, dy = 1000 * offset
+            reasons.append(
+                f"peg tip ends {dx:+.0f} mm in x and {dy:+.0f} mm in y from the slot centre "
+                f"(outside the slot: at most {500 * c.slot_width:.1f} mm along each axis)"
+            )
         if depth < c.min_depth:
             reasons.append(f"peg tip only {1000 * depth:.0f} mm below the rim (needs {1000 * c.min_depth:.0f} mm)")
         details = {
-            "tip_offset_mm": float(1000 * np.linalg.norm(offset)),
+            "tip_offset_mm": float(1000 * np.linalg.norm(offset)),  # distance; the slot test is per axis
+            "tip_offset_x_mm": float(1000 * offset[0]),
+            "tip_offset_y_mm": float(1000 * offset[1]),
             "depth_below_rim_mm": float(1000 * depth),
             "max_box_force_n": float(log.max_force["box"]),
         }
