@@ -30,3 +30,11 @@ class ConfigError(NfmpError, ValueError):
 
 class UnsafeOutputError(NfmpError):
     """A result that must not reach a robot, e.g. a trajectory with NaN or infinite values; nothing is written."""
+
+
+class OutOfDistributionError(UnsafeOutputError):
+    """``--strict`` and a scene the run flags as unlike its training scenes (:mod:`nfmp.ood`); nothing is written.
+    The command line exits with :data:`OUT_OF_DISTRIBUTION_EXIT` instead of the usual 2."""
+
+
+OUT_OF_DISTRIBUTION_EXIT = 3

@@ -28,6 +28,7 @@ from nfmp.errors import CheckpointError, ConfigError
 from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP, ModelSpec
 from nfmp.motions import MotionSolutions, best_trajectories
+from nfmp.ood import SceneErrorBound
 from nfmp.runs import read_run
 from nfmp.scenes import SceneBank, SceneModality
 
@@ -41,12 +42,15 @@ class TrainedRun:
         config: the run's configuration.
         dataset: dataset summary (:func:`nfmp.runs.dataset_summary`: task, joint names, units, scene signature, ...).
         path: the weights file it came from.
+        scene_error_bound: the out-of-distribution calibration (``None``: a run from before calibration, or
+            trained on a single scene; ``nfmp calibrate`` adds it).
     """
 
     model: NFMP
     config: Config
     dataset: dict
     path: Path
+    scene_error_bound: SceneErrorBound | None = None
 
     @classmethod
     def restore(cls, tensors: dict[str, torch.Tensor], meta: dict, path: Path, device: str = "cpu") -> TrainedRun:
@@ -64,7 +68,9 @@ class TrainedRun:
             raise CheckpointError(path, f"cannot be rebuilt here: {err}") from None
         load_module_state(model, tensors, "model.", str(path))
         model.eval().requires_grad_(False)
-        return cls(model.to(resolve_device(device)), config, dataset, path)
+        stored = meta.get("scene_error_bound")
+        bound = None if stored is None else SceneErrorBound.from_dict(stored, str(path))
+        return cls(model.to(resolve_device(device)), config, dataset, path, bound)
 
     @property
     def modality(self) -> SceneModality:
@@ -101,12 +107,17 @@ class Prediction:
         times: ``(T,)`` in [0, 1].
         tto: the test-time optimisation outcome.
         solutions: per scene every trajectory the motion modality gave, with its cost.
+        in_distribution: ``(M,)`` bool, each scene's reconstruction error at most the run's calibrated bound
+            (:mod:`nfmp.ood`); ``None`` when the run has no calibration.
+        error_bound: that bound, or ``None``.
     """
 
     trajectories: np.ndarray
     times: np.ndarray
     tto: TTOResult
     solutions: list[MotionSolutions]
+    in_distribution: np.ndarray | None = None
+    error_bound: float | None = None
 
 
 def load_run(path: str | os.PathLike, device: str = "cpu") -> TrainedRun:
@@ -298,4 +309,6 @@ def predict(
     run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
     result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
     solutions, times = decode_motion(run.model, result.embeddings, steps, init)
-    return Prediction(best_trajectories(solutions), times, result, solutions)
+    bound = run.scene_error_bound
+    flags = None if bound is None else bound.in_distribution(result.reconstruction_error)
+    return Prediction(best_trajectories(solutions), times, result, solutions, flags, None if bound is None else bound.bound)

@@ -24,6 +24,8 @@ def write_predictions(
     reconstruction_error: np.ndarray | None = None,
     weights: np.ndarray | None = None,
     time_unit: str = "normalised",
+    in_distribution: np.ndarray | None = None,
+    error_bound: float | None = None,
 ) -> list[Path]:
     """Write ``trajectories (S, T, n)`` (joint values in ``units``) at ``times (T,)`` (in ``time_unit``:
     ``normalised`` for [0, 1], or ``s``); returns the files written. Non-finite trajectories are refused
@@ -31,10 +33,13 @@ def write_predictions(
 
     ``reconstruction_error (S,)`` and ``weights (S, N_train)`` are NFMP's (scene reconstruction MSE after
     test-time optimisation, convex weights on the training embeddings); other methods have neither.
+    ``in_distribution (S,)`` and ``error_bound`` are the out-of-distribution flag of a calibrated NFMP run
+    (:mod:`nfmp.ood`).
 
     - ``.json``: ``{"joint_names", "units", "times", "trajectories" (S, T, n), "scenes": [{"scene",
-      "reconstruction_mse", "weights"}]}``;
-    - ``.csv``: long format, one row per scene and time step: ``scene, [reconstruction_mse,] t, <joints...>``;
+      "reconstruction_mse", "scene_error_bound", "in_distribution", "weights"}]}``;
+    - ``.csv``: long format, one row per scene and time step: ``scene, [reconstruction_mse, [in_distribution,]] t,
+      <joints...>`` (``in_distribution`` is ``true`` or ``false``);
     - ``.npy``: the ``(S, T, n)`` array, with the scene names, times and errors in a sidecar ``<name>.json`` (which
       replaces an earlier sidecar, but never another file).
     """
@@ -50,6 +55,7 @@ def write_predictions(
         {
             "scene": name,
             **({"reconstruction_mse": float(reconstruction_error[i])} if reconstruction_error is not None else {}),
+            **({"scene_error_bound": error_bound, "in_distribution": bool(in_distribution[i])} if in_distribution is not None else {}),
             **({"weights": weights[i].tolist()} if weights is not None else {}),
         }
         for i, name in enumerate(scene_names)
@@ -67,13 +73,17 @@ def write_predictions(
         return [path, sidecar]
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
-        scene_columns = ["scene", "reconstruction_mse"] if reconstruction_error is not None else ["scene"]
-        writer.writerow([*scene_columns, "t", *joint_names])
-        for i, (name, trajectory) in enumerate(zip(scene_names, trajectories)):
-            scene = [name, repr(float(reconstruction_error[i]))] if reconstruction_error is not None else [name]
+        columns = [key for key in ("reconstruction_mse", "in_distribution") if scenes and key in scenes[0]]
+        writer.writerow(["scene", *columns, "t", *joint_names])
+        for entry, trajectory in zip(scenes, trajectories):
+            scene = [entry["scene"], *(_csv_cell(entry[key]) for key in columns)]
             for stamp, row in zip(times, trajectory):
                 writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row)])
     return [path]
+
+
+def _csv_cell(value: float | bool) -> str:
+    return ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
 
 
 def _is_sidecar(path: Path) -> bool:

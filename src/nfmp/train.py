@@ -23,6 +23,7 @@ from nfmp.data import DemonstrationSet
 from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
+from nfmp.ood import calibrate
 from nfmp.runs import (
     LOG_FILE,
     MODEL_FILE,
@@ -183,9 +184,13 @@ class Trainer:
         write_run_json(self.run_dir, self.meta)
 
     def save_model(self) -> None:
-        """Write the final weights (no optimiser state) to ``model.safetensors``."""
+        """Write the final weights (no optimiser state) and the out-of-distribution calibration
+        (:func:`nfmp.ood.calibrate`, leave-one-out TTO of the training scenes) to ``model.safetensors``."""
+        self.model.eval()
+        bound = calibrate(self.model, self.model.scene_modality, self.dataset.scene_list(), self.config.tto)
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
-        write_run(self.run_dir, tensors, {**self.meta, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps})
+        meta = {**self.meta, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps}
+        write_run(self.run_dir, tensors, meta | {"scene_error_bound": None if bound is None else bound.to_dict()})
 
     def save_state(self) -> None:
         """Write the full training state to ``checkpoint.safetensors``."""

@@ -24,7 +24,8 @@ class Evaluation:
     """Errors of a method's predictions on a test set, in reporting units (degrees for angles).
 
     ``reconstruction_error`` and ``prediction`` (the full NFMP prediction: TTO embeddings, every solution) are
-    ``None`` for methods other than NFMP.
+    ``None`` for methods other than NFMP; ``in_distribution`` (the out-of-distribution flag, :mod:`nfmp.ood`) also
+    for an NFMP run without calibration.
     """
 
     method: str
@@ -38,6 +39,10 @@ class Evaluation:
     reconstruction_error: np.ndarray | None  # (S,)
     prediction: Prediction | None
     seconds: float
+
+    @property
+    def in_distribution(self) -> np.ndarray | None:
+        return None if self.prediction is None else self.prediction.in_distribution
 
     def to_dict(self) -> dict:
         """JSON form with top-level ``joint_error_<unit>`` (mean over demos) and ``joint_mae_<unit>`` (per joint)."""
@@ -58,22 +63,32 @@ class Evaluation:
             report["scene_reconstruction_mse"] = float(self.reconstruction_error.mean())
             for entry, rec in zip(report["demos"], self.reconstruction_error):
                 entry["scene_reconstruction_mse"] = float(rec)
+        if self.in_distribution is not None:
+            report["scene_error_bound"] = self.prediction.error_bound
+            report["out_of_distribution"] = int((~self.in_distribution).sum())
+            for entry, flag in zip(report["demos"], self.in_distribution):
+                entry["in_distribution"] = bool(flag)
         return report
 
     def table(self) -> str:
         """A Markdown table: one row per demo and an overall row."""
-        u, scene = self.unit, self.reconstruction_error is not None
-        header = f"| demo | joint error ({u}) | " + " | ".join(f"{j} MAE" for j in self.joint_names) + (" | scene MSE |" if scene else " |")
-        rule = "|" + "---|" * (2 + len(self.joint_names) + scene)
-        rec = self.reconstruction_error if scene else [None] * len(self.demo_names)
+        u, scene, flags = self.unit, self.reconstruction_error is not None, self.in_distribution
+        header = f"| demo | joint error ({u}) | " + " | ".join(f"{j} MAE" for j in self.joint_names) + (" | scene MSE" if scene else "")
+        header += " | in distribution |" if flags is not None else " |"
+        rule = "|" + "---|" * (2 + len(self.joint_names) + scene + (flags is not None))
+        count = len(self.demo_names)
+        rec = self.reconstruction_error if scene else [None] * count
+        flag_cells = [" | yes" if f else " | **NO**" for f in flags] if flags is not None else [""] * count
         rows = [
-            f"| {name} | {err:.3f} | " + " | ".join(f"{v:.3f}" for v in mae) + (f" | {r:.2e} |" if scene else " |")
-            for name, err, mae, r in zip(self.demo_names, self.joint_error, self.joint_mae, rec)
+            f"| {name} | {err:.3f} | " + " | ".join(f"{v:.3f}" for v in mae) + (f" | {r:.2e}" if scene else "") + flag + " |"
+            for name, err, mae, r, flag in zip(self.demo_names, self.joint_error, self.joint_mae, rec, flag_cells)
         ]
         overall = (
             f"| **overall** | **{self.joint_error.mean():.3f}** | "
             + " | ".join(f"{v:.3f}" for v in self.joint_mae.mean(axis=0))
-            + (f" | {self.reconstruction_error.mean():.2e} |" if scene else " |")
+            + (f" | {self.reconstruction_error.mean():.2e}" if scene else "")
+            + (f" | {int(flags.sum())} of {count} (bound {self.prediction.error_bound:.2e})" if flags is not None else "")
+            + " |"
         )
         return "\n".join([header, rule, *rows, overall])
 

@@ -85,8 +85,16 @@ class NFMPMethod(Method):
         return self.infer(scenes, steps).trajectories
 
     def _meta(self) -> dict:
-        """Besides the common entries, what :class:`nfmp.infer.TrainedRun` needs (model spec, final step)."""
-        return {**super()._meta(), "spec": self.run.model.spec.to_dict(), "kind": "model", "step": self.run.config.train.steps}
+        """Besides the common entries, what :class:`nfmp.infer.TrainedRun` needs (model spec, final step, the
+        out-of-distribution calibration)."""
+        bound = self.run.scene_error_bound
+        return {
+            **super()._meta(),
+            "spec": self.run.model.spec.to_dict(),
+            "kind": "model",
+            "step": self.run.config.train.steps,
+            "scene_error_bound": None if bound is None else bound.to_dict(),
+        }
 
     def _tensors(self) -> dict[str, torch.Tensor]:
         return {f"model.{k}": v.cpu() for k, v in self.run.model.state_dict().items()}

@@ -1,0 +1,86 @@
+"""Scene images a trained model should or should not accept, for measuring an out-of-distribution flag.
+
+- :func:`out_of_range_scenes`: the task's objects placed well outside the parameter range of the datasets (peg-in-hole:
+  the box at least one box side beyond its bounds; wall-avoidance: a wall height or the gap at least 8 cm beyond
+  them). A model has never seen such a scene; its motion would be an extrapolation.
+- :func:`distractor_scenes`: in-range scenes with small objects the task does not involve (cubes of 3-5 cm in
+  colours of their own) on free table space. The motion is still the in-range one.
+
+Only images are made: no expert is planned (it may not exist outside the range).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nfmp.sim.camera import CameraConfig
+from nfmp.sim.experts import home_joints
+from nfmp.sim.tasks import get_task
+from nfmp.sim.tasks.base import Task
+from nfmp.sim.world import TABLE_TOP_Z, Box, World
+
+PEG_BEYOND = 0.16
+"""How far (m) beyond its bounds an out-of-range peg-in-hole box centre lies, at least (one box side)."""
+WALL_BEYOND = 0.08
+"""How far (m) beyond its bounds an out-of-range wall height or gap position lies, at least."""
+
+
+def out_of_range_scenes(task_name: str, count: int, seed: int = 0, image_size: int = 128) -> tuple[list[np.ndarray], list[dict]]:
+    """``count`` images ``(H, W, 3)`` uint8 of scenes outside the task's parameter range, and their parameters."""
+    task, rng = get_task(task_name), np.random.default_rng(seed)
+    parameters = [_outside(task, rng) for _ in range(count)]
+    return _render(task, parameters, image_size, [[] for _ in parameters]), parameters
+
+
+def distractor_scenes(
+    task_name: str, count: int, seed: int = 0, image_size: int = 128, distractors: int = 2
+) -> tuple[list[np.ndarray], list[dict]]:
+    """``count`` images of in-range scenes (uniform in the bounds) with ``distractors`` small cubes each, and the
+    task parameters."""
+    task, rng = get_task(task_name), np.random.default_rng(seed)
+    parameters = task.sample(count, int(rng.integers(2**31)))
+    cubes = [[_distractor(task, p, rng) for _ in range(distractors)] for p in parameters]
+    return _render(task, parameters, image_size, cubes), parameters
+
+
+def _outside(task: Task, rng: np.random.Generator) -> dict[str, float]:
+    """In-range parameters with one of them (peg-in-hole: one or both) pushed beyond its bounds."""
+    parameters = task.sample(1, int(rng.integers(2**31)))[0]
+    beyond = PEG_BEYOND if task.name == "peg-in-hole" else WALL_BEYOND
+    names = task.parameter_names
+    pushed = names if task.name == "peg-in-hole" and rng.random() < 0.3 else [names[rng.integers(len(names))]]
+    for name in pushed:
+        low, high = task.bounds()[name]
+        above = rng.random() < 0.5
+        distance = beyond + rng.uniform(0.0, 0.04)
+        parameters[name] = high + distance if above else low - distance
+        if task.name == "wall-avoidance" and name != "gap_y":
+            parameters[name] = high + distance  # a wall cannot be lower than the table
+    return parameters
+
+
+def _distractor(task: Task, parameters: dict[str, float], rng: np.random.Generator) -> tuple[float, tuple, tuple]:
+    """A cube (side, centre, rgba) on free table space in front of the robot, away from the task's objects."""
+    side = rng.uniform(0.03, 0.05)
+    rgba = (*rng.choice([(0.2, 0.3, 0.9), (0.1, 0.7, 0.8), (0.9, 0.9, 0.9), (0.6, 0.2, 0.7)]), 1.0)
+    while True:
+        x, y = rng.uniform(0.35, 1.05), rng.uniform(-0.45, 0.45)
+        if task.name == "peg-in-hole":
+            clear = max(abs(x - parameters["x"]), abs(y - parameters["y"])) > 0.14
+        else:  # between the walls, clear of them and of the goal
+            clear = all(abs(x - wall) > 0.06 for wall in task.config.wall_x) and np.hypot(x - task.config.goal[0], y - task.config.goal[1]) > 0.12
+        if clear:
+            return side, (x, y, TABLE_TOP_Z), rgba
+
+
+def _render(task: Task, parameters: list[dict], image_size: int, cubes: list[list]) -> list[np.ndarray]:
+    with World(task.robot_config(), CameraConfig(image_size=image_size)) as world:
+        home = home_joints(task, world.robot)
+        images = []
+        for scene, extra in zip(parameters, cubes):
+            task.build(world, scene)
+            for side, position, rgba in extra:
+                world.add_object((Box((side, side, side), (0.0, 0.0, side / 2)),), rgba, position)
+            world.robot.reset(home)
+            images.append(world.render())
+        return images

@@ -1,0 +1,116 @@
+"""The out-of-distribution flag: calibrated at training by leave-one-out TTO, stored in the run, reported by
+predict and evaluate, and enforced by ``--strict`` (exit 3, nothing written)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from nfmp.cli import main
+from nfmp.data import write_dataset
+from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, CheckpointError, ConfigError
+from nfmp.infer import load_run, predict
+from nfmp.ood import DEFAULT_MARGIN, SceneErrorBound
+from nfmp.runs import read_run, write_run
+from nfmp.scenes import scene_modality
+
+
+def _odd_scenes(shape) -> dict[str, np.ndarray]:
+    return {
+        "white": np.full(shape, 255, np.uint8),
+        "black": np.zeros(shape, np.uint8),
+        "noise": np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8),
+    }
+
+
+def test_training_calibrates_the_bound_from_leave_one_out_fits(trained_run, synthetic_train):
+    bound = trained_run.scene_error_bound
+    assert bound is not None and len(bound.leave_one_out) == len(synthetic_train) and bound.margin == DEFAULT_MARGIN
+    assert bound.bound == pytest.approx(DEFAULT_MARGIN * max(bound.leave_one_out))
+    own = predict(trained_run, synthetic_train.scene_list()).tto.reconstruction_error
+    # a scene on the hull of the others is explained worse than on its own embedding
+    assert (np.array(bound.leave_one_out) > own).all()
+
+
+def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_run, synthetic_test):
+    scenes = synthetic_test.scene_list()
+    odd = _odd_scenes(scenes[0].shape)
+    result = predict(trained_run, scenes + list(odd.values()))
+    assert result.error_bound == trained_run.scene_error_bound.bound
+    assert result.in_distribution[: len(scenes)].all(), result.tto.reconstruction_error
+    assert not result.in_distribution[len(scenes) :].any(), result.tto.reconstruction_error[len(scenes) :]
+    # measured: every unseen grid scene below a fifth of the bound, blank and noise at least 6x above it
+    assert result.tto.reconstruction_error[len(scenes) :].min() > 3 * result.error_bound
+
+
+def test_the_bound_is_checked_when_stored_and_read():
+    with pytest.raises(ConfigError, match="margin"):
+        SceneErrorBound((1e-3,), margin=0.0)
+    with pytest.raises(ConfigError, match="finite"):
+        SceneErrorBound((1e-3, float("nan")))
+    with pytest.raises(CheckpointError, match="scene_error_bound is malformed"):
+        SceneErrorBound.from_dict({"leave_one_out": "x"}, "run/model.safetensors")
+    bound = SceneErrorBound((1e-3, 2e-3), 1.5)
+    assert SceneErrorBound.from_dict(bound.to_dict(), "here") == bound
+    assert bound.in_distribution(np.array([1e-3, 3e-3, 3.1e-3, np.nan])).tolist() == [True, True, False, False]
+
+
+@pytest.fixture(scope="module")
+def cli_run(trained_run_dir, synthetic_train, synthetic_test, tmp_path_factory):
+    root = tmp_path_factory.mktemp("ood")
+    shutil.copytree(trained_run_dir, root / "run")
+    write_dataset(synthetic_train, root / "train")
+    rgb = scene_modality("rgb")
+    rgb.write(synthetic_test.demos[5].scene, root / "unseen.png")
+    rgb.write(_odd_scenes(synthetic_test.demos[0].scene.shape)["noise"], root / "noise.png")
+    return root
+
+
+def test_predict_reports_the_flag_and_strict_refuses_flagged_scenes(cli_run, tmp_path, capsys):
+    run, out = str(cli_run / "run"), tmp_path / "p.json"
+    assert main(["predict", run, "--scene", str(cli_run / "unseen.png"), "--scene", str(cli_run / "noise.png"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "in distribution" in printed and "OUT OF DISTRIBUTION" in printed
+    scenes = json.loads(out.read_text())["scenes"]
+    assert [s["in_distribution"] for s in scenes] == [True, False] and scenes[0]["scene_error_bound"] > 0
+    strict = tmp_path / "strict.csv"
+    code = main(["predict", run, "--scene", str(cli_run / "unseen.png"), "--scene", str(cli_run / "noise.png"), "--out", str(strict), "--strict"])
+    err = capsys.readouterr().err
+    assert code == OUT_OF_DISTRIBUTION_EXIT and not strict.exists()
+    assert "noise.png" in err and "unseen.png" not in err and "--strict" in err and "Traceback" not in err
+    assert main(["predict", run, "--scene", str(cli_run / "unseen.png"), "--out", str(strict), "--strict"]) == 0
+    header = strict.read_text().splitlines()[0].split(",")
+    assert header[:4] == ["scene", "reconstruction_mse", "in_distribution", "t"]
+    assert strict.read_text().splitlines()[1].split(",")[2] == "true"
+
+
+def test_evaluate_reports_the_flag_per_scene(cli_run, tmp_path, capsys):
+    report = tmp_path / "e.json"
+    assert main(["evaluate", str(cli_run / "run"), "--data", str(cli_run / "train"), "--json", str(report)]) == 0
+    assert "in distribution" in capsys.readouterr().out
+    content = json.loads(report.read_text())
+    assert content["out_of_distribution"] == 0 and all(d["in_distribution"] for d in content["demos"])
+
+
+def test_calibrate_adds_the_bound_to_an_uncalibrated_run_and_strict_needs_it(cli_run, tmp_path, capsys):
+    old = tmp_path / "old"
+    shutil.copytree(cli_run / "run", old)
+    _, tensors, meta = read_run(old)
+    write_run(old, tensors, {k: v for k, v in meta.items() if k != "scene_error_bound"})  # as trained before calibration
+    scene = str(cli_run / "unseen.png")
+    assert load_run(old).scene_error_bound is None
+    assert main(["predict", str(old), "--scene", scene, "--out", str(tmp_path / "p.csv"), "--strict"]) == 2
+    assert "nfmp calibrate" in capsys.readouterr().err and not (tmp_path / "p.csv").exists()
+    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "2"]) == 0
+    assert "bound" in capsys.readouterr().out
+    calibrated = load_run(old)
+    assert calibrated.scene_error_bound.margin == 2.0
+    assert calibrated.scene_error_bound.leave_one_out == load_run(cli_run / "run").scene_error_bound.leave_one_out
+    assert read_run(old)[1].keys() == tensors.keys() and all((read_run(old)[1][k] == tensors[k]).all() for k in tensors)
+    assert main(["predict", str(old), "--scene", scene, "--out", str(tmp_path / "p.csv"), "--strict"]) == 0
+    # another dataset, a bad margin: refused with a message
+    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "-1"]) == 2
+    assert "margin" in capsys.readouterr().err
