@@ -59,7 +59,7 @@ def test_predict_writes_each_format(run_dir, folders, tmp_path, suffix, capsys):
         assert json.loads(out.with_suffix(".json").read_text())["joint_names"] == ["joint_1", "joint_2", "joint_3"]
     else:
         lines = out.read_text().splitlines()
-        assert lines[0] == "scene,reconstruction_mse,t,joint_1,joint_2,joint_3" and len(lines) == 1 + 2 * 12
+        assert lines[0] == "scene,reconstruction_mse,in_distribution,t,joint_1,joint_2,joint_3" and len(lines) == 1 + 2 * 12
 
 
 def test_predict_rejects_unknown_format_and_missing_scene(run_dir, folders, tmp_path, capsys):
