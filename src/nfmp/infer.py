@@ -213,7 +213,7 @@ def _scene_losses(
 ) -> torch.Tensor:
     """The scene loss ``(B,)`` of ``embeddings (B, k)`` at samples ``coords (B, P, d)``, ``targets (B, P, c)``, one
     row at a time: batched products round differently with the batch size and Adam amplifies that rounding over a
-    TTO, so a batched row would depend on its neighbours (one row at a time costs about 1.8x, BENCHMARKS.md)."""
+    TTO, so a batched row would depend on its neighbours."""
     return torch.cat([modality.loss(model.scene(coords[i : i + 1], embeddings[i : i + 1], mask)[0], targets[i : i + 1]) for i in range(len(embeddings))])
 
 
