@@ -51,11 +51,10 @@ def _outside(task: Task, rng: np.random.Generator) -> dict[str, float]:
     pushed = names if task.name == "peg-in-hole" and rng.random() < 0.3 else [names[rng.integers(len(names))]]
     for name in pushed:
         low, high = task.bounds()[name]
-        above = rng.random() < 0.5
+        # a wall height only goes up (a wall cannot be lower than the table)
+        above = rng.random() < 0.5 or (task.name == "wall-avoidance" and name != "gap_y")
         distance = beyond + rng.uniform(0.0, 0.04)
         parameters[name] = high + distance if above else low - distance
-        if task.name == "wall-avoidance" and name != "gap_y":
-            parameters[name] = high + distance  # a wall cannot be lower than the table
     return parameters
 
 
