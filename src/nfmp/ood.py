@@ -57,9 +57,6 @@ class SceneErrorBound:
         errors = np.asarray(errors, dtype=np.float64)
         return np.nan_to_num(errors, nan=np.inf) <= self.bound
 
-    def with_margin(self, margin: float) -> SceneErrorBound:
-        return SceneErrorBound(self.leave_one_out, float(margin))
-
     def to_dict(self) -> dict:
         return {"leave_one_out": list(self.leave_one_out), "margin": self.margin, "bound": self.bound}
 
