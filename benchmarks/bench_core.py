@@ -36,7 +36,7 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
     import torch
 
     from nfmp.config import preset, with_overrides
-    from nfmp.data import Demonstration, DemonstrationSet
+    from nfmp.data import Demonstration, DemonstrationSet, Trajectory
     from nfmp.infer import test_time_optimise
     from nfmp.train import Trainer
 
@@ -48,7 +48,7 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
 
     def demos(count: int, prefix: str) -> list[Demonstration]:
         return [
-            Demonstration(f"{prefix}{i}", rng.integers(0, 256, (128, 128, 3), dtype=np.uint8), rng.normal(size=(100, 6)))
+            Demonstration(f"{prefix}{i}", rng.integers(0, 256, (128, 128, 3), dtype=np.uint8), [Trajectory(rng.normal(size=(100, 6)))])
             for i in range(count)
         ]
 
