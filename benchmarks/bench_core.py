@@ -64,9 +64,13 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
     scenes = np.stack([d.scene for d in demos(16, "t")])
 
     def tto_seconds(steps: int) -> float:
-        started = time.perf_counter()
-        test_time_optimise(trainer.model, trainer.model.scene_modality, scenes, dataclasses.replace(config.tto, steps=steps), batch_size=16)
-        return time.perf_counter() - started
+        """Median of 3 runs: one run of a few steps is too short to time on a shared machine."""
+        seconds = []
+        for _ in range(3):
+            started = time.perf_counter()
+            test_time_optimise(trainer.model, trainer.model.scene_modality, scenes, dataclasses.replace(config.tto, steps=steps), batch_size=16)
+            seconds.append(time.perf_counter() - started)
+        return float(np.median(seconds))
 
     # TTO has a fixed part (scoring every training embedding to pick the start, the final full-image error) and a
     # per-step part: two runs of different lengths separate them.

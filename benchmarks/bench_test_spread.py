@@ -3,12 +3,13 @@
 The same seed gives other floating-point results on another CPU model (AVX2 against AVX-512/AMX) or thread count,
 and a CNMP or NFMP fit can land far away from a tiny difference; a test limit must sit outside the whole spread.
 This fits every case of ``tests/test_baselines.py`` (synthetic task, 3x3 grid, scored on it and on the 4x4 grid),
-the NFMP model of ``tests/test_end_to_end.py``, the third-party toy modalities of ``tests/test_plugins.py``
+the NFMP model of ``tests/test_end_to_end.py``, the out-of-distribution margins of ``tests/test_ood.py``
+(``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image), the third-party toy modalities of ``tests/test_plugins.py``
 (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
 ``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
 error to the first one, rad) with every seed and thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp plugin grouped]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood plugin grouped]
 """
 
 from __future__ import annotations
@@ -28,13 +29,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import SMALL_CONFIG, _tiny_config  # noqa: E402
 from test_baselines import CASES, STEPS  # noqa: E402
 from test_grouped_demos import fit_grouped  # noqa: E402
+from test_ood import odd_scenes  # noqa: E402
 from test_plugins import CENTRES, LineMotion, SignalScenes, train_toy  # noqa: E402
 
-from nfmp.data.synthetic import grid_dataset  # noqa: E402
+from nfmp.data.synthetic import grid_dataset, render_scene  # noqa: E402
 from nfmp.eval.benchmark import machine  # noqa: E402
 from nfmp.eval.demo import nearest_demo_error  # noqa: E402
 from nfmp.eval.evaluate import evaluate  # noqa: E402
 from nfmp.eval.metrics import joint_error  # noqa: E402
+from nfmp.infer import load_run, predict  # noqa: E402
 from nfmp.methods import METHODS, NFMPMethod  # noqa: E402
 from nfmp.motions import register_motion_modality  # noqa: E402
 from nfmp.scenes import register_scene_modality  # noqa: E402
@@ -62,6 +65,19 @@ def nfmp_ratio(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
     return error, error / float(nearest_demo_error(train_set, test_set, STEPS).mean())
 
 
+def ood_ratios(seed: int, train_set, test_set, folder: Path) -> tuple[float, float]:
+    """test_ood's margins: the largest error / bound over the unseen 4x4 grid and the in-range probe scene, and the
+    smallest error / bound over the white, black and noise images."""
+    config = SMALL_CONFIG.replace(train=dataclasses.replace(SMALL_CONFIG.train, seed=seed))
+    run_dir = folder / f"ood_{seed}_{torch.get_num_threads()}"
+    train(train_set, config, run_dir, show_progress=False)
+    scenes = test_set.scene_list() + [render_scene(0.3, 0.6)]
+    odd = list(odd_scenes(scenes[0].shape).values())
+    result = predict(load_run(run_dir), scenes + odd)
+    ratio = result.tto.reconstruction_error / result.verdict.error_bound
+    return float(ratio[: len(scenes)].max()), float(ratio[len(scenes) :].min())
+
+
 def plugin_errors(seed: int, folder: Path) -> tuple[float, float]:
     """test_plugins' worst end-point error over the unseen signals and its final motion loss."""
     config = _tiny_config(steps=400, seed=seed)
@@ -77,6 +93,7 @@ def grouped_errors(seed: int, folder: Path) -> tuple[float, float]:
 
 LIMITS = {
     "nfmp": "NFMP deg / ratio to nearest < 0.75",
+    "ood": "unseen error / bound <= 1 / blank or noise error / bound > 3",
     "plugin": "end-point error < 0.06 / motion loss < 1e-3",
     "grouped": "to the mean < 0.04 / to the first > 0.06",
 }
@@ -86,7 +103,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "plugin", "grouped"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "plugin", "grouped"])
     args = parser.parse_args()
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
@@ -102,6 +119,8 @@ def main() -> None:
                 for seed in args.seeds:
                     if case == "nfmp":
                         values.append(nfmp_ratio(seed, train_set, test_set, Path(folder)))
+                    elif case == "ood":
+                        values.append(ood_ratios(seed, train_set, test_set, Path(folder)))
                     elif case == "plugin":
                         values.append(plugin_errors(seed, Path(folder)))
                     elif case == "grouped":

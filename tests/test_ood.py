@@ -1,5 +1,6 @@
-"""The out-of-distribution flag: calibrated at training by leave-one-out TTO, stored in the run, reported by
-predict and evaluate, and enforced by ``--strict`` (exit 3, nothing written)."""
+"""The out-of-distribution flag: calibrated at training (leave-one-out TTO for the error bound, the demonstrated
+region for novelty), stored in the run, reported by predict and evaluate, and enforced by ``--strict`` (exit 3,
+nothing written)."""
 
 from __future__ import annotations
 
@@ -11,14 +12,16 @@ import pytest
 
 from nfmp.cli import main
 from nfmp.data import write_dataset
+from nfmp.data.synthetic import render_scene
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, CheckpointError, ConfigError
 from nfmp.infer import load_run, predict
-from nfmp.ood import DEFAULT_MARGIN, SceneErrorBound
+from nfmp.ood import DEFAULT_MARGIN, SceneErrorBound, Verdict, without_calibration
 from nfmp.runs import read_run, write_run
 from nfmp.scenes import scene_modality
+from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT
 
 
-def _odd_scenes(shape) -> dict[str, np.ndarray]:
+def odd_scenes(shape) -> dict[str, np.ndarray]:
     return {
         "white": np.full(shape, 255, np.uint8),
         "black": np.zeros(shape, np.uint8),
@@ -27,7 +30,7 @@ def _odd_scenes(shape) -> dict[str, np.ndarray]:
 
 
 def test_training_calibrates_the_bound_from_leave_one_out_fits(trained_run, synthetic_train):
-    bound = trained_run.scene_error_bound
+    bound = trained_run.calibration.error
     assert bound is not None and len(bound.leave_one_out) == len(synthetic_train) and bound.margin == DEFAULT_MARGIN
     assert bound.bound == pytest.approx(DEFAULT_MARGIN * max(bound.leave_one_out))
     own = predict(trained_run, synthetic_train.scene_list()).tto.reconstruction_error
@@ -37,13 +40,26 @@ def test_training_calibrates_the_bound_from_leave_one_out_fits(trained_run, synt
 
 def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_run, synthetic_test):
     scenes = synthetic_test.scene_list()
-    odd = _odd_scenes(scenes[0].shape)
+    odd = odd_scenes(scenes[0].shape)
     result = predict(trained_run, scenes + list(odd.values()))
-    assert result.error_bound == trained_run.scene_error_bound.bound
+    assert result.verdict.error_bound == trained_run.calibration.error.bound
     assert result.in_distribution[: len(scenes)].all(), result.tto.reconstruction_error
     assert not result.in_distribution[len(scenes) :].any(), result.tto.reconstruction_error[len(scenes) :]
     # measured: every unseen grid scene below a fifth of the bound, blank and noise at least 6x above it
-    assert result.tto.reconstruction_error[len(scenes) :].min() > 3 * result.error_bound
+    assert result.tto.reconstruction_error[len(scenes) :].min() > 3 * result.verdict.error_bound
+    assert (result.verdict.novelty[: len(scenes)] == 0).all()
+
+
+def test_a_box_outside_the_training_range_is_flagged_by_its_novelty(trained_run):
+    """Training boxes span x, y in [0, 1]; one at x = y = 1.3 lies mostly outside every place a training box was
+    (novelty 0.89 of a training box, the limit 0.25)."""
+    support = trained_run.calibration.support
+    assert support is not None and support.limit == DEFAULT_NOVELTY_LIMIT
+    outside, inside = render_scene(1.3, 1.3), render_scene(0.3, 0.6)
+    result = predict(trained_run, [outside, inside])
+    assert result.in_distribution.tolist() == [False, True]
+    assert not result.verdict.novelty_ok[0] and result.verdict.novelty[1] == 0
+    assert "outside the demonstrated scenes" in result.verdict.reason(0) and result.verdict.reason(1) == ""
 
 
 def test_the_bound_is_checked_when_stored_and_read():
@@ -55,7 +71,13 @@ def test_the_bound_is_checked_when_stored_and_read():
         SceneErrorBound.from_dict({"leave_one_out": "x"}, "run/model.safetensors")
     bound = SceneErrorBound((1e-3, 2e-3), 1.5)
     assert SceneErrorBound.from_dict(bound.to_dict(), "here") == bound
-    assert bound.in_distribution(np.array([1e-3, 3e-3, 3.1e-3, np.nan])).tolist() == [True, True, False, False]
+    verdict = Verdict(np.array([1e-3, 3e-3, 3.1e-3, np.nan]), bound.bound)
+    assert verdict.in_distribution.tolist() == [True, True, False, False]
+    both = Verdict(np.array([1e-3, 1e-3, 9e-3]), bound.bound, np.array([0.0, 0.5, 0.5]), 0.25)
+    assert both.in_distribution.tolist() == [True, False, False]
+    assert both.reason(0) == "" and "outside the demonstrated" in both.reason(1) and "reconstruction" not in both.reason(1)
+    assert "reconstruction error" in both.reason(2) and "outside the demonstrated" in both.reason(2)
+    assert both.entry(1) == {"novelty": 0.5, "in_distribution": False} and both.bounds() == {"scene_error_bound": bound.bound, "novelty_limit": 0.25}
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +87,7 @@ def cli_run(trained_run_dir, synthetic_train, synthetic_test, tmp_path_factory):
     write_dataset(synthetic_train, root / "train")
     rgb = scene_modality("rgb")
     rgb.write(synthetic_test.demos[5].scene, root / "unseen.png")
-    rgb.write(_odd_scenes(synthetic_test.demos[0].scene.shape)["noise"], root / "noise.png")
+    rgb.write(odd_scenes(synthetic_test.demos[0].scene.shape)["noise"], root / "noise.png")
     return root
 
 
@@ -99,18 +121,23 @@ def test_calibrate_adds_the_bound_to_an_uncalibrated_run_and_strict_needs_it(cli
     old = tmp_path / "old"
     shutil.copytree(cli_run / "run", old)
     _, tensors, meta = read_run(old)
-    write_run(old, tensors, {k: v for k, v in meta.items() if k != "scene_error_bound"})  # as trained before calibration
+    write_run(old, *without_calibration(tensors, meta))  # as trained before calibration
+    model_tensors = without_calibration(tensors, meta)[0]
     scene = str(cli_run / "unseen.png")
-    assert load_run(old).scene_error_bound is None
+    assert load_run(old).calibration is None
     assert main(["predict", str(old), "--scene", scene, "--out", str(tmp_path / "p.csv"), "--strict"]) == 2
     assert "nfmp calibrate" in capsys.readouterr().err and not (tmp_path / "p.csv").exists()
-    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "2"]) == 0
-    assert "bound" in capsys.readouterr().out
-    calibrated = load_run(old)
-    assert calibrated.scene_error_bound.margin == 2.0
-    assert calibrated.scene_error_bound.leave_one_out == load_run(cli_run / "run").scene_error_bound.leave_one_out
+    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "2", "--novelty-limit", "0.4"]) == 0
+    assert "novelty limit 0.40" in capsys.readouterr().out
+    calibrated, original = load_run(old).calibration, load_run(cli_run / "run").calibration
+    assert calibrated.error.margin == 2.0 and calibrated.error.leave_one_out == original.error.leave_one_out
+    assert calibrated.support.limit == 0.4
+    assert (calibrated.support.region == original.support.region).all() and calibrated.support.unit == original.support.unit
     assert read_run(old)[1].keys() == tensors.keys() and all((read_run(old)[1][k] == tensors[k]).all() for k in tensors)
+    assert all((read_run(old)[1][k] == v).all() for k, v in model_tensors.items())
     assert main(["predict", str(old), "--scene", scene, "--out", str(tmp_path / "p.csv"), "--strict"]) == 0
     # another dataset, a bad margin: refused with a message
     assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "-1"]) == 2
     assert "margin" in capsys.readouterr().err
+    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--novelty-limit", "nan"]) == 2
+    assert "novelty limit" in capsys.readouterr().err

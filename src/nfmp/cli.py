@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
-    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound (nfmp only)")
+    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or changed outside the demonstrated region (nfmp only)")
     predict.set_defaults(func=_predict)
 
     evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Predict every test scene with the method of RUN_DIR; joint error (per-step L2 over joints, averaged; against the nearest demonstrated trajectory where a scene has several) and per-joint MAE.")
@@ -88,16 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     calibrate = commands.add_parser(
         "calibrate",
-        help="(re)compute an nfmp run's out-of-distribution bound",
+        help="(re)compute an nfmp run's out-of-distribution calibration",
         description=(
             "Fit every training scene by test-time optimisation on the hull of the other training embeddings (leave one out) "
             "and store margin x the largest error in the run as the bound above which predict and evaluate flag a scene as "
-            "out of distribution. Training does this already; use it for runs from before, or to change the margin."
+            "out of distribution; store the region where the training scenes differ, outside which a change larger than the "
+            "novelty limit (in units of one demonstration's change) flags a scene too. Training does this already; use it for "
+            "runs from before, or to change the margin or the limit."
         ),
     )
     calibrate.add_argument("run", type=Path, metavar="RUN_DIR", help="an nfmp run folder")
     calibrate.add_argument("--data", type=Path, required=True, metavar="TRAIN_DIR", help="the dataset the run was trained on")
     calibrate.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help=f"bound = margin x the largest leave-one-out error (default {DEFAULT_MARGIN})")
+    calibrate.add_argument("--novelty-limit", type=float, help="the largest novelty in distribution (default: the scene modality's, 0.25 for rgb)")
     calibrate.set_defaults(func=_calibrate)
 
     reconstruct = commands.add_parser("reconstruct", help="render the learned scenes and an interpolation strip", description="Render the scene field for every training demo and for embeddings interpolated between two demos (PNG).")
@@ -225,24 +228,29 @@ def _predict(args: argparse.Namespace) -> int:
     if args.strict:
         _check_calibrated(method, args.run)
     trajectories, times, prediction = predict_scenes(method, scenes, parameters, steps, show_progress=True)
-    errors = weights = flags = bound = None
+    errors = weights = verdict = None
     if prediction is not None:
-        errors, weights = prediction.tto.reconstruction_error, prediction.tto.weights
-        flags, bound = prediction.in_distribution, prediction.error_bound
+        errors, weights, verdict = prediction.tto.reconstruction_error, prediction.tto.weights, prediction.verdict
         for i, (name, error) in enumerate(zip(names, errors)):
-            verdict = "" if flags is None else f" (bound {bound:.3e}: {'in distribution' if flags[i] else 'OUT OF DISTRIBUTION'})"
-            print(f"{name}: scene reconstruction MSE {error:.3e}{verdict}")
-        if args.strict and not flags.all():
-            flagged = ", ".join(name for name, ok in zip(names, flags) if not ok)
-            raise OutOfDistributionError(f"{args.out}: not written (--strict); out of distribution: {flagged} (their scene reconstruction error is above the run's bound {bound:.3e})")
+            print(f"{name}: scene reconstruction MSE {error:.3e}" + ("" if verdict is None else _verdict_line(verdict, i)))
+        if args.strict and not verdict.in_distribution.all():
+            flagged = "; ".join(f"{name} ({verdict.reason(i)})" for i, name in enumerate(names) if verdict.reason(i))
+            raise OutOfDistributionError(f"{args.out}: not written (--strict); out of distribution: {flagged}")
     for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
         print(f"warning (--force): {warning}", file=sys.stderr)
     if args.duration is not None:
         times = times * args.duration
     time_unit = "normalised" if args.duration is None else "s"
-    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights, time_unit, flags, bound)
+    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights, time_unit, verdict)
     print(f"{method.name}: wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _verdict_line(verdict, index: int) -> str:
+    """``, novelty 0.02 (bound ..., novelty limit ...): in distribution`` or ``...: OUT OF DISTRIBUTION, <why>``."""
+    novelty = "" if verdict.novelty is None else f", novelty {verdict.novelty[index]:.2f}"
+    reason = verdict.reason(index)
+    return f"{novelty} ({verdict.limits()}): " + (f"OUT OF DISTRIBUTION, {reason}" if reason else "in distribution")
 
 
 def _check_calibrated(method, run_dir: Path) -> None:
@@ -250,7 +258,7 @@ def _check_calibrated(method, run_dir: Path) -> None:
 
     if not isinstance(method, NFMPMethod):
         raise NfmpError(f"--strict is for nfmp runs; {run_dir} holds a {method.name} model, which has no scene reconstruction to judge a scene by")
-    if method.run.scene_error_bound is None:
+    if method.run.calibration is None:
         raise NfmpError(f"--strict needs an out-of-distribution calibration and {run_dir} has none; add it with: nfmp calibrate {run_dir} --data TRAIN_DIR")
 
 
@@ -258,11 +266,13 @@ def _calibrate(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
     from nfmp.ood import calibrate_run
 
-    bound = calibrate_run(args.run, load_dataset(args.data), args.margin)
+    calibration = calibrate_run(args.run, load_dataset(args.data), args.margin, args.novelty_limit)
+    bound, support = calibration.error, calibration.support
     errors = np.array(bound.leave_one_out)
     print(
         f"{args.run}: leave-one-out scene reconstruction error median {np.median(errors):.3e}, max {errors.max():.3e}; "
         f"out-of-distribution bound {bound.bound:.3e} (margin {bound.margin:g})"
+        + ("" if support is None else f"; novelty limit {support.limit:.2f}")
     )
     return 0
 

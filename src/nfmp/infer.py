@@ -28,7 +28,7 @@ from nfmp.errors import CheckpointError, ConfigError
 from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP, ModelSpec
 from nfmp.motions import MotionSolutions, best_trajectories
-from nfmp.ood import SceneErrorBound
+from nfmp.ood import Calibration, Verdict
 from nfmp.runs import read_run
 from nfmp.scenes import SceneBank, SceneModality
 
@@ -42,15 +42,15 @@ class TrainedRun:
         config: the run's configuration.
         dataset: dataset summary (:func:`nfmp.runs.dataset_summary`: task, joint names, units, scene signature, ...).
         path: the weights file it came from.
-        scene_error_bound: the out-of-distribution calibration (``None``: a run from before calibration, or
-            trained on a single scene; ``nfmp calibrate`` adds it).
+        calibration: the out-of-distribution calibration (:mod:`nfmp.ood`; ``None``: a run from before
+            calibration, or trained on a single scene; ``nfmp calibrate`` adds it).
     """
 
     model: NFMP
     config: Config
     dataset: dict
     path: Path
-    scene_error_bound: SceneErrorBound | None = None
+    calibration: Calibration | None = None
 
     @classmethod
     def restore(cls, tensors: dict[str, torch.Tensor], meta: dict, path: Path, device: str = "cpu") -> TrainedRun:
@@ -68,9 +68,8 @@ class TrainedRun:
             raise CheckpointError(path, f"cannot be rebuilt here: {err}") from None
         load_module_state(model, tensors, "model.", str(path))
         model.eval().requires_grad_(False)
-        stored = meta.get("scene_error_bound")
-        bound = None if stored is None else SceneErrorBound.from_dict(stored, str(path))
-        return cls(model.to(resolve_device(device)), config, dataset, path, bound)
+        calibration = Calibration.from_state(tensors, meta, model.scene_modality, str(path))
+        return cls(model.to(resolve_device(device)), config, dataset, path, calibration)
 
     @property
     def modality(self) -> SceneModality:
@@ -107,17 +106,20 @@ class Prediction:
         times: ``(T,)`` in [0, 1].
         tto: the test-time optimisation outcome.
         solutions: per scene every trajectory the motion modality gave, with its cost.
-        in_distribution: ``(M,)`` bool, each scene's reconstruction error at most the run's calibrated bound
-            (:mod:`nfmp.ood`); ``None`` when the run has no calibration.
-        error_bound: that bound, or ``None``.
+        verdict: the out-of-distribution flag of each scene (:class:`nfmp.ood.Verdict`); ``None`` when the run
+            has no calibration.
     """
 
     trajectories: np.ndarray
     times: np.ndarray
     tto: TTOResult
     solutions: list[MotionSolutions]
-    in_distribution: np.ndarray | None = None
-    error_bound: float | None = None
+    verdict: Verdict | None = None
+
+    @property
+    def in_distribution(self) -> np.ndarray | None:
+        """``(M,)`` bool, the scenes that pass the out-of-distribution checks, or ``None`` without calibration."""
+        return None if self.verdict is None else self.verdict.in_distribution
 
 
 def load_run(path: str | os.PathLike, device: str = "cpu") -> TrainedRun:
@@ -142,7 +144,7 @@ def test_time_optimise(
     Scenes are optimised ``batch_size`` at a time. Each scene's pixel samples come from its own generator, seeded
     from ``config.seed`` and the scene's content, so its result does not depend on the other scenes of the call.
     ``leave_out (M,)`` removes one training embedding from each scene's hull (leave-one-out fits of the training
-    scenes, :func:`calibrate_scene_error_bound`); its weight is then exactly 0.
+    scenes, :func:`nfmp.ood.calibrate`); its weight is then exactly 0.
     """
     if config.starts > len(model.embeddings) - (leave_out is not None):
         raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
@@ -309,6 +311,6 @@ def predict(
     run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
     result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
     solutions, times = decode_motion(run.model, result.embeddings, steps, init)
-    bound = run.scene_error_bound
-    flags = None if bound is None else bound.in_distribution(result.reconstruction_error)
-    return Prediction(best_trajectories(solutions), times, result, solutions, flags, None if bound is None else bound.bound)
+    calibration = run.calibration
+    verdict = None if calibration is None else calibration.judge(run.modality, scenes, result.reconstruction_error)
+    return Prediction(best_trajectories(solutions), times, result, solutions, verdict)

@@ -1,16 +1,19 @@
-"""Out-of-distribution flag: is a new scene like the training scenes, judged by how well the hull explains it.
+"""Out-of-distribution flag: is a new scene like the training scenes? Two checks, both calibrated at training.
 
 Test-time optimisation only ever reaches scenes the convex hull of the training embeddings can render; a scene it
-explains badly (a blank or noisy image, objects where no training scene had them) gets a motion all the same. The
-flag compares a scene's TTO reconstruction error with a bound calibrated at training time:
+explains badly (a blank or noisy image, objects where no training scene had them) gets a motion all the same.
 
-- **calibration**: every training scene is fitted by TTO on the hull of the *other* training embeddings
-  (leave-one-out), which imitates an unseen scene of the training distribution, corners of the range included;
-- **bound** = ``margin`` x the largest of those leave-one-out errors (:data:`DEFAULT_MARGIN`, measured in
-  BENCHMARKS.md, "Out-of-distribution flag");
-- a scene is ``in_distribution`` when its reconstruction error is at most the bound.
+1. **Reconstruction error** (:class:`SceneErrorBound`): every training scene is fitted by TTO on the hull of the
+   *other* training embeddings (leave-one-out), which imitates an unseen scene of the training distribution,
+   corners of the range included; the bound is ``margin`` x the largest of those errors (:data:`DEFAULT_MARGIN`).
+2. **Novelty** (:class:`nfmp.scenes.SceneSupport`, where the scene modality has one): how much of the new scene
+   changed where no training scene varied (for images: :mod:`nfmp.scenes.image_support`). It catches what the
+   error cannot when the training scenes are sparse: an object just outside the demonstrated range is explained
+   as badly as an unseen in-range one, but it lies elsewhere.
 
-The run stores the calibration (``scene_error_bound`` in its metadata); ``nfmp calibrate RUN`` adds or redoes it.
+A scene is ``in_distribution`` when it passes both (:class:`Verdict`). The run stores the :class:`Calibration`
+(``scene_error_bound`` and ``scene_support`` in its metadata, the support's arrays as ``ood.support.*`` tensors);
+``nfmp calibrate RUN`` adds or redoes it. Measured in BENCHMARKS.md, "Out-of-distribution flag".
 """
 
 from __future__ import annotations
@@ -52,11 +55,6 @@ class SceneErrorBound:
     def bound(self) -> float:
         return self.margin * max(self.leave_one_out)
 
-    def in_distribution(self, errors: np.ndarray) -> np.ndarray:
-        """``(M,)`` bool: which reconstruction errors ``(M,)`` lie at or below the bound (NaN is outside)."""
-        errors = np.asarray(errors, dtype=np.float64)
-        return np.nan_to_num(errors, nan=np.inf) <= self.bound
-
     def to_dict(self) -> dict:
         return {"leave_one_out": list(self.leave_one_out), "margin": self.margin, "bound": self.bound}
 
@@ -69,33 +67,140 @@ class SceneErrorBound:
             raise CheckpointError(where, f"its scene_error_bound is malformed ({err})") from None
 
 
-def calibrate(model, modality, scenes: Sequence[Any], tto: TTOConfig, margin: float = DEFAULT_MARGIN) -> SceneErrorBound | None:
-    """Leave-one-out TTO of the training ``scenes`` (in training order) on ``model``; ``None`` with fewer than
-    two training scenes (nothing to leave one out from)."""
+@dataclass(frozen=True)
+class Verdict:
+    """The out-of-distribution flag of M scenes.
+
+    Attributes:
+        error: ``(M,)`` each scene's TTO reconstruction error.
+        error_bound: the run's bound on it (:attr:`SceneErrorBound.bound`).
+        novelty: ``(M,)`` each scene's novelty (:meth:`nfmp.scenes.SceneSupport.novelty`), or ``None`` when the
+            run has no scene support.
+        novelty_limit: the largest novelty in distribution, or ``None`` likewise.
+    """
+
+    error: np.ndarray
+    error_bound: float
+    novelty: np.ndarray | None = None
+    novelty_limit: float | None = None
+
+    @property
+    def error_ok(self) -> np.ndarray:
+        return np.nan_to_num(np.asarray(self.error, dtype=np.float64), nan=np.inf) <= self.error_bound
+
+    @property
+    def novelty_ok(self) -> np.ndarray:
+        return np.ones(len(self.error), bool) if self.novelty is None else self.novelty <= self.novelty_limit
+
+    @property
+    def in_distribution(self) -> np.ndarray:
+        """``(M,)`` bool: the scenes that pass both checks."""
+        return self.error_ok & self.novelty_ok
+
+    def reason(self, index: int) -> str:
+        """Why scene ``index`` is out of distribution, in words (empty when it is not)."""
+        reasons = []
+        if not self.error_ok[index]:
+            reasons.append(f"scene reconstruction error {self.error[index]:.3e} above the bound {self.error_bound:.3e}")
+        if not self.novelty_ok[index]:
+            reasons.append(f"changed outside the demonstrated scenes by {self.novelty[index]:.2f} of a demonstration's change (limit {self.novelty_limit:.2f})")
+        return "; ".join(reasons)
+
+    def limits(self) -> str:
+        """The run's limits in words, e.g. ``bound 3.10e-03, novelty limit 0.25``."""
+        novelty = "" if self.novelty is None else f", novelty limit {self.novelty_limit:.2f}"
+        return f"bound {self.error_bound:.2e}{novelty}"
+
+    def bounds(self) -> dict:
+        """The run's limits, for reports: ``scene_error_bound`` and, with a support, ``novelty_limit``."""
+        return {"scene_error_bound": self.error_bound, **({"novelty_limit": self.novelty_limit} if self.novelty is not None else {})}
+
+    def entry(self, index: int) -> dict:
+        """Scene ``index``'s flag for reports: ``in_distribution`` and, with a support, its ``novelty``."""
+        novelty = {} if self.novelty is None else {"novelty": float(self.novelty[index])}
+        return {**novelty, "in_distribution": bool(self.in_distribution[index])}
+
+
+SUPPORT_PREFIX = "ood.support."
+"""Name prefix of the scene support's tensors in a run's weights file."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A run's out-of-distribution calibration: the error bound and, where the modality has one, the scene support."""
+
+    error: SceneErrorBound
+    support: Any = None  # nfmp.scenes.SceneSupport | None
+
+    def judge(self, modality, scenes: Sequence[Any], errors: np.ndarray) -> Verdict:
+        """The verdict on M ``scenes`` (valid observations of ``modality``) with TTO reconstruction ``errors (M,)``."""
+        if self.support is None:
+            return Verdict(np.asarray(errors), self.error.bound)
+        return Verdict(np.asarray(errors), self.error.bound, self.support.novelty(modality.stack(scenes)), self.support.limit)
+
+    def to_state(self) -> tuple[dict, dict]:
+        """Tensors and metadata entries (``scene_error_bound``, ``scene_support``) to store in the run."""
+        tensors, support = ({}, None) if self.support is None else self.support.to_state(SUPPORT_PREFIX)
+        return tensors, {"scene_error_bound": self.error.to_dict(), "scene_support": support}
+
+    @staticmethod
+    def from_state(tensors: dict, meta: dict, modality, where: str) -> Calibration | None:
+        """The calibration stored in a run, ``None`` when it has none (trained before calibration existed)."""
+        stored = meta.get("scene_error_bound")
+        if stored is None:
+            return None
+        support = meta.get("scene_support")
+        if support is not None and not isinstance(support, dict):
+            raise CheckpointError(where, f"its scene_support is malformed (a {type(support).__name__}, not a mapping)")
+        restored = None if support is None else modality.restore_support(tensors, support, SUPPORT_PREFIX, where)
+        return Calibration(SceneErrorBound.from_dict(stored, where), restored)
+
+
+def calibration_state(calibration: Calibration | None) -> tuple[dict, dict]:
+    """What a run stores of ``calibration`` (:meth:`Calibration.to_state`), with entries saying "none" for ``None``."""
+    return ({}, {"scene_error_bound": None, "scene_support": None}) if calibration is None else calibration.to_state()
+
+
+def without_calibration(tensors: dict, meta: dict) -> tuple[dict, dict]:
+    """A run's tensors and metadata with any calibration removed (what it was before calibration existed)."""
+    return {k: v for k, v in tensors.items() if not k.startswith(SUPPORT_PREFIX)}, {
+        k: v for k, v in meta.items() if k not in ("scene_error_bound", "scene_support")
+    }
+
+
+def calibrate(
+    model, modality, scenes: Sequence[Any], tto: TTOConfig, margin: float = DEFAULT_MARGIN, novelty_limit: float | None = None
+) -> Calibration | None:
+    """Leave-one-out TTO of the training ``scenes`` (in training order) on ``model`` and the modality's scene
+    support (``novelty_limit``: its limit, ``None`` for the modality's default); ``None`` with fewer than two
+    training scenes (nothing to leave one out from)."""
     from nfmp.infer import test_time_optimise
 
     if len(scenes) < 2:
         return None
+    support = modality.fit_support(scenes, novelty_limit)  # first: a bad limit is refused before the long part
     tto = dataclasses.replace(tto, starts=min(tto.starts, len(scenes) - 1))
     result = test_time_optimise(model, modality, scenes, tto, leave_out=list(range(len(scenes))))
-    return SceneErrorBound(tuple(float(e) for e in result.reconstruction_error), float(margin))
+    return Calibration(SceneErrorBound(tuple(float(e) for e in result.reconstruction_error), float(margin)), support)
 
 
-def calibrate_run(run_dir, dataset, margin: float = DEFAULT_MARGIN) -> SceneErrorBound:
+def calibrate_run(run_dir, dataset, margin: float = DEFAULT_MARGIN, novelty_limit: float | None = None) -> Calibration:
     """Add (or redo) the calibration of the NFMP run in ``run_dir`` from its training ``dataset`` (the same demos,
-    in the same order); the weights are rewritten unchanged, with the bound in their metadata and ``run.json``."""
+    in the same order); the model's weights are rewritten unchanged, with the calibration beside them."""
     from nfmp.infer import TrainedRun
     from nfmp.runs import read_run, write_run
 
     weights, tensors, meta = read_run(run_dir)
     if meta.get("method", "nfmp") != "nfmp":
         raise CheckpointError(weights, f"holds a {meta.get('method')!r} model; only nfmp runs have a scene reconstruction to calibrate")
+    tensors, meta = without_calibration(tensors, meta)
     run = TrainedRun.restore(tensors, meta, weights)
     if [d.name for d in dataset.demos] != run.dataset["demo_names"]:
         raise ConfigError(f"the dataset's demos are not the ones {weights} was trained on (names or order differ)")
     run.modality.check_compatible(dataset.scene_list(), run.dataset["scene_signature"], "training scene")
-    bound = calibrate(run.model, run.modality, dataset.scene_list(), run.config.tto, margin)
-    if bound is None:
+    calibration = calibrate(run.model, run.modality, dataset.scene_list(), run.config.tto, margin, novelty_limit)
+    if calibration is None:
         raise ConfigError(f"{weights} was trained on a single scene: there is nothing to leave one out from")
-    write_run(weights.parent, tensors, meta | {"scene_error_bound": bound.to_dict()})
-    return bound
+    extra, entries = calibration.to_state()
+    write_run(weights.parent, tensors | extra, meta | entries)
+    return calibration

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.errors import ConfigError, UnsafeOutputError
+from nfmp.ood import Verdict
 
 FORMATS = (".csv", ".json", ".npy")
 
@@ -24,8 +25,7 @@ def write_predictions(
     reconstruction_error: np.ndarray | None = None,
     weights: np.ndarray | None = None,
     time_unit: str = "normalised",
-    in_distribution: np.ndarray | None = None,
-    error_bound: float | None = None,
+    verdict: Verdict | None = None,
 ) -> list[Path]:
     """Write ``trajectories (S, T, n)`` (joint values in ``units``) at ``times (T,)`` (in ``time_unit``:
     ``normalised`` for [0, 1], or ``s``); returns the files written. Non-finite trajectories are refused
@@ -33,11 +33,11 @@ def write_predictions(
 
     ``reconstruction_error (S,)`` and ``weights (S, N_train)`` are NFMP's (scene reconstruction MSE after
     test-time optimisation, convex weights on the training embeddings); other methods have neither.
-    ``in_distribution (S,)`` and ``error_bound`` are the out-of-distribution flag of a calibrated NFMP run
-    (:mod:`nfmp.ood`).
+    ``verdict`` is the out-of-distribution flag of a calibrated NFMP run (:class:`nfmp.ood.Verdict`).
 
     - ``.json``: ``{"joint_names", "units", "times", "trajectories" (S, T, n), "scenes": [{"scene",
-      "reconstruction_mse", "scene_error_bound", "in_distribution", "weights"}]}``;
+      "reconstruction_mse", "scene_error_bound", "novelty_limit", "novelty", "in_distribution", "weights"}]}``
+      (``novelty`` and its limit where the run has a scene support);
     - ``.csv``: long format, one row per scene and time step: ``scene, [reconstruction_mse, [in_distribution,]] t,
       <joints...>`` (``in_distribution`` is ``true`` or ``false``);
     - ``.npy``: the ``(S, T, n)`` array, with the scene names, times and errors in a sidecar ``<name>.json`` (which
@@ -55,7 +55,7 @@ def write_predictions(
         {
             "scene": name,
             **({"reconstruction_mse": float(reconstruction_error[i])} if reconstruction_error is not None else {}),
-            **({"scene_error_bound": error_bound, "in_distribution": bool(in_distribution[i])} if in_distribution is not None else {}),
+            **({**verdict.bounds(), **verdict.entry(i)} if verdict is not None else {}),
             **({"weights": weights[i].tolist()} if weights is not None else {}),
         }
         for i, name in enumerate(scene_names)

@@ -23,7 +23,7 @@ from nfmp.data import DemonstrationSet
 from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
-from nfmp.ood import calibrate
+from nfmp.ood import calibrate, calibration_state
 from nfmp.runs import (
     LOG_FILE,
     MODEL_FILE,
@@ -185,12 +185,14 @@ class Trainer:
 
     def save_model(self) -> None:
         """Write the final weights (no optimiser state) and the out-of-distribution calibration
-        (:func:`nfmp.ood.calibrate`, leave-one-out TTO of the training scenes) to ``model.safetensors``."""
+        (:func:`nfmp.ood.calibrate`: leave-one-out TTO of the training scenes, the scene support) to
+        ``model.safetensors``."""
         self.model.eval()
-        bound = calibrate(self.model, self.model.scene_modality, self.dataset.scene_list(), self.config.tto)
-        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
+        calibration = calibrate(self.model, self.model.scene_modality, self.dataset.scene_list(), self.config.tto)
+        extra, entries = calibration_state(calibration)
+        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()} | extra
         meta = {**self.meta, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps}
-        write_run(self.run_dir, tensors, meta | {"scene_error_bound": None if bound is None else bound.to_dict()})
+        write_run(self.run_dir, tensors, meta | entries)
 
     def save_state(self) -> None:
         """Write the full training state to ``checkpoint.safetensors``."""

@@ -15,6 +15,8 @@ def test_out_of_range_scenes_leave_the_bounds_and_distractor_scenes_stay_inside(
     for scene in parameters:
         outside = [max(low - scene[n], scene[n] - high) for n, (low, high) in bounds.items()]
         assert max(outside) >= beyond - 1e-9, scene
+    _, far = out_of_range_scenes(task_name, 3, seed=1, image_size=16, beyond=(0.3, 0.3))
+    assert [max(max(low - s[n], s[n] - high) for n, (low, high) in bounds.items()) for s in far] == pytest.approx([0.3] * 3)
     images, parameters = distractor_scenes(task_name, 3, seed=0, image_size=64)
     plain, _ = distractor_scenes(task_name, 3, seed=0, image_size=64, distractors=0)
     assert all(low <= scene[n] <= high for scene in parameters for n, (low, high) in bounds.items())

@@ -63,11 +63,12 @@ class Evaluation:
             report["scene_reconstruction_mse"] = float(self.reconstruction_error.mean())
             for entry, rec in zip(report["demos"], self.reconstruction_error):
                 entry["scene_reconstruction_mse"] = float(rec)
-        if self.in_distribution is not None:
-            report["scene_error_bound"] = self.prediction.error_bound
-            report["out_of_distribution"] = int((~self.in_distribution).sum())
-            for entry, flag in zip(report["demos"], self.in_distribution):
-                entry["in_distribution"] = bool(flag)
+        verdict = None if self.prediction is None else self.prediction.verdict
+        if verdict is not None:
+            report.update(verdict.bounds())
+            report["out_of_distribution"] = int((~verdict.in_distribution).sum())
+            for index, entry in enumerate(report["demos"]):
+                entry.update(verdict.entry(index))
         return report
 
     def table(self) -> str:
@@ -87,7 +88,7 @@ class Evaluation:
             f"| **overall** | **{self.joint_error.mean():.3f}** | "
             + " | ".join(f"{v:.3f}" for v in self.joint_mae.mean(axis=0))
             + (f" | {self.reconstruction_error.mean():.2e}" if scene else "")
-            + (f" | {int(flags.sum())} of {count} (bound {self.prediction.error_bound:.2e})" if flags is not None else "")
+            + (f" | {int(flags.sum())} of {count} ({self.prediction.verdict.limits()})" if flags is not None else "")
             + " |"
         )
         return "\n".join([header, rule, *rows, overall])
@@ -130,3 +131,4 @@ def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = Fa
         prediction=prediction,
         seconds=time.perf_counter() - started,
     )
+

@@ -22,6 +22,7 @@ from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
 from nfmp.infer import Prediction, TrainedRun, load_run, predict
 from nfmp.methods.base import Method, register
+from nfmp.ood import calibration_state
 from nfmp.train import train
 
 
@@ -87,17 +88,16 @@ class NFMPMethod(Method):
     def _meta(self) -> dict:
         """Besides the common entries, what :class:`nfmp.infer.TrainedRun` needs (model spec, final step, the
         out-of-distribution calibration)."""
-        bound = self.run.scene_error_bound
         return {
             **super()._meta(),
             "spec": self.run.model.spec.to_dict(),
             "kind": "model",
             "step": self.run.config.train.steps,
-            "scene_error_bound": None if bound is None else bound.to_dict(),
+            **calibration_state(self.run.calibration)[1],
         }
 
     def _tensors(self) -> dict[str, torch.Tensor]:
-        return {f"model.{k}": v.cpu() for k, v in self.run.model.state_dict().items()}
+        return {f"model.{k}": v.cpu() for k, v in self.run.model.state_dict().items()} | calibration_state(self.run.calibration)[0]
 
     def _restore(self, tensors: dict[str, torch.Tensor], meta: dict, where: str) -> None:
         self.run = TrainedRun.restore(tensors, meta, Path(where))

@@ -6,7 +6,7 @@ docs/method.md, "Adding a modality"). The field that models a scene is the gener
 """
 
 from nfmp.errors import ConfigError
-from nfmp.scenes.base import FieldEvaluator, GridBank, PointBank, SceneBank, SceneModality
+from nfmp.scenes.base import FieldEvaluator, GridBank, PointBank, SceneBank, SceneModality, SceneSupport
 from nfmp.scenes.image import RGBImageModality
 
 SCENE_MODALITIES: dict[str, type[SceneModality]] = {}
@@ -36,6 +36,7 @@ __all__ = [
     "RGBImageModality",
     "SceneBank",
     "SceneModality",
+    "SceneSupport",
     "register_scene_modality",
     "scene_modality",
 ]

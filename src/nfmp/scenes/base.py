@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from nfmp.errors import DatasetError
+from nfmp.errors import CheckpointError, DatasetError
 
 FieldEvaluator = Callable[[torch.Tensor], torch.Tensor]
 """``coords (P, coord_dim) -> values (M, P, value_dim)``: a trained scene field for M embeddings."""
@@ -87,12 +87,40 @@ class SceneModality(ABC):
         """An ``(H, W, 3)`` uint8 picture of an observation for figures, or ``None`` if the modality has none."""
         return None
 
+    def fit_support(self, observations: Sequence[Any], limit: float | None = None) -> SceneSupport | None:
+        """Where the training ``observations`` differ, to flag new scenes that changed elsewhere
+        (:class:`SceneSupport`, with novelty ``limit``, ``None``: the modality's default); ``None`` (the default)
+        if the modality has no such check."""
+        return None
+
+    def restore_support(self, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> SceneSupport:
+        """The support :meth:`fit_support` gave, from its stored state; :class:`CheckpointError` at ``where`` if
+        this modality has none or the state is malformed."""
+        raise CheckpointError(where, f"stores a scene support, which the {self.name!r} scene modality does not have")
+
     def stack(self, observations: Sequence[Any]) -> np.ndarray:
         """Observations as one array ``(N, ...)`` for methods that compare them directly (nearest, C-CNMP)."""
         try:
             return np.stack([np.asarray(o) for o in observations])
         except ValueError as err:
             raise DatasetError("scenes", f"{self.name} observations of different sizes cannot be stacked ({err})") from None
+
+
+class SceneSupport(ABC):
+    """What the training scenes of a modality cover, for an out-of-distribution check beside the reconstruction
+    error (:mod:`nfmp.ood`): a new scene's **novelty** says how much of it lies where no training scene varied, in
+    units of how much one training scene varies; above :attr:`limit` it is out of distribution."""
+
+    limit: float
+
+    @abstractmethod
+    def novelty(self, observations: Sequence[Any]) -> np.ndarray:
+        """``(M,)`` novelty of M observations (0 inside what the training scenes covered)."""
+
+    @abstractmethod
+    def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
+        """Tensors (names starting with ``prefix``) and JSON metadata that :meth:`SceneModality.restore_support`
+        reads back."""
 
 
 class SceneBank(ABC):

@@ -11,6 +11,7 @@ from PIL import Image, UnidentifiedImageError
 
 from nfmp.errors import DatasetError
 from nfmp.scenes.base import FieldEvaluator, GridBank, SceneModality
+from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, ImageSupport
 
 _RENDER_CHUNK = 16384
 
@@ -88,6 +89,13 @@ class RGBImageModality(SceneModality):
     def preview(self, observation: np.ndarray) -> np.ndarray:
         """The image itself."""
         return observation
+
+    def fit_support(self, observations: Sequence[np.ndarray], limit: float | None = None) -> ImageSupport | None:
+        """The demonstrated region of the training images (:class:`nfmp.scenes.image_support.ImageSupport`)."""
+        return ImageSupport.fit(self.stack(observations), DEFAULT_NOVELTY_LIMIT if limit is None else limit)
+
+    def restore_support(self, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
+        return ImageSupport.from_state(tensors, meta, prefix, where)
 
     def bank(self, observations: Sequence[np.ndarray]) -> GridBank:
         images = self.stack(observations)

@@ -23,12 +23,20 @@ PEG_BEYOND = 0.16
 """How far (m) beyond its bounds an out-of-range peg-in-hole box centre lies, at least (one box side)."""
 WALL_BEYOND = 0.08
 """How far (m) beyond its bounds an out-of-range wall height or gap position lies, at least."""
+SPREAD = 0.04
+"""By default the distance beyond the bounds is uniform in [PEG_BEYOND or WALL_BEYOND, that + SPREAD]."""
 
 
-def out_of_range_scenes(task_name: str, count: int, seed: int = 0, image_size: int = 128) -> tuple[list[np.ndarray], list[dict]]:
-    """``count`` images ``(H, W, 3)`` uint8 of scenes outside the task's parameter range, and their parameters."""
+def out_of_range_scenes(
+    task_name: str, count: int, seed: int = 0, image_size: int = 128, beyond: tuple[float, float] | None = None
+) -> tuple[list[np.ndarray], list[dict]]:
+    """``count`` images ``(H, W, 3)`` uint8 of scenes outside the task's parameter range, and their parameters;
+    ``beyond``: the range (m) of the distance beyond the bounds (default: from the task's constant above)."""
     task, rng = get_task(task_name), np.random.default_rng(seed)
-    parameters = [_outside(task, rng) for _ in range(count)]
+    if beyond is None:
+        low = PEG_BEYOND if task.name == "peg-in-hole" else WALL_BEYOND
+        beyond = (low, low + SPREAD)
+    parameters = [_outside(task, rng, beyond) for _ in range(count)]
     return _render(task, parameters, image_size, [[] for _ in parameters]), parameters
 
 
@@ -43,17 +51,17 @@ def distractor_scenes(
     return _render(task, parameters, image_size, cubes), parameters
 
 
-def _outside(task: Task, rng: np.random.Generator) -> dict[str, float]:
-    """In-range parameters with one of them (peg-in-hole: one or both) pushed beyond its bounds."""
+def _outside(task: Task, rng: np.random.Generator, beyond: tuple[float, float]) -> dict[str, float]:
+    """In-range parameters with one of them (peg-in-hole: one or both) pushed beyond its bounds by a distance
+    uniform in ``beyond``."""
     parameters = task.sample(1, int(rng.integers(2**31)))[0]
-    beyond = PEG_BEYOND if task.name == "peg-in-hole" else WALL_BEYOND
     names = task.parameter_names
     pushed = names if task.name == "peg-in-hole" and rng.random() < 0.3 else [names[rng.integers(len(names))]]
     for name in pushed:
         low, high = task.bounds()[name]
         # a wall height only goes up (a wall cannot be lower than the table)
         above = rng.random() < 0.5 or (task.name == "wall-avoidance" and name != "gap_y")
-        distance = beyond + rng.uniform(0.0, 0.04)
+        distance = rng.uniform(*beyond)
         parameters[name] = high + distance if above else low - distance
     return parameters
 
