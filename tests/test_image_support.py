@@ -47,6 +47,14 @@ def test_novelty_is_zero_in_range_near_one_for_a_square_outside_and_small_for_a_
     assert (novelty <= support.limit).tolist() == [True, True, False, False, False, False, True]
 
 
+def test_a_scene_missing_what_every_demonstration_had_is_novel():
+    support = ImageSupport.fit(TRAINING)
+    assert support.least == pytest.approx(support.unit)  # every training square is whole
+    empty, clipped = _scene(0, 0, side=0), _scene(20, 20)
+    clipped[20:32, 26:32] = _scene(0, 0, side=0)[20:32, 26:32]  # half the square gone (as if it left the image)
+    assert support.novelty(np.stack([empty, clipped])) == pytest.approx([1.0, 0.5])
+
+
 def test_a_change_of_colour_within_the_tolerance_is_no_change():
     support = ImageSupport.fit(TRAINING)
     brighter = (_scene(26, 26).astype(int) + 25).clip(0, 255).astype(np.uint8)  # < 10 % of 255 everywhere
@@ -70,7 +78,7 @@ def test_the_support_round_trips_through_its_state_and_refuses_damaged_ones():
     tensors, meta = support.to_state(SUPPORT_PREFIX)
     back = rgb.restore_support(tensors, meta, SUPPORT_PREFIX, "run/model.safetensors")
     assert (back.reference == support.reference).all() and (back.region == support.region).all()
-    assert (back.unit, back.limit) == (support.unit, support.limit)
+    assert (back.unit, back.least, back.limit) == (support.unit, support.least, support.limit)
     with pytest.raises(CheckpointError, match="model.safetensors.*scene support is malformed"):
         rgb.restore_support({}, meta, SUPPORT_PREFIX, "run/model.safetensors")
     with pytest.raises(CheckpointError, match="tolerance"):
@@ -80,4 +88,6 @@ def test_the_support_round_trips_through_its_state_and_refuses_damaged_ones():
     with pytest.raises(CheckpointError, match="malformed"):
         rgb.restore_support(tensors, meta | {"unit": float("nan")}, SUPPORT_PREFIX, "here")
     with pytest.raises(ConfigError, match="limit"):
-        ImageSupport(support.reference, support.region, support.unit, limit=-1.0)
+        ImageSupport(support.reference, support.region, support.unit, support.least, limit=-1.0)
+    with pytest.raises(ConfigError, match="least change"):
+        ImageSupport(support.reference, support.region, support.unit, 2 * support.unit)

@@ -59,7 +59,7 @@ def test_a_box_outside_the_training_range_is_flagged_by_its_novelty(trained_run)
     result = predict(trained_run, [outside, inside])
     assert result.in_distribution.tolist() == [False, True]
     assert not result.verdict.novelty_ok[0] and result.verdict.novelty[1] == 0
-    assert "outside the demonstrated scenes" in result.verdict.reason(0) and result.verdict.reason(1) == ""
+    assert "novelty" in result.verdict.reason(0) and result.verdict.reason(1) == ""
 
 
 def test_the_bound_is_checked_when_stored_and_read():
@@ -75,8 +75,8 @@ def test_the_bound_is_checked_when_stored_and_read():
     assert verdict.in_distribution.tolist() == [True, True, False, False]
     both = Verdict(np.array([1e-3, 1e-3, 9e-3]), bound.bound, np.array([0.0, 0.5, 0.5]), 0.25)
     assert both.in_distribution.tolist() == [True, False, False]
-    assert both.reason(0) == "" and "outside the demonstrated" in both.reason(1) and "reconstruction" not in both.reason(1)
-    assert "reconstruction error" in both.reason(2) and "outside the demonstrated" in both.reason(2)
+    assert both.reason(0) == "" and "novelty 0.50 above the limit 0.25" in both.reason(1) and "reconstruction" not in both.reason(1)
+    assert "reconstruction error" in both.reason(2) and "novelty" in both.reason(2)
     assert both.entry(1) == {"novelty": 0.5, "in_distribution": False} and both.bounds() == {"scene_error_bound": bound.bound, "novelty_limit": 0.25}
 
 

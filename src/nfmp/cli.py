@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
-    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or changed outside the demonstrated region (nfmp only)")
+    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or its novelty above the limit: changed where no demonstration did, or less than any did (nfmp only)")
     predict.set_defaults(func=_predict)
 
     evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Predict every test scene with the method of RUN_DIR; joint error (per-step L2 over joints, averaged; against the nearest demonstrated trajectory where a scene has several) and per-joint MAE.")

@@ -7,7 +7,8 @@ explains badly (a blank or noisy image, objects where no training scene had them
    *other* training embeddings (leave-one-out), which imitates an unseen scene of the training distribution,
    corners of the range included; the bound is ``margin`` x the largest of those errors (:data:`DEFAULT_MARGIN`).
 2. **Novelty** (:class:`nfmp.scenes.SceneSupport`, where the scene modality has one): how much of the new scene
-   changed where no training scene varied (for images: :mod:`nfmp.scenes.image_support`). It catches what the
+   changed where no training scene varied, or how much less it changed than any training scene did (for images:
+   :mod:`nfmp.scenes.image_support`). It catches what the
    error cannot when the training scenes are sparse: an object just outside the demonstrated range is explained
    as badly as an unseen in-range one, but it lies elsewhere.
 
@@ -22,12 +23,15 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from nfmp.config import TTOConfig
 from nfmp.errors import CheckpointError, ConfigError
+
+if TYPE_CHECKING:
+    from nfmp.scenes import SceneModality, SceneSupport
 
 DEFAULT_MARGIN = 1.25
 """Bound = this x the largest leave-one-out error: above the worst unseen in-range scene on both tasks."""
@@ -103,7 +107,10 @@ class Verdict:
         if not self.error_ok[index]:
             reasons.append(f"scene reconstruction error {self.error[index]:.3e} above the bound {self.error_bound:.3e}")
         if not self.novelty_ok[index]:
-            reasons.append(f"changed outside the demonstrated scenes by {self.novelty[index]:.2f} of a demonstration's change (limit {self.novelty_limit:.2f})")
+            reasons.append(
+                f"novelty {self.novelty[index]:.2f} above the limit {self.novelty_limit:.2f} (it changed where no demonstration did, "
+                "or less than any demonstration did)"
+            )
         return "; ".join(reasons)
 
     def limits(self) -> str:
@@ -130,9 +137,9 @@ class Calibration:
     """A run's out-of-distribution calibration: the error bound and, where the modality has one, the scene support."""
 
     error: SceneErrorBound
-    support: Any = None  # nfmp.scenes.SceneSupport | None
+    support: SceneSupport | None = None
 
-    def judge(self, modality, scenes: Sequence[Any], errors: np.ndarray) -> Verdict:
+    def judge(self, modality: SceneModality, scenes: Sequence[Any], errors: np.ndarray) -> Verdict:
         """The verdict on M ``scenes`` (valid observations of ``modality``) with TTO reconstruction ``errors (M,)``."""
         if self.support is None:
             return Verdict(np.asarray(errors), self.error.bound)
@@ -144,7 +151,7 @@ class Calibration:
         return tensors, {"scene_error_bound": self.error.to_dict(), "scene_support": support}
 
     @staticmethod
-    def from_state(tensors: dict, meta: dict, modality, where: str) -> Calibration | None:
+    def from_state(tensors: dict, meta: dict, modality: SceneModality, where: str) -> Calibration | None:
         """The calibration stored in a run, ``None`` when it has none (trained before calibration existed)."""
         stored = meta.get("scene_error_bound")
         if stored is None:

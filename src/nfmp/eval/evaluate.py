@@ -131,4 +131,3 @@ def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = Fa
         prediction=prediction,
         seconds=time.perf_counter() - started,
     )
-

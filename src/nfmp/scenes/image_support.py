@@ -8,12 +8,18 @@ unseen in-range scene when the training scenes are sparse: both are explained eq
 - the **demonstrated region**: the convex hull, in the image plane, of every pixel where some training image
   differs from the reference (where the demonstrations moved things);
 - the **unit**: how much one demonstration changes, the median share of pixels a training image differs from the
-  reference by (over the training images that differ at all).
+  reference by (over the training images that differ at all);
+- the **least** share any training image differs from the reference by (every peg-in-hole scene shows a box).
 
-A new image's **novelty** is its largest connected patch of changed pixels outside the demonstrated region, in
-units: an object about as large as the demonstrations' placed outside their region scores near 1, a small
-distractor a fraction, an in-range scene 0. A pixel has changed when one of its colours differs from the
-reference by more than :data:`TOLERANCE` of the full scale. Where the training images vary everywhere (a moving
+A new image's **novelty**, in units, is the larger of
+
+- its largest connected patch of changed pixels outside the demonstrated region: an object about as large as the
+  demonstrations' placed outside their region scores near 1, a small distractor a fraction, an in-range scene 0;
+- how much less it changed than the least-changing training image: an object that left the image (or the scene)
+  scores near 1, a scene with everything the demonstrations had 0.
+
+A pixel has changed when one of its colours differs from the reference by more than :data:`TOLERANCE` of the full
+scale. Where the training images vary everywhere (a moving
 camera, changing light) the region is the whole image and novelty is always 0: the check is as sharp as the
 demonstrations are controlled.
 """
@@ -47,18 +53,21 @@ class ImageSupport(SceneSupport):
         reference: ``(H, W, 3)`` uint8, the pixelwise median of the training images.
         region: ``(H, W)`` bool, the demonstrated region.
         unit: the median share of pixels (0-1] a training image that differs from the reference differs by.
+        least: the smallest share [0, unit] of pixels any training image differs from the reference by.
         limit: the largest novelty still in distribution.
     """
 
-    def __init__(self, reference: np.ndarray, region: np.ndarray, unit: float, limit: float = DEFAULT_NOVELTY_LIMIT) -> None:
+    def __init__(self, reference: np.ndarray, region: np.ndarray, unit: float, least: float, limit: float = DEFAULT_NOVELTY_LIMIT) -> None:
         if not (math.isfinite(unit) and 0 < unit <= 1):
             raise ConfigError(f"a demonstration's change must be a share in (0, 1], got {unit!r}")
+        if not (math.isfinite(least) and 0 <= least <= unit):
+            raise ConfigError(f"the least change of a demonstration must be a share in [0, {unit}], got {least!r}")
         if not (math.isfinite(limit) and limit > 0):
             raise ConfigError(f"the novelty limit must be a positive number, got {limit!r}")
         if reference.ndim != 3 or reference.shape[2] != 3 or region.shape != reference.shape[:2]:
             raise ConfigError(f"reference {reference.shape} and region {region.shape} must be (H, W, 3) and (H, W)")
         self.reference, self.region = reference.astype(np.uint8), region.astype(bool)
-        self.unit, self.limit = float(unit), float(limit)
+        self.unit, self.least, self.limit = float(unit), float(least), float(limit)
 
     @classmethod
     def fit(cls, images: np.ndarray, limit: float = DEFAULT_NOVELTY_LIMIT) -> ImageSupport | None:
@@ -69,23 +78,23 @@ class ImageSupport(SceneSupport):
         shares = changed.mean(axis=(1, 2))
         if not shares.any():
             return None
-        return cls(reference, _filled_hull(changed.any(axis=0)), float(np.median(shares[shares > 0])), limit)
+        return cls(reference, _filled_hull(changed.any(axis=0)), float(np.median(shares[shares > 0])), float(shares.min()), limit)
 
     def novelty(self, observations: Any) -> np.ndarray:
-        """``(M,)``: the largest 8-connected patch of changed pixels outside the region in each of M images
-        ``(M, H, W, 3)`` uint8, as a multiple of :attr:`unit`."""
-        outside = _changed(np.asarray(observations), self.reference) & ~self.region
-        pixels = self.region.size
-        scores = []
-        for mask in outside:
+        """``(M,)`` for M images ``(M, H, W, 3)`` uint8, as multiples of :attr:`unit`: the larger of the largest
+        8-connected patch of changed pixels outside the region and the shortfall of changed pixels below
+        :attr:`least`."""
+        changed = _changed(np.asarray(observations), self.reference)
+        shortfall = np.maximum(self.least - changed.mean(axis=(1, 2)), 0.0)
+        outside = []
+        for mask in changed & ~self.region:
             labels, count = ndimage.label(mask, structure=_EIGHT_NEIGHBOURS)
-            largest = np.bincount(labels.ravel())[1:].max() if count else 0
-            scores.append(largest / pixels / self.unit)
-        return np.array(scores, dtype=np.float64)
+            outside.append(np.bincount(labels.ravel())[1:].max() / mask.size if count else 0.0)
+        return np.maximum(np.array(outside), shortfall) / self.unit
 
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
         tensors = {f"{prefix}reference": torch.from_numpy(self.reference.copy()), f"{prefix}region": torch.from_numpy(self.region.astype(np.uint8))}
-        return tensors, {"unit": self.unit, "limit": self.limit, "tolerance": TOLERANCE}
+        return tensors, {"unit": self.unit, "least": self.least, "limit": self.limit, "tolerance": TOLERANCE}
 
     @classmethod
     def from_state(cls, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
@@ -95,7 +104,7 @@ class ImageSupport(SceneSupport):
                 raise TypeError(f"reference and region must be uint8, got {reference.dtype} and {region.dtype}")
             if float(meta["tolerance"]) != TOLERANCE:
                 raise ValueError(f"it was measured with a colour tolerance of {meta['tolerance']}, this version uses {TOLERANCE}")
-            return cls(reference.numpy(), region.numpy().astype(bool), float(meta["unit"]), float(meta["limit"]))
+            return cls(reference.numpy(), region.numpy().astype(bool), float(meta["unit"]), float(meta["least"]), float(meta["limit"]))
         except (KeyError, TypeError, ValueError, ConfigError) as err:
             raise CheckpointError(where, f"its scene support is malformed ({err})") from None
 
