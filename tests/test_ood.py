@@ -45,7 +45,8 @@ def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_r
     assert result.verdict.error_bound == trained_run.calibration.error.bound
     assert result.in_distribution[: len(scenes)].all(), result.tto.reconstruction_error
     assert not result.in_distribution[len(scenes) :].any(), result.tto.reconstruction_error[len(scenes) :]
-    # measured: every unseen grid scene below a fifth of the bound, blank and noise at least 6x above it
+    # over seeds 0-4 and 1-2 threads (benchmarks/bench_test_spread.py --cases ood): unseen scenes at most 0.87 of
+    # the bound, blank and noise at least 5.5 times above it
     assert result.tto.reconstruction_error[len(scenes) :].min() > 3 * result.verdict.error_bound
     assert (result.verdict.novelty[: len(scenes)] == 0).all()
 
