@@ -8,9 +8,9 @@ explains badly (a blank or noisy image, objects where no training scene had them
    corners of the range included; the bound is ``margin`` x the largest of those errors (:data:`DEFAULT_MARGIN`).
 2. **Novelty** (:class:`nfmp.scenes.SceneSupport`, where the scene modality has one): how much of the new scene
    changed where no training scene varied, or how much less it changed than any training scene did (for images:
-   :mod:`nfmp.scenes.image_support`). It catches what the
-   error cannot when the training scenes are sparse: an object just outside the demonstrated range is explained
-   as badly as an unseen in-range one, but it lies elsewhere.
+   :mod:`nfmp.scenes.image_support`). It catches what the error cannot when the training scenes are sparse: an
+   object just outside the demonstrated range is explained as badly as an unseen in-range one, but it lies
+   elsewhere.
 
 A scene is ``in_distribution`` when it passes both (:class:`Verdict`). The run stores the :class:`Calibration`
 (``scene_error_bound`` and ``scene_support`` in its metadata, the support's arrays as ``ood.support.*`` tensors);
@@ -23,6 +23,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -88,15 +89,15 @@ class Verdict:
     novelty: np.ndarray | None = None
     novelty_limit: float | None = None
 
-    @property
+    @cached_property
     def error_ok(self) -> np.ndarray:
         return np.nan_to_num(np.asarray(self.error, dtype=np.float64), nan=np.inf) <= self.error_bound
 
-    @property
+    @cached_property
     def novelty_ok(self) -> np.ndarray:
         return np.ones(len(self.error), bool) if self.novelty is None else self.novelty <= self.novelty_limit
 
-    @property
+    @cached_property
     def in_distribution(self) -> np.ndarray:
         """``(M,)`` bool: the scenes that pass both checks."""
         return self.error_ok & self.novelty_ok

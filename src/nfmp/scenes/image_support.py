@@ -19,9 +19,8 @@ A new image's **novelty**, in units, is the larger of
   scores near 1, a scene with everything the demonstrations had 0.
 
 A pixel has changed when one of its colours differs from the reference by more than :data:`TOLERANCE` of the full
-scale. Where the training images vary everywhere (a moving
-camera, changing light) the region is the whole image and novelty is always 0: the check is as sharp as the
-demonstrations are controlled.
+scale. Where the training images vary everywhere (a moving camera, changing light) the region is the whole image
+and novelty is always 0: the check is as sharp as the demonstrations are controlled.
 """
 
 from __future__ import annotations
