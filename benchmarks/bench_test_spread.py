@@ -4,8 +4,8 @@ The same seed gives other floating-point results on another CPU model (AVX2 agai
 and a CNMP or NFMP fit can land far away from a tiny difference; a test limit must sit outside the whole spread.
 This fits every case of ``tests/test_baselines.py`` (synthetic task, 3x3 grid, scored on it and on the 4x4 grid),
 the NFMP model of ``tests/test_end_to_end.py``, the out-of-distribution margins of ``tests/test_ood.py``
-(``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image), the third-party toy modalities of ``tests/test_plugins.py``
-(``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
+(``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image; the same trained
+model as ``nfmp``), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
 ``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
 error to the first one, rad) with every seed and thread count, and prints min / median / max:
 
@@ -56,11 +56,18 @@ def baseline_errors(case: str, seed: int, train_set, test_set, folder: Path) -> 
     return errors[0], errors[1]
 
 
+def small_nfmp_run(seed: int, train_set, folder: Path) -> Path:
+    """The run folder of the tests' small NFMP model trained with ``seed`` at the current thread count (trained
+    once, shared by the ``nfmp`` and ``ood`` cases)."""
+    run_dir = folder / f"nfmp_{seed}_{torch.get_num_threads()}"
+    if not run_dir.exists():
+        train(train_set, SMALL_CONFIG.replace(train=dataclasses.replace(SMALL_CONFIG.train, seed=seed)), run_dir, show_progress=False)
+    return run_dir
+
+
 def nfmp_ratio(seed: int, train_set, test_set, folder: Path) -> tuple[float, float]:
     """test_end_to_end's NFMP error on the 4x4 grid (deg) and its ratio to the nearest demo's."""
-    config = SMALL_CONFIG.replace(train=dataclasses.replace(SMALL_CONFIG.train, seed=seed))
-    run_dir = folder / f"nfmp_{seed}_{torch.get_num_threads()}"
-    train(train_set, config, run_dir, show_progress=False)
+    run_dir = small_nfmp_run(seed, train_set, folder)
     error = float(evaluate(NFMPMethod.load(run_dir), test_set).joint_error.mean())
     return error, error / float(nearest_demo_error(train_set, test_set, STEPS).mean())
 
@@ -68,9 +75,7 @@ def nfmp_ratio(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
 def ood_ratios(seed: int, train_set, test_set, folder: Path) -> tuple[float, float]:
     """test_ood's margins: the largest error / bound over the unseen 4x4 grid and the in-range probe scene, and the
     smallest error / bound over the white, black and noise images."""
-    config = SMALL_CONFIG.replace(train=dataclasses.replace(SMALL_CONFIG.train, seed=seed))
-    run_dir = folder / f"ood_{seed}_{torch.get_num_threads()}"
-    train(train_set, config, run_dir, show_progress=False)
+    run_dir = small_nfmp_run(seed, train_set, folder)
     scenes = test_set.scene_list() + [render_scene(0.3, 0.6)]
     odd = list(odd_scenes(scenes[0].shape).values())
     result = predict(load_run(run_dir), scenes + odd)
