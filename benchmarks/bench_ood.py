@@ -96,10 +96,10 @@ def flag_table(task: str, data: Path, runs: list[Calibrated], margins: list[floa
         by_margin = " | ".join(f"{100 * (ratio > m).mean():.0f} %" for m in margins)
         print(f"| {task} | {name} ({len(scenes)} x {len(runs)} seeds) | {'yes' if should_flag else 'no'} | "
               f"{1e4 * np.median(mse):.1f} ({1e4 * mse.max():.1f}) | {by_margin} | "
-              f"{np.median(novelty):.2f} ({novelty.min():.2f}-{novelty.max():.2f}) | "
+              f"{_percent_spread(novelty)} | "
               f"{100 * (novelty > limit).mean():.0f} % | {100 * flagged.mean():.0f} % |", flush=True)
     print(f"| {task} | leave-one-out maximum per seed: {', '.join(f'{1e4 * v:.1f}' for v in leave_one_out)}; calibration "
-          f"{np.median([r.seconds for r in runs]):.1f} s per run; novelty limit {limit:g} | | | " + " | " * (len(margins) + 3), flush=True)
+          f"{np.median([r.seconds for r in runs]):.1f} s per run; novelty limit {100 * limit:g} % of the image | | | " + " | " * (len(margins) + 3), flush=True)
 
 
 def beyond_table(task: str, runs: list[Calibrated], distances: list[float]) -> None:
@@ -120,8 +120,13 @@ def novelty_table(bench: Path, task: str, count: int) -> None:
     size = train.demos[0].scene.shape[0]
     for name, probe, should_flag in [("in range + 2 distractor cubes", distractor_scenes, False), ("objects outside the range", out_of_range_scenes, True)]:
         novelty = support.novelty(np.stack(probe(task, count, seed=1, image_size=size)[0]))
-        print(f"| {task} | {name} ({count}) | {'yes' if should_flag else 'no'} | {np.median(novelty):.2f} "
-              f"({novelty.min():.2f}-{novelty.max():.2f}) | {100 * (novelty > support.limit).mean():.1f} % |", flush=True)
+        print(f"| {task} | {name} ({count}) | {'yes' if should_flag else 'no'} | {_percent_spread(novelty)} | "
+              f"{100 * (novelty > support.limit).mean():.1f} % |", flush=True)
+
+
+def _percent_spread(novelty: np.ndarray) -> str:
+    """``median (min-max)`` of shares of the image, in percent."""
+    return f"{100 * np.median(novelty):.2f} ({100 * novelty.min():.2f}-{100 * novelty.max():.2f})"
 
 
 def main() -> None:
@@ -141,7 +146,7 @@ def main() -> None:
     runs = {} if args.novelty_only else {task: calibrated_runs(args.bench, task, seeds) for task in tasks}
     if runs:
         print("\n| task | scenes | should flag | MSE x 1e-4 median (max) | " + " | ".join(f"error flags, margin {m:g}" for m in margins)
-              + " | novelty median (min-max) | novelty flags | flagged (error or novelty) |")
+              + " | novelty, % of the image, median (min-max) | novelty flags | flagged (error or novelty) |")
         print("|---|---|---|---|" + "---|" * (len(margins) + 3))
         for task in tasks:
             flag_table(task, args.bench / "data" / task, runs[task], margins)
@@ -153,7 +158,7 @@ def main() -> None:
             beyond_table(task, runs[task], [float(d) for d in args.beyond.split(",")])
     if args.novelty_probes:
         print(f"\nNovelty over {args.novelty_probes} more probe scenes per kind (probe seed 1; no model involved):\n")
-        print("| task | scenes | should flag | novelty median (min-max) | flagged |")
+        print("| task | scenes | should flag | novelty, % of the image, median (min-max) | flagged |")
         print("|---|---|---|---|---|")
         for task in tasks:
             novelty_table(args.bench, task, args.novelty_probes)

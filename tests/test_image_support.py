@@ -1,4 +1,4 @@
-"""The demonstrated region of training images and the novelty of new ones (:mod:`nfmp.scenes.image_support`)."""
+"""The colour range and demonstrated region of training images and the novelty of new ones (:mod:`nfmp.scenes.image_support`)."""
 
 from __future__ import annotations
 
@@ -24,15 +24,22 @@ def _scene(row: int, col: int, side: int = SIDE, colour=(200, 40, 30)) -> np.nda
 TRAINING = np.stack([_scene(r, c) for r in (20, 26, 32) for c in (20, 26, 32)])
 
 
-def test_fit_finds_where_the_training_squares_were():
+SQUARE = SIDE * SIDE / SIZE**2
+"""The share of the image one square covers."""
+
+
+def test_fit_finds_where_the_training_squares_were_and_what_colours_each_pixel_showed():
     support = ImageSupport.fit(TRAINING)
     # every square spans 12 px and they move by 12 px in each direction: the region is the 24 x 24 px block
     assert support.region[20:44, 20:44].all() and support.region.sum() == 24 * 24
-    assert (support.reference == _scene(26, 26, side=0)).all()  # the median is the empty table
-    assert support.unit == pytest.approx(SIDE * SIDE / SIZE**2)
+    table = _scene(26, 26, side=0)
+    assert (support.reference == table).all()  # the median is the empty table
+    assert (support.low[~support.region] == table[~support.region]).all() and (support.high[~support.region] == table[~support.region]).all()
+    assert (support.low[support.region][:, 1] == 40).all() and (support.high[support.region][:, 0] == 200).all()  # red and grey in the block
+    assert support.least == pytest.approx(SQUARE)
 
 
-def test_novelty_is_zero_in_range_near_one_for_a_square_outside_and_small_for_a_dot():
+def test_novelty_is_zero_in_range_the_share_of_a_square_outside_and_small_for_a_dot():
     support = ImageSupport.fit(TRAINING)
     in_range = [_scene(23, 29), _scene(32, 20)]
     outside = [_scene(0, 0), _scene(50, 2), _scene(20, 46)]  # wholly outside the 24 x 24 block
@@ -41,18 +48,31 @@ def test_novelty_is_zero_in_range_near_one_for_a_square_outside_and_small_for_a_
     dots[2:5, 2:5], dots[58:61, 58:61] = (255, 255, 255), (0, 0, 255)  # two 3x3 px distractors, apart
     novelty = support.novelty(np.stack([*in_range, *outside, straddling, dots]))
     assert novelty[:2].tolist() == [0.0, 0.0]
-    assert novelty[2:5] == pytest.approx([1.0, 1.0, 1.0])
-    assert novelty[5] == pytest.approx(0.5)
-    assert novelty[6] == pytest.approx(9 / SIDE**2)  # the larger of the two dots, not their sum
+    assert novelty[2:5] == pytest.approx([SQUARE] * 3)
+    assert novelty[5] == pytest.approx(SQUARE / 2)
+    assert novelty[6] == pytest.approx(9 / SIZE**2)  # the larger of the two dots, not their sum
     assert (novelty <= support.limit).tolist() == [True, True, False, False, False, False, True]
+
+
+def test_a_new_colour_inside_the_region_counts_when_solid_not_as_a_thin_strip():
+    """The demonstrated region saw red and grey only: a green square there is new (the wall task's gap moved beyond
+    its range shows the background where the wall always stood); a 2 px strip of green is what an object's edge
+    between two training positions paints, and does not count inside the region (outside it does)."""
+    support = ImageSupport.fit(TRAINING)
+    green = _scene(26, 26, colour=(30, 200, 40))
+    strip_inside, strip_outside = _scene(26, 26), _scene(26, 26)
+    strip_inside[30:32, 20:44] = (30, 200, 40)
+    strip_outside[4:6, 10:34] = (30, 200, 40)
+    novelty = support.novelty(np.stack([green, strip_inside, strip_outside]))
+    assert novelty == pytest.approx([SQUARE, 0.0, 48 / SIZE**2])
+    assert (novelty > support.limit).tolist() == [True, False, True]
 
 
 def test_a_scene_missing_what_every_demonstration_had_is_novel():
     support = ImageSupport.fit(TRAINING)
-    assert support.least == pytest.approx(support.unit)  # every training square is whole
     empty, clipped = _scene(0, 0, side=0), _scene(20, 20)
     clipped[20:32, 26:32] = _scene(0, 0, side=0)[20:32, 26:32]  # half the square gone (as if it left the image)
-    assert support.novelty(np.stack([empty, clipped])) == pytest.approx([1.0, 0.5])
+    assert support.novelty(np.stack([empty, clipped])) == pytest.approx([SQUARE, SQUARE / 2])
 
 
 def test_a_change_of_colour_within_the_tolerance_is_no_change():
@@ -60,7 +80,7 @@ def test_a_change_of_colour_within_the_tolerance_is_no_change():
     brighter = (_scene(26, 26).astype(int) + 25).clip(0, 255).astype(np.uint8)  # < 10 % of 255 everywhere
     darker = (_scene(26, 26).astype(int) - 40).clip(0, 255).astype(np.uint8)  # a global light change
     assert support.novelty(brighter[None]).tolist() == [0.0]
-    assert support.novelty(darker[None])[0] > 10  # the whole table changed: far beyond any limit
+    assert support.novelty(darker[None])[0] > 0.5  # the table changed: far beyond any limit
 
 
 def test_identical_training_images_have_no_support_and_a_line_of_change_still_works():
@@ -70,24 +90,32 @@ def test_identical_training_images_have_no_support_and_a_line_of_change_still_wo
     second[20:40, 30] = (255, 0, 0)
     support = ImageSupport.fit(np.stack([first, second, first]))
     assert support.region.sum() == 20 and support.region[20:40, 30].all()
+    assert support.novelty(np.stack([first, second])).tolist() == [0.0, 0.0]
 
 
-def test_the_support_round_trips_through_its_state_and_refuses_damaged_ones():
+def test_the_support_round_trips_through_its_state_and_refuses_damaged_or_earlier_ones():
     rgb = scene_modality("rgb")
     support = rgb.fit_support(list(TRAINING))
     tensors, meta = support.to_state(SUPPORT_PREFIX)
     back = rgb.restore_support(tensors, meta, SUPPORT_PREFIX, "run/model.safetensors")
-    assert (back.reference == support.reference).all() and (back.region == support.region).all()
-    assert (back.unit, back.least, back.limit) == (support.unit, support.least, support.limit)
+    for name in ("low", "high", "reference", "region"):
+        assert (getattr(back, name) == getattr(support, name)).all()
+    assert (back.least, back.limit) == (support.least, support.limit)
     with pytest.raises(CheckpointError, match="model.safetensors.*scene support is malformed"):
         rgb.restore_support({}, meta, SUPPORT_PREFIX, "run/model.safetensors")
     with pytest.raises(CheckpointError, match="tolerance"):
         rgb.restore_support(tensors, meta | {"tolerance": 0.3}, SUPPORT_PREFIX, "here")
+    with pytest.raises(CheckpointError, match="solid"):
+        rgb.restore_support(tensors, meta | {"solid": 0.1}, SUPPORT_PREFIX, "here")
     with pytest.raises(CheckpointError, match="uint8"):
         rgb.restore_support({k: v.float() for k, v in tensors.items()}, meta, SUPPORT_PREFIX, "here")
     with pytest.raises(CheckpointError, match="malformed"):
-        rgb.restore_support(tensors, meta | {"unit": float("nan")}, SUPPORT_PREFIX, "here")
+        rgb.restore_support(tensors, meta | {"least": float("nan")}, SUPPORT_PREFIX, "here")
+    with pytest.raises(CheckpointError, match="earlier version.*nfmp calibrate"):
+        rgb.restore_support(tensors, {"unit": 0.1, "least": 0.1, "limit": 0.25, "tolerance": 0.1}, SUPPORT_PREFIX, "here")
     with pytest.raises(ConfigError, match="limit"):
-        ImageSupport(support.reference, support.region, support.unit, support.least, limit=-1.0)
+        ImageSupport(support.low, support.high, support.reference, support.region, support.least, limit=-1.0)
     with pytest.raises(ConfigError, match="least change"):
-        ImageSupport(support.reference, support.region, support.unit, 2 * support.unit)
+        ImageSupport(support.low, support.high, support.reference, support.region, 1.5)
+    with pytest.raises(ConfigError, match="least value above"):
+        ImageSupport(support.high, support.low, support.reference, support.region, support.least)

@@ -1,5 +1,5 @@
 """The out-of-distribution flag: calibrated at training (leave-one-out TTO for the error bound, the demonstrated
-region for novelty), stored in the run, reported by predict and evaluate, and enforced by ``--strict`` (exit 3,
+colour ranges for novelty), stored in the run, reported by predict and evaluate, and enforced by ``--strict`` (exit 3,
 nothing written)."""
 
 from __future__ import annotations
@@ -52,8 +52,8 @@ def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_r
 
 
 def test_a_box_outside_the_training_range_is_flagged_by_its_novelty(trained_run):
-    """Training boxes span x, y in [0, 1]; one at x = y = 1.3 lies mostly outside every place a training box was
-    (novelty 0.89 of a training box, the limit 0.25)."""
+    """Training boxes span x, y in [0, 1]; one at x = y = 1.3 lies outside every place a training box was (novelty
+    0.049 of the image, as much as a whole box; the limit 0.01)."""
     support = trained_run.calibration.support
     assert support is not None and support.limit == DEFAULT_NOVELTY_LIMIT
     outside, inside = render_scene(1.3, 1.3), render_scene(0.3, 0.6)
@@ -74,11 +74,11 @@ def test_the_bound_is_checked_when_stored_and_read():
     assert SceneErrorBound.from_dict(bound.to_dict(), "here") == bound
     verdict = Verdict(np.array([1e-3, 3e-3, 3.1e-3, np.nan]), bound.bound)
     assert verdict.in_distribution.tolist() == [True, True, False, False]
-    both = Verdict(np.array([1e-3, 1e-3, 9e-3]), bound.bound, np.array([0.0, 0.5, 0.5]), 0.25)
+    both = Verdict(np.array([1e-3, 1e-3, 9e-3]), bound.bound, np.array([0.0, 0.05, 0.05]), 0.01)
     assert both.in_distribution.tolist() == [True, False, False]
-    assert both.reason(0) == "" and "novelty 0.50 above the limit 0.25" in both.reason(1) and "reconstruction" not in both.reason(1)
+    assert both.reason(0) == "" and "novelty 0.05 above the limit 0.01" in both.reason(1) and "reconstruction" not in both.reason(1)
     assert "reconstruction error" in both.reason(2) and "novelty" in both.reason(2)
-    assert both.entry(1) == {"novelty": 0.5, "in_distribution": False} and both.bounds() == {"scene_error_bound": bound.bound, "novelty_limit": 0.25}
+    assert both.entry(1) == {"novelty": 0.05, "in_distribution": False} and both.bounds() == {"scene_error_bound": bound.bound, "novelty_limit": 0.01}
 
 
 @pytest.fixture(scope="module")
@@ -128,12 +128,12 @@ def test_calibrate_adds_the_bound_to_an_uncalibrated_run_and_strict_needs_it(cli
     assert load_run(old).calibration is None
     assert main(["predict", str(old), "--scene", scene, "--out", str(tmp_path / "p.csv"), "--strict"]) == 2
     assert "nfmp calibrate" in capsys.readouterr().err and not (tmp_path / "p.csv").exists()
-    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "2", "--novelty-limit", "0.4"]) == 0
-    assert "novelty limit 0.40" in capsys.readouterr().out
+    assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--margin", "2", "--novelty-limit", "0.02"]) == 0
+    assert "novelty limit 0.02" in capsys.readouterr().out
     calibrated, original = load_run(old).calibration, load_run(cli_run / "run").calibration
     assert calibrated.error.margin == 2.0 and calibrated.error.leave_one_out == original.error.leave_one_out
-    assert calibrated.support.limit == 0.4
-    assert (calibrated.support.region == original.support.region).all() and calibrated.support.unit == original.support.unit
+    assert calibrated.support.limit == 0.02
+    assert (calibrated.support.low == original.support.low).all() and calibrated.support.least == original.support.least
     assert read_run(old)[1].keys() == tensors.keys() and all((read_run(old)[1][k] == tensors[k]).all() for k in tensors)
     assert all((read_run(old)[1][k] == v).all() for k, v in model_tensors.items())
     assert main(["predict", str(old), "--scene", scene, "--out", str(tmp_path / "p.csv"), "--strict"]) == 0

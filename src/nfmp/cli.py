@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
-    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or its novelty above the limit: changed where no demonstration did, or less than any did (nfmp only)")
+    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or its novelty above the limit: a patch showing what no demonstration showed there, or less than any did (nfmp only)")
     predict.set_defaults(func=_predict)
 
     evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Predict every test scene with the method of RUN_DIR; joint error (per-step L2 over joints, averaged; against the nearest demonstrated trajectory where a scene has several) and per-joint MAE.")
@@ -92,15 +92,15 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Fit every training scene by test-time optimisation on the hull of the other training embeddings (leave one out) "
             "and store margin x the largest error in the run as the bound above which predict and evaluate flag a scene as "
-            "out of distribution; store the region where the training scenes differ, outside which a change larger than the "
-            "novelty limit (in units of one demonstration's change) flags a scene too. Training does this already; use it for "
+            "out of distribution; store what the training scenes show where (for images: each pixel's colour range), so that a "
+            "patch of new content larger than the novelty limit (for images: a share of the image) flags a scene too. Training does this already; use it for "
             "runs from before, or to change the margin or the limit."
         ),
     )
     calibrate.add_argument("run", type=Path, metavar="RUN_DIR", help="an nfmp run folder")
     calibrate.add_argument("--data", type=Path, required=True, metavar="TRAIN_DIR", help="the dataset the run was trained on")
     calibrate.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help=f"bound = margin x the largest leave-one-out error (default {DEFAULT_MARGIN})")
-    calibrate.add_argument("--novelty-limit", type=float, help="the largest novelty in distribution (default: the scene modality's, 0.25 for rgb)")
+    calibrate.add_argument("--novelty-limit", type=float, help="the largest novelty in distribution (default: the scene modality's, 0.01 of the image for rgb)")
     calibrate.set_defaults(func=_calibrate)
 
     reconstruct = commands.add_parser("reconstruct", help="render the learned scenes and an interpolation strip", description="Render the scene field for every training demo and for embeddings interpolated between two demos (PNG).")
@@ -247,8 +247,8 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _verdict_line(verdict, index: int) -> str:
-    """``, novelty 0.02 (bound ..., novelty limit ...): in distribution`` or ``...: OUT OF DISTRIBUTION, <why>``."""
-    novelty = "" if verdict.novelty is None else f", novelty {verdict.novelty[index]:.2f}"
+    """``, novelty 0.002 (bound ..., novelty limit ...): in distribution`` or ``...: OUT OF DISTRIBUTION, <why>``."""
+    novelty = "" if verdict.novelty is None else f", novelty {verdict.novelty[index]:.3g}"
     reason = verdict.reason(index)
     return f"{novelty} ({verdict.limits()}): " + (f"OUT OF DISTRIBUTION, {reason}" if reason else "in distribution")
 
@@ -272,7 +272,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     print(
         f"{args.run}: leave-one-out scene reconstruction error median {np.median(errors):.3e}, max {errors.max():.3e}; "
         f"out-of-distribution bound {bound.bound:.3e} (margin {bound.margin:g})"
-        + ("" if support is None else f"; novelty limit {support.limit:.2f}")
+        + ("" if support is None else f"; novelty limit {support.limit:.3g}")
     )
     return 0
 

@@ -7,10 +7,10 @@ explains badly (a blank or noisy image, objects where no training scene had them
    *other* training embeddings (leave-one-out), which imitates an unseen scene of the training distribution,
    corners of the range included; the bound is ``margin`` x the largest of those errors (:data:`DEFAULT_MARGIN`).
 2. **Novelty** (:class:`nfmp.scenes.SceneSupport`, where the scene modality has one): how much of the new scene
-   changed where no training scene varied, or how much less it changed than any training scene did (for images:
+   shows what no training scene showed there, or how much less it changed than any training scene did (for images:
    :mod:`nfmp.scenes.image_support`). It catches what the error cannot when the training scenes are sparse: an
-   object just outside the demonstrated range is explained as badly as an unseen in-range one, but it lies
-   elsewhere.
+   object just outside the demonstrated range is explained as badly as an unseen in-range one, but it puts colours
+   where the training images never had them.
 
 A scene is ``in_distribution`` when it passes both (:class:`Verdict`). The run stores the :class:`Calibration`
 (``scene_error_bound`` and ``scene_support`` in its metadata, the support's arrays as ``ood.support.*`` tensors);
@@ -109,14 +109,14 @@ class Verdict:
             reasons.append(f"scene reconstruction error {self.error[index]:.3e} above the bound {self.error_bound:.3e}")
         if not self.novelty_ok[index]:
             reasons.append(
-                f"novelty {self.novelty[index]:.2f} above the limit {self.novelty_limit:.2f} (it changed where no demonstration did, "
-                "or less than any demonstration did)"
+                f"novelty {self.novelty[index]:.3g} above the limit {self.novelty_limit:.3g} (it shows what no demonstration "
+                "showed there, or less than any demonstration did)"
             )
         return "; ".join(reasons)
 
     def limits(self) -> str:
-        """The run's limits in words, e.g. ``bound 3.10e-03, novelty limit 0.25``."""
-        novelty = "" if self.novelty is None else f", novelty limit {self.novelty_limit:.2f}"
+        """The run's limits in words, e.g. ``bound 3.10e-03, novelty limit 0.01``."""
+        novelty = "" if self.novelty is None else f", novelty limit {self.novelty_limit:.3g}"
         return f"bound {self.error_bound:.2e}{novelty}"
 
     def bounds(self) -> dict:

@@ -108,8 +108,8 @@ class SceneModality(ABC):
 
 class SceneSupport(ABC):
     """What the training scenes of a modality cover, for an out-of-distribution check beside the reconstruction
-    error (:mod:`nfmp.ood`): a new scene's **novelty** says how far it is from what the training scenes covered
-    (e.g. how much of it changed where no training scene varied), in units of how much one training scene varies;
+    error (:mod:`nfmp.ood`): a new scene's **novelty** says how much of it lies outside what the training scenes
+    covered (for images: the largest patch showing colours no training image showed there, a share of the image);
     above :attr:`limit` it is out of distribution."""
 
     limit: float

@@ -91,7 +91,7 @@ class RGBImageModality(SceneModality):
         return observation
 
     def fit_support(self, observations: Sequence[np.ndarray], limit: float | None = None) -> ImageSupport | None:
-        """The demonstrated region of the training images (:class:`nfmp.scenes.image_support.ImageSupport`)."""
+        """The colour range and demonstrated region of the training images (:class:`nfmp.scenes.image_support.ImageSupport`)."""
         return ImageSupport.fit(self.stack(observations), DEFAULT_NOVELTY_LIMIT if limit is None else limit)
 
     def restore_support(self, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:

@@ -1,26 +1,33 @@
-"""Where the training images differ from each other, and how much a new image changed anywhere else.
+"""Which colours the training images showed at each pixel, and how much of a new image is new.
 
 The reconstruction error of test-time optimisation cannot tell an object just outside the training range from an
 unseen in-range scene when the training scenes are sparse: both are explained equally badly (BENCHMARKS.md,
-"Out-of-distribution flag"). Where the change lies can. :class:`ImageSupport` remembers
+"Out-of-distribution flag"). What the image shows where can. :class:`ImageSupport` remembers
 
-- the **reference**: the pixelwise median of the training images (for a fixed camera, the empty workspace);
-- the **demonstrated region**: the convex hull, in the image plane, of every pixel where some training image
-  differs from the reference (where the demonstrations moved things);
-- the **unit**: how much one demonstration changes, the median share of pixels a training image differs from the
-  reference by (over the training images that differ at all);
-- the **least** share any training image differs from the reference by (every peg-in-hole scene shows a box).
+- the **colour range** of every pixel: the least and the largest value of each colour channel any training image
+  had there (for a fixed camera, the empty workspace where nothing was demonstrated to move, the objects' colours
+  where they moved);
+- the **reference**, the pixelwise median of the training images, and the **demonstrated region**, the convex hull
+  in the image plane of every pixel where some training image differs from the reference (where the
+  demonstrations moved things);
+- the **least** share of pixels any training image differs from the reference by (every peg-in-hole scene shows a
+  box).
 
-A new image's **novelty**, in units, is the larger of
+A pixel of a new image is **new** when one of its colours lies outside that pixel's range by more than
+:data:`TOLERANCE` of the full scale. Inside the demonstrated region only solid patches of new pixels count (those
+left by a morphological opening with a square :data:`SOLID` of the image side wide): an object at a position
+between two training positions paints thin strips of a colour its edges showed elsewhere (the top face of a wall of
+intermediate height), which is interpolation, not novelty. A new image's **novelty**, a share of the image, is the
+larger of
 
-- its largest connected patch of changed pixels outside the demonstrated region: an object about as large as the
-  demonstrations' placed outside their region scores near 1, a small distractor a fraction, an in-range scene 0;
-- how much less it changed than the least-changing training image: an object that left the image (or the scene)
-  scores near 1, a scene with everything the demonstrations had 0.
+- its largest 8-connected patch of new pixels: a 3-5 cm distractor cube on the table scores about 0.005, the peg
+  box outside its range 0.013 or more, the gap of wall 2 moved 8 cm beyond its range 0.014 or more, an in-range
+  scene 0;
+- how much less it differs from the reference than the least-changing training image: an object that left the
+  image (or the scene) scores the share it covered.
 
-A pixel has changed when one of its colours differs from the reference by more than :data:`TOLERANCE` of the full
-scale. Where the training images vary everywhere (a moving camera, changing light) the region is the whole image
-and novelty is always 0: the check is as sharp as the demonstrations are controlled.
+Where the training images vary everywhere (a moving camera, changing light) every colour is in range and novelty is
+always 0: the check is as sharp as the demonstrations are controlled.
 """
 
 from __future__ import annotations
@@ -37,80 +44,98 @@ from nfmp.errors import CheckpointError, ConfigError
 from nfmp.scenes.base import SceneSupport
 
 TOLERANCE = 0.1
-"""A colour channel differing from the reference by more than this fraction of 255 counts as a change."""
-DEFAULT_NOVELTY_LIMIT = 0.25
-"""A scene whose novelty exceeds this (a quarter of a demonstration's change) is out of distribution; measured in
-BENCHMARKS.md, "Out-of-distribution flag" (two 3-5 cm distractor cubes stay below, a peg box outside its range above)."""
+"""A colour channel off a pixel's training range (or the reference) by more than this fraction of 255 is new."""
+SOLID = 7 / 128
+"""Inside the demonstrated region, new pixels count only where a square of this fraction of the image's shorter side
+(7 px at 128 px) fits in their patch; measured in BENCHMARKS.md, "Out-of-distribution flag"."""
+DEFAULT_NOVELTY_LIMIT = 0.01
+"""A scene whose novelty exceeds this share of the image is out of distribution; measured in BENCHMARKS.md,
+"Out-of-distribution flag" (two 3-5 cm distractor cubes stay below 0.007, an object outside its range is above 0.013)."""
 
 _EIGHT_NEIGHBOURS = np.ones((3, 3), dtype=bool)
 
 
 class ImageSupport(SceneSupport):
-    """The demonstrated region of a set of training images ``(N, H, W, 3)`` uint8 and the novelty of new ones.
+    """The colours and the demonstrated region of a set of training images ``(N, H, W, 3)`` uint8 and the novelty
+    of new ones, as a share of the image.
 
     Attributes:
+        low, high: ``(H, W, 3)`` uint8, the least and the largest value of each channel in the training images.
         reference: ``(H, W, 3)`` uint8, the pixelwise median of the training images.
         region: ``(H, W)`` bool, the demonstrated region.
-        unit: the median share of pixels (0-1] a training image that differs from the reference differs by.
-        least: the smallest share [0, unit] of pixels any training image differs from the reference by.
+        least: the smallest share [0, 1] of pixels any training image differs from the reference by.
         limit: the largest novelty still in distribution.
     """
 
-    def __init__(self, reference: np.ndarray, region: np.ndarray, unit: float, least: float, limit: float = DEFAULT_NOVELTY_LIMIT) -> None:
-        if not (math.isfinite(unit) and 0 < unit <= 1):
-            raise ConfigError(f"a demonstration's change must be a share in (0, 1], got {unit!r}")
-        if not (math.isfinite(least) and 0 <= least <= unit):
-            raise ConfigError(f"the least change of a demonstration must be a share in [0, {unit}], got {least!r}")
-        if not (math.isfinite(limit) and limit > 0):
-            raise ConfigError(f"the novelty limit must be a positive number, got {limit!r}")
-        if reference.ndim != 3 or reference.shape[2] != 3 or region.shape != reference.shape[:2]:
-            raise ConfigError(f"reference {reference.shape} and region {region.shape} must be (H, W, 3) and (H, W)")
-        self.reference, self.region = reference.astype(np.uint8), region.astype(bool)
-        self.unit, self.least, self.limit = float(unit), float(least), float(limit)
+    def __init__(
+        self, low: np.ndarray, high: np.ndarray, reference: np.ndarray, region: np.ndarray, least: float, limit: float = DEFAULT_NOVELTY_LIMIT
+    ) -> None:
+        if not (math.isfinite(least) and 0 <= least <= 1):
+            raise ConfigError(f"the least change of a demonstration must be a share in [0, 1], got {least!r}")
+        if not (math.isfinite(limit) and 0 < limit <= 1):
+            raise ConfigError(f"the novelty limit must be a share of the image in (0, 1], got {limit!r}")
+        if reference.ndim != 3 or reference.shape[2] != 3 or region.shape != reference.shape[:2] or not low.shape == high.shape == reference.shape:
+            raise ConfigError(f"low {low.shape}, high {high.shape}, reference {reference.shape} must be (H, W, 3) and region {region.shape} (H, W)")
+        if (low > high).any():
+            raise ConfigError("the colour range of a pixel has its least value above its largest")
+        self.low, self.high, self.reference = low.astype(np.uint8), high.astype(np.uint8), reference.astype(np.uint8)
+        self.region = region.astype(bool)
+        self.least, self.limit = float(least), float(limit)
 
     @classmethod
     def fit(cls, images: np.ndarray, limit: float = DEFAULT_NOVELTY_LIMIT) -> ImageSupport | None:
         """The support of training ``images (N, H, W, 3)``; ``None`` when they never differ (nothing was demonstrated
-        to move, so there is no region to be outside of)."""
+        to move, so there is nothing to be new against)."""
         reference = np.round(np.median(images, axis=0)).astype(np.uint8)
         changed = _changed(images, reference)
-        shares = changed.mean(axis=(1, 2))
-        if not shares.any():
+        if not changed.any():
             return None
-        return cls(reference, _filled_hull(changed.any(axis=0)), float(np.median(shares[shares > 0])), float(shares.min()), limit)
+        region = _filled_hull(changed.any(axis=0))
+        return cls(images.min(axis=0), images.max(axis=0), reference, region, float(changed.mean(axis=(1, 2)).min()), limit)
 
     def novelty(self, observations: Any) -> np.ndarray:
-        """``(M,)`` for M images ``(M, H, W, 3)`` uint8, as multiples of :attr:`unit`: the larger of the largest
-        8-connected patch of changed pixels outside the region and the shortfall of changed pixels below
+        """``(M,)`` for M images ``(M, H, W, 3)`` uint8, shares of the image: the larger of the largest 8-connected
+        patch of new pixels (solid ones only inside the region) and the shortfall of changed pixels below
         :attr:`least`."""
-        changed = _changed(np.asarray(observations), self.reference)
-        shortfall = np.maximum(self.least - changed.mean(axis=(1, 2)), 0.0)
-        outside = []
-        for mask in changed & ~self.region:
+        images = np.asarray(observations).astype(np.int16)
+        margin = TOLERANCE * 255
+        new = ((images < self.low.astype(np.int16) - margin) | (images > self.high.astype(np.int16) + margin)).any(axis=-1)
+        side = max(1, round(SOLID * min(self.region.shape)))
+        solid = ndimage.binary_opening(new & self.region, structure=np.ones((1, side, side), dtype=bool))
+        new = solid | (new & ~self.region)
+        shortfall = np.maximum(self.least - _changed(images, self.reference).mean(axis=(1, 2)), 0.0)
+        patches = []
+        for mask in new:
             labels, count = ndimage.label(mask, structure=_EIGHT_NEIGHBOURS)
-            outside.append(np.bincount(labels.ravel())[1:].max() / mask.size if count else 0.0)
-        return np.maximum(np.array(outside), shortfall) / self.unit
+            patches.append(np.bincount(labels.ravel())[1:].max() / mask.size if count else 0.0)
+        return np.maximum(np.array(patches), shortfall)
 
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
-        tensors = {f"{prefix}reference": torch.from_numpy(self.reference.copy()), f"{prefix}region": torch.from_numpy(self.region.astype(np.uint8))}
-        return tensors, {"unit": self.unit, "least": self.least, "limit": self.limit, "tolerance": TOLERANCE}
+        arrays = {"low": self.low, "high": self.high, "reference": self.reference, "region": self.region.astype(np.uint8)}
+        tensors = {f"{prefix}{name}": torch.from_numpy(array.copy()) for name, array in arrays.items()}
+        return tensors, {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID}
 
     @classmethod
     def from_state(cls, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
+        if "unit" in meta:
+            raise CheckpointError(where, "its scene support is from an earlier version of nfmp; refit it with: nfmp calibrate RUN_DIR --data TRAIN_DIR")
         try:
-            reference, region = tensors[f"{prefix}reference"], tensors[f"{prefix}region"]
-            if reference.dtype != torch.uint8 or region.dtype != torch.uint8:
-                raise TypeError(f"reference and region must be uint8, got {reference.dtype} and {region.dtype}")
-            if float(meta["tolerance"]) != TOLERANCE:
-                raise ValueError(f"it was measured with a colour tolerance of {meta['tolerance']}, this version uses {TOLERANCE}")
-            return cls(reference.numpy(), region.numpy().astype(bool), float(meta["unit"]), float(meta["least"]), float(meta["limit"]))
+            arrays = {name: tensors[f"{prefix}{name}"] for name in ("low", "high", "reference", "region")}
+            wrong = {name: str(t.dtype) for name, t in arrays.items() if t.dtype != torch.uint8}
+            if wrong:
+                raise TypeError(f"its arrays must be uint8, got {wrong}")
+            for name, value in (("tolerance", TOLERANCE), ("solid", SOLID)):
+                if float(meta[name]) != value:
+                    raise ValueError(f"it was measured with {name} {meta[name]}, this version uses {value}")
+            low, high, reference, region = (arrays[name].numpy() for name in ("low", "high", "reference", "region"))
+            return cls(low, high, reference, region.astype(bool), float(meta["least"]), float(meta["limit"]))
         except (KeyError, TypeError, ValueError, ConfigError) as err:
             raise CheckpointError(where, f"its scene support is malformed ({err})") from None
 
 
 def _changed(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """``(N, H, W)`` bool: pixels of ``images (N, H, W, 3)`` with a colour off ``reference`` by more than the tolerance."""
-    difference = np.abs(images.astype(np.int16) - reference.astype(np.int16)).max(axis=-1)
+    difference = np.abs(np.asarray(images, dtype=np.int16) - reference.astype(np.int16)).max(axis=-1)
     return difference > TOLERANCE * 255
 
 
