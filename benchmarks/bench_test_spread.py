@@ -7,9 +7,11 @@ the NFMP model of ``tests/test_end_to_end.py``, the out-of-distribution margins 
 (``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image; the same trained
 model as ``nfmp``), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
 ``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
-error to the first one, rad) with every seed and thread count, and prints min / median / max:
+error to the first one, rad) and the two-way implicit fit of ``tests/test_implicit.py`` (``implicit``: the worst
+mean error of a side's expert to its matched mode and the least to the other mode, rad) with every seed and
+thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood plugin grouped]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood plugin grouped implicit]
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from conftest import SMALL_CONFIG, _tiny_config  # noqa: E402
 from test_baselines import CASES, STEPS  # noqa: E402
 from test_grouped_demos import fit_grouped  # noqa: E402
+from test_implicit import train_two_way, two_way_errors  # noqa: E402
 from test_ood import odd_scenes  # noqa: E402
 from test_plugins import CENTRES, LineMotion, SignalScenes, train_toy  # noqa: E402
 
@@ -96,11 +99,18 @@ def grouped_errors(seed: int, folder: Path) -> tuple[float, float]:
     return float(to_mean.max()), float(to_first.min())
 
 
+def implicit_errors(seed: int, folder: Path) -> tuple[float, float]:
+    """test_implicit's worst right-mode and least wrong-mode mean error (rad); infinite when a scene lacks a mode."""
+    right, wrong, counts = two_way_errors(train_two_way(folder / f"implicit_{seed}_{torch.get_num_threads()}", SMALL_CONFIG, seed))
+    return (float(right.max()) if counts == [2, 2] else float("inf")), float(wrong.min())
+
+
 LIMITS = {
     "nfmp": "NFMP deg / ratio to nearest < 0.75",
     "ood": "unseen error / bound <= 1 / blank or noise error / bound > 3",
     "plugin": "end-point error < 0.06 / motion loss < 1e-3",
     "grouped": "to the mean < 0.04 / to the first > 0.06",
+    "implicit": "two modes in each scene; right mode < 0.32 / wrong mode > 0.45",
 }
 
 
@@ -108,7 +118,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "plugin", "grouped"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "plugin", "grouped", "implicit"])
     args = parser.parse_args()
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
@@ -130,6 +140,8 @@ def main() -> None:
                         values.append(plugin_errors(seed, Path(folder)))
                     elif case == "grouped":
                         values.append(grouped_errors(seed, Path(folder)))
+                    elif case == "implicit":
+                        values.append(implicit_errors(seed, Path(folder)))
                     else:
                         values.append(baseline_errors(case, seed, train_set, test_set, Path(folder)))
                     print(f"  {case} threads {threads} seed {seed}: {values[-1][0]:.3f} / {values[-1][1]:.3f}", file=sys.stderr, flush=True)

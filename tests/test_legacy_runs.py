@@ -1,5 +1,6 @@
-"""Run folders of the first run format (before the modality plug-ins) still load and predict as they did;
-folders of an unknown modality or a newer format are refused with a message naming it."""
+"""Run folders of the first run format (before the modality plug-ins) still load and predict as they did, through
+the upgrades to every later format; folders of an unknown modality or a newer format are refused with a message
+naming it."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.config import ImplicitConfig
 from nfmp.data import load_dataset
 from nfmp.errors import CheckpointError
 from nfmp.methods import load_method
@@ -34,6 +36,7 @@ def test_a_format_1_run_predicts_what_it_predicted(name):
 def test_a_format_1_nfmp_run_names_its_modalities():
     method = load_method(LEGACY / "nfmp")
     assert (method.config.model.scene_modality, method.config.model.motion_modality) == ("rgb", "explicit")
+    assert method.config.model.implicit == ImplicitConfig()  # format 2 had no implicit options: the defaults
 
 
 def _rewritten(tmp_path: Path, change) -> Path:

@@ -70,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--task-parameters", action="append", default=[], metavar="NAME=V,...", help="the task parameters of each --scene, in the same order (methods conditioned on them: tp-cnmp, tp-interp)")
     predict.add_argument("--out", type=Path, required=True, metavar="FILE", help="output .csv, .json or .npy")
     predict.add_argument("--steps", type=int, help="time steps of the output trajectory (default: the training resolution)")
+    predict.add_argument("--modes", choices=("best", "all"), default="best", help="best: one trajectory per scene (default); all: every distinct motion a multi-valued (implicit) field gives, best first, with its cost (.csv or .json)")
     predict.add_argument("--duration", type=float, metavar="SECONDS", help="write times in seconds over a motion of this length (default: normalised time in [0, 1])")
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
@@ -236,14 +237,33 @@ def _predict(args: argparse.Namespace) -> int:
         if args.strict and not verdict.in_distribution.all():
             flagged = "; ".join(f"{name} ({verdict.reason(i)})" for i, name in enumerate(names) if verdict.reason(i))
             raise OutOfDistributionError(f"{args.out}: not written (--strict); out of distribution: {flagged}")
-    for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
+    modes = None if args.modes == "best" else _every_mode(prediction, trajectories)
+    checked, labels = (trajectories, names) if modes is None else _flat_modes(modes, names)
+    for warning in MotionLimits.of(info).enforce(checked, info["joint_names"], labels, args.force):
         print(f"warning (--force): {warning}", file=sys.stderr)
     if args.duration is not None:
         times = times * args.duration
     time_unit = "normalised" if args.duration is None else "s"
-    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights, time_unit, verdict)
-    print(f"{method.name}: wrote " + ", ".join(str(p) for p in written))
+    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights, time_unit, verdict, modes)
+    counts = "" if modes is None else " (" + ", ".join(f"{len(m.costs)} mode(s)" for m in modes) + ")"
+    print(f"{method.name}: wrote " + ", ".join(str(p) for p in written) + counts)
     return 0
+
+
+def _every_mode(prediction, trajectories: np.ndarray) -> list:
+    """Every scene's modes (:class:`nfmp.motions.MotionSolutions`): NFMP's, or the one trajectory of another method."""
+    from nfmp.motions import MotionSolutions
+
+    if prediction is not None:
+        return prediction.solutions
+    return [MotionSolutions(t[None], np.zeros(1)) for t in trajectories]
+
+
+def _flat_modes(modes: list, names: list[str]) -> tuple[np.ndarray, list[str]]:
+    """Every mode's trajectory ``(sum K_i, T, n)`` and a label for each (``scene (mode k)``)."""
+    trajectories = np.concatenate([m.trajectories for m in modes])
+    labels = [f"{name} (mode {k})" for name, m in zip(names, modes) for k in range(len(m.costs))]
+    return trajectories, labels
 
 
 def _verdict_line(verdict, index: int) -> str:

@@ -34,12 +34,63 @@ class HyperConfig:
 
 
 @dataclass(frozen=True)
+class ImplicitConfig:
+    """The implicit motion field (``model.motion_modality = "implicit"``, :mod:`nfmp.motions.implicit`): its
+    deformation, its training targets and how a trajectory is extracted from it. Distances are in the dataset's
+    units (m for positions, rad for joints).
+
+    Targets: the cost of a point ``(q, t)`` of a scene is its distance in ``(q, time_scale * t)`` to the nearest
+    point of any demonstrated trajectory of that scene, clipped at ``clip`` (larger than any start path's cost, so
+    that extraction always has a gradient). ``samples_per_scene`` points per scene are drawn once: a share
+    ``near_share`` near the demonstrations (a demonstrated point plus Gaussian noise of a scale drawn from
+    ``noise_scales``, and ``time_noise`` in normalised time), the rest uniform over the workspace box of the
+    dataset; each training step fits
+    ``points_per_step`` of them per scene. ``deformation_weight`` weighs the mean squared deformation of ``(q, t)``.
+
+    Extraction: from starting trajectories (default: every trajectory of the ``start_scenes`` training scenes most
+    like the new one, those whose trajectories cost least under its field, no two within ``mode_distance``; or the
+    user's), ``extract_steps`` Adam steps with a learning rate decaying from ``extract_lr`` to 1 % of it minimise
+    the mean cost along the path plus ``smoothness`` x the mean squared velocity; results within ``mode_distance``
+    (the largest per-step distance) of a better one are the same mode.
+    """
+
+    deformation: FieldConfig = FieldConfig(64, 2, 2)
+    time_scale: float = 0.5
+    clip: float = 0.5
+    noise_scales: tuple[float, ...] = (0.005, 0.02, 0.08)
+    time_noise: float = 0.01
+    samples_per_scene: int = 20000
+    near_share: float = 0.5
+    points_per_trajectory: int = 2000
+    points_per_step: int = 2048
+    deformation_weight: float = 1e-2
+    start_scenes: int = 1
+    extract_steps: int = 150
+    extract_lr: float = 0.02
+    smoothness: float = 1e-3
+    mode_distance: float = 0.05
+
+    def problems(self) -> list[str]:
+        """What is wrong with these values, in words (empty when nothing is)."""
+        checks = [
+            (self.time_scale > 0 and self.clip > 0, "time_scale and clip must be positive"),
+            (len(self.noise_scales) >= 1 and all(s > 0 for s in self.noise_scales), "noise_scales must be one or more positive numbers"),
+            (self.time_noise >= 0 and self.smoothness >= 0 and self.deformation_weight >= 0, "time_noise, smoothness, deformation_weight must be >= 0"),
+            (0 <= self.near_share <= 1, "near_share must be in [0, 1]"),
+            (self.samples_per_scene >= 2 and self.points_per_trajectory >= 2 and self.points_per_step >= 1, "samples_per_scene, points_per_trajectory (>= 2), points_per_step must be positive"),
+            (self.start_scenes >= 1 and self.extract_steps >= 1 and self.extract_lr > 0 and self.mode_distance > 0, "start_scenes, extract_steps, extract_lr, mode_distance must be positive"),
+        ]
+        return [f"model.implicit: {message}" for ok, message in checks if not ok]
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """What the NFMP model is made of, and its sizes.
 
     ``scene_modality`` names the registered scene modality (:data:`nfmp.scenes.SCENE_MODALITIES`; ``auto``: the
     training dataset's, which the trained run then records) and ``motion_modality`` the motion modality
-    (:data:`nfmp.motions.MOTION_MODALITIES`); ``motion`` sizes the explicit motion field. ``open_bands_at`` is
+    (:data:`nfmp.motions.MOTION_MODALITIES`); ``motion`` sizes the motion field (explicit: time -> motion;
+    implicit: the template of ``(q, t) -> cost``, whose deformation and the rest ``implicit`` sets). ``open_bands_at`` is
     the training-progress fraction at which every band of the coarse-to-fine schedule
     (:class:`nfmp.fields.CoarseToFine`) is open. All fields share one schedule in absolute frequency: band j of
     any field opens when band j of the field with the most bands does, so the deformation's few bands open early.
@@ -53,6 +104,7 @@ class ModelConfig:
     motion: FieldConfig = FieldConfig(128, 3, 8)
     hyper: HyperConfig = HyperConfig()
     open_bands_at: float = 1.0 / 3.0
+    implicit: ImplicitConfig = ImplicitConfig()
 
 
 @dataclass(frozen=True)
@@ -154,8 +206,9 @@ class Config:
             (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
             (o.starts >= 1, "tto.starts must be >= 1"),
         ]
-        for section in (m.template, m.deformation, m.motion):
+        for section in (m.template, m.deformation, m.motion, m.implicit.deformation):
             checks.append((section.hidden_width >= 1 and section.hidden_layers >= 1 and section.bands >= 0, f"invalid field {section}"))
+        checks += [(False, problem) for problem in m.implicit.problems()]
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)
@@ -250,6 +303,8 @@ def _override(node: object, path: list[str], raw: str, key: str) -> object:
 
 def _parse_like(current: object, raw: str, key: str) -> object:
     try:
+        if isinstance(current, tuple):  # comma-separated, each parsed like the current first item
+            return tuple(type(current[0] if current else 0.0)(item) for item in raw.split(","))
         if isinstance(current, bool):
             if raw.lower() not in ("true", "false", "1", "0"):
                 raise ValueError(raw)

@@ -66,6 +66,8 @@ class TrainedRun:
             model = NFMP(config.model, spec)
         except ConfigError as err:
             raise CheckpointError(path, f"cannot be rebuilt here: {err}") from None
+        prefix = "model.motion_field."
+        model.motion_field.size_buffers({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
         load_module_state(model, tensors, "model.", str(path))
         model.eval().requires_grad_(False)
         calibration = Calibration.from_state(tensors, meta, model.scene_modality, str(path))

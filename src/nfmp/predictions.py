@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.errors import ConfigError, UnsafeOutputError
+from nfmp.motions import MotionSolutions
 from nfmp.ood import Verdict
 
 FORMATS = (".csv", ".json", ".npy")
@@ -26,6 +27,7 @@ def write_predictions(
     weights: np.ndarray | None = None,
     time_unit: str = "normalised",
     verdict: Verdict | None = None,
+    modes: list[MotionSolutions] | None = None,
 ) -> list[Path]:
     """Write ``trajectories (S, T, n)`` (joint values in ``units``) at ``times (T,)`` (in ``time_unit``:
     ``normalised`` for [0, 1], or ``s``); returns the files written. Non-finite trajectories are refused
@@ -34,20 +36,26 @@ def write_predictions(
     ``reconstruction_error (S,)`` and ``weights (S, N_train)`` are NFMP's (scene reconstruction MSE after
     test-time optimisation, convex weights on the training embeddings); other methods have neither.
     ``verdict`` is the out-of-distribution flag of a calibrated NFMP run (:class:`nfmp.ood.Verdict`).
+    ``modes``: every mode of each scene (:class:`nfmp.motions.MotionSolutions`, best first, ``trajectories`` then
+    being each scene's first) to write them all, with their costs.
 
     - ``.json``: ``{"joint_names", "units", "times", "trajectories" (S, T, n), "scenes": [{"scene",
       "reconstruction_mse", "scene_error_bound", "novelty_limit", "novelty", "in_distribution", "weights"}]}``
-      (``novelty`` and its limit where the run has a scene support);
-    - ``.csv``: long format, one row per scene and time step: ``scene, [reconstruction_mse, [in_distribution,]] t,
-      <joints...>`` (``in_distribution`` is ``true`` or ``false``);
+      (``novelty`` and its limit where the run has a scene support); with ``modes``, each scene also has
+      ``"modes": [{"cost", "trajectory" (T, n)}, ...]``;
+    - ``.csv``: long format, one row per scene and time step: ``scene, [mode, cost,] [reconstruction_mse,
+      [in_distribution,]] t, <joints...>`` (``in_distribution`` is ``true`` or ``false``; ``mode`` 0 is the best);
     - ``.npy``: the ``(S, T, n)`` array, with the scene names, times and errors in a sidecar ``<name>.json`` (which
-      replaces an earlier sidecar, but never another file).
+      replaces an earlier sidecar, but never another file); one trajectory per scene only (no ``modes``).
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise ConfigError(f"{path}: unknown output format {suffix!r}; use one of {', '.join(FORMATS)}")
-    bad = [name for name, trajectory in zip(scene_names, trajectories) if not np.isfinite(trajectory).all()]
+    if modes is not None and suffix == ".npy":
+        raise ConfigError(f"{path}: an .npy file holds one trajectory per scene; write every mode to a .csv or .json file")
+    every = [s.trajectories for s in modes] if modes is not None else [t[None] for t in trajectories]
+    bad = [name for name, trajectory in zip(scene_names, every) if not np.isfinite(trajectory).all()]
     if bad:
         raise UnsafeOutputError(f"{path}: not written; the trajectories of {', '.join(bad)} have NaN or infinite values")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -57,6 +65,7 @@ def write_predictions(
             **({"reconstruction_mse": float(reconstruction_error[i])} if reconstruction_error is not None else {}),
             **({**verdict.bounds(), **verdict.entry(i)} if verdict is not None else {}),
             **({"weights": weights[i].tolist()} if weights is not None else {}),
+            **({"modes": [{"cost": float(c), "trajectory": m.tolist()} for m, c in zip(modes[i].trajectories, modes[i].costs)]} if modes is not None else {}),
         }
         for i, name in enumerate(scene_names)
     ]
@@ -74,11 +83,13 @@ def write_predictions(
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
         columns = [key for key in ("reconstruction_mse", "in_distribution") if scenes and key in scenes[0]]
-        writer.writerow(["scene", *columns, "t", *joint_names])
-        for entry, trajectory in zip(scenes, trajectories):
-            scene = [entry["scene"], *(_csv_cell(entry[key]) for key in columns)]
-            for stamp, row in zip(times, trajectory):
-                writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row)])
+        writer.writerow(["scene", *(["mode", "cost"] if modes is not None else []), *columns, "t", *joint_names])
+        for index, (entry, paths) in enumerate(zip(scenes, every)):
+            for mode, trajectory in enumerate(paths):
+                numbered = [str(mode), repr(float(modes[index].costs[mode]))] if modes is not None else []
+                scene = [entry["scene"], *numbered, *(_csv_cell(entry[key]) for key in columns)]
+                for stamp, row in zip(times, trajectory):
+                    writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row)])
     return [path]
 
 

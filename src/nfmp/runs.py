@@ -8,12 +8,14 @@ A run folder holds::
     checkpoint.safetensors    NFMP only: the full training state every N steps (exact resume)
     log.jsonl                 NFMP only: one JSON line of losses per step
 
-Run folders written before the modality plug-ins (run format 1) are upgraded on reading; a folder of a newer
-format, or one whose modality this installation does not know, is refused with a message that names it.
+Run folders of earlier formats (1: before the modality plug-ins, 2: before the implicit motion field) are
+upgraded on reading; a folder of a newer format, or one whose modality this installation does not know, is
+refused with a message that names it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -21,14 +23,16 @@ from pathlib import Path
 import torch
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
+from nfmp.config import ImplicitConfig
 from nfmp.errors import CheckpointError
 
 MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 2
-"""2: modalities named in the config, ``scene_signature`` in the dataset summary (1: RGB and explicit only)."""
+RUN_VERSION = 3
+"""3: ``model.implicit`` in the config (2: modalities named in the config, ``scene_signature`` in the dataset
+summary; 1: RGB and explicit only)."""
 
 
 def dataset_summary(dataset, trajectory_steps: int) -> dict:
@@ -107,6 +111,8 @@ def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
         raise CheckpointError(where, f"was written by a newer nfmp (run format {version!r}); this one reads up to {RUN_VERSION}")
     if version == 1:
         meta = _upgrade_from_v1(meta)
+    if version <= 2:
+        meta = _upgrade_from_v2(meta)
     return meta
 
 
@@ -120,5 +126,17 @@ def _upgrade_from_v1(meta: dict) -> dict:
     spec, config = meta.get("spec"), meta.get("config")
     if isinstance(spec, dict) and "scene_modality" in spec and isinstance(config, dict) and isinstance(config.get("model"), dict):
         config["model"] = {"scene_modality": spec.pop("scene_modality"), "motion_modality": "explicit", **config["model"]}
+    meta["run_version"] = 2
+    return meta
+
+
+def _upgrade_from_v2(meta: dict) -> dict:
+    """v2: no implicit motion modality, so an NFMP config has no ``model.implicit`` options; the defaults stand in
+    (an explicit run never reads them)."""
+    meta = json.loads(json.dumps(meta))
+    config = meta.get("config")
+    model = config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None
+    if isinstance(model, dict) and "implicit" not in model:
+        model["implicit"] = dataclasses.asdict(ImplicitConfig())
     meta["run_version"] = RUN_VERSION
     return meta

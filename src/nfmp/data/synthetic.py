@@ -2,6 +2,8 @@
 motion whose shape depends smoothly (and non-linearly) on that position.
 
 Used by tests and as a quick sanity check of the whole pipeline. Task parameters are ``x`` and ``y`` in [0, 1].
+The two-way variant (``sides=(-1, 1)``) demonstrates two right motions per scene, the same reach with a detour of
+joint 2 one way or the other (as around either end of a wall), for multi-valued motion fields.
 """
 
 from __future__ import annotations
@@ -32,13 +34,18 @@ def render_scene(x: float, y: float, size: int = 32) -> np.ndarray:
     return np.clip(np.round(image * 255), 0, 255).astype(np.uint8)
 
 
-def expert_motion(x: float, y: float, steps: int = 100) -> np.ndarray:
-    """The ``(steps, 3)`` joint trajectory (radians) that reaches the box at (x, y)."""
+DETOUR = 0.6
+"""How far (rad) joint 2 swings out, at mid-motion, on either side of a two-way demonstration."""
+
+
+def expert_motion(x: float, y: float, steps: int = 100, side: int = 0) -> np.ndarray:
+    """The ``(steps, 3)`` joint trajectory (radians) that reaches the box at (x, y); ``side`` -1 or +1 adds the
+    detour of joint 2 to one side (0: none)."""
     t = np.linspace(0.0, 1.0, steps)
     s = 10 * t**3 - 15 * t**4 + 6 * t**5
     bump = np.sin(np.pi * t)
     q1 = 0.2 + s * (0.9 * x - 0.3)
-    q2 = -0.5 + s * 0.7 * y + 0.35 * bump * x * y
+    q2 = -0.5 + s * 0.7 * y + 0.35 * bump * x * y + side * DETOUR * bump * (0.75 + 0.25 * x)
     q3 = 0.1 + 0.5 * bump * (1.0 - x) + s * 0.5 * y**2
     return np.stack([q1, q2, q3], axis=1)
 
@@ -49,14 +56,18 @@ def grid_points(grid: int) -> list[tuple[float, float]]:
     return [(float(x), float(y)) for y, x in itertools.product(values, values)]
 
 
-def make_dataset(points: list[tuple[float, float]], size: int = 32, steps: int = 100, prefix: str = "demo") -> DemonstrationSet:
-    """A dataset with one demo per (x, y) point."""
+def make_dataset(
+    points: list[tuple[float, float]], size: int = 32, steps: int = 100, prefix: str = "demo", sides: tuple[int, ...] = (0,)
+) -> DemonstrationSet:
+    """A dataset with one demo per (x, y) point, one trajectory per entry of ``sides`` (see :func:`expert_motion`)."""
     demos = [
-        Demonstration(f"{prefix}_{i:03d}", render_scene(x, y, size), [Trajectory(expert_motion(x, y, steps))], {"x": x, "y": y})
+        Demonstration(
+            f"{prefix}_{i:03d}", render_scene(x, y, size), [Trajectory(expert_motion(x, y, steps, side)) for side in sides], {"x": x, "y": y}
+        )
         for i, (x, y) in enumerate(points)
     ]
     return DemonstrationSet(
-        task="synthetic-reach",
+        task="synthetic-reach" if sides == (0,) else "synthetic-reach-two-way",
         scene_modality="rgb",
         joint_names=list(JOINT_NAMES),
         units="rad",
@@ -66,6 +77,6 @@ def make_dataset(points: list[tuple[float, float]], size: int = 32, steps: int =
     )
 
 
-def grid_dataset(grid: int, size: int = 32, steps: int = 100) -> DemonstrationSet:
+def grid_dataset(grid: int, size: int = 32, steps: int = 100, sides: tuple[int, ...] = (0,)) -> DemonstrationSet:
     """The ``grid x grid`` dataset (3: training grid; 4 and 5: test grids inside it)."""
-    return make_dataset(grid_points(grid), size, steps)
+    return make_dataset(grid_points(grid), size, steps, sides=sides)

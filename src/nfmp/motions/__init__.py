@@ -1,12 +1,14 @@
 """Motion modalities: each motion representation is a plug-in registered here by name.
 
-``explicit`` (:class:`ExplicitMotion`, time -> joint values) is built in; :func:`register_motion_modality` adds
+``explicit`` (:class:`ExplicitMotion`, time -> joint values) and ``implicit`` (:class:`ImplicitMotion`, a cost over
+(state, time) whose minimising paths are the motions, several per scene where several are right) are built in; :func:`register_motion_modality` adds
 another (see docs/method.md, "Adding a modality").
 """
 
 from nfmp.errors import ConfigError
 from nfmp.motions.base import MotionModality, MotionSolutions, best_trajectories
 from nfmp.motions.explicit import ExplicitMotion, ExplicitTargets
+from nfmp.motions.implicit import ImplicitMotion, ImplicitTargets
 
 MOTION_MODALITIES: dict[str, type[MotionModality]] = {}
 """Every registered motion modality by name."""
@@ -26,11 +28,14 @@ def motion_modality(name: str) -> type[MotionModality]:
 
 
 register_motion_modality(ExplicitMotion)
+register_motion_modality(ImplicitMotion)
 
 __all__ = [
     "MOTION_MODALITIES",
     "ExplicitMotion",
     "ExplicitTargets",
+    "ImplicitMotion",
+    "ImplicitTargets",
     "MotionModality",
     "MotionSolutions",
     "motion_modality",

@@ -78,6 +78,10 @@ class MotionModality(nn.Module, ABC):
     ) -> torch.Tensor:
         """The (unweighted) motion loss, a scalar, for embeddings ``z (B, k)`` of the scenes ``scene_index (B,)``."""
 
+    def size_buffers(self, state: dict[str, torch.Tensor]) -> None:
+        """Before a stored ``state`` (names without the module's prefix) loads: give the buffers whose shape the
+        training data sets in :meth:`prepare` the stored shape. The default has none."""
+
     @abstractmethod
     def decode(self, z: torch.Tensor, steps: int, init: np.ndarray | None = None) -> list[MotionSolutions]:
         """Trajectories at ``steps`` evenly spaced times for each of ``z (M, k)``; ``init (M, T, n)`` (optional)
