@@ -207,7 +207,7 @@ class Trainer:
         if meta.get("kind") != "training-state":
             raise CheckpointError(path, "not a training-state checkpoint")
         saved, step = meta.get("config"), int(meta.get("step", 0))
-        changes = _differences(saved, self.meta["config"])
+        changes = _differences(saved, json.loads(json.dumps(self.meta["config"])))  # as stored: tuples are lists
         extended = [c for c in changes if c.startswith("train.steps:")]
         if len(changes) > len(extended):
             raise CheckpointError(
