@@ -5,9 +5,11 @@ pybullet = pytest.importorskip("pybullet")
 import numpy as np  # noqa: E402
 
 from nfmp.sim.execute import execute_scene  # noqa: E402
-from nfmp.sim.experts import plan_expert  # noqa: E402
+from nfmp.sim.experts import ExpertError, plan_expert  # noqa: E402
 
-GRIDS = [("peg", 3), ("peg", 4), ("peg", 5), ("walls", 3), ("walls", 4), ("walls", 5)]
+# The 5x5x5 wall grid (125 replays, about 50 s) is left to `nfmp generate`, which replays every expert it writes and
+# refuses a dataset where one fails (ExpertError): the benchmark's test_5 set is checked whenever it is generated.
+GRIDS = [("peg", 3), ("peg", 4), ("peg", 5), ("walls", 3), ("walls", 4)]
 
 
 @pytest.mark.parametrize(("fixture", "grid"), GRIDS)
@@ -76,3 +78,22 @@ def test_peg_failure_reason_and_offsets_agree(peg):
     assert abs(dy + 200) < 15 and abs(dx) < 15, (dx, dy)  # planned 200 mm to the -y side of this box
     assert f"{dx:+.0f} mm in x and {dy:+.0f} mm in y" in " ".join(result.reasons), result.reasons
     assert result.details["tip_offset_mm"] == pytest.approx(np.hypot(dx, dy))
+
+
+def test_generation_refuses_a_dataset_whose_expert_fails(walls, monkeypatch):
+    """What stands in for replaying the 5x5x5 wall grid in the tests: every generated demo is replayed, and a
+    failing one stops the generation with its scene and reason."""
+    import nfmp.sim.generate as generate
+
+    task, world = walls
+    replay = generate.execute_scene
+
+    def failing_second(task, world, name, parameters, trajectory):
+        result = replay(task, world, name, parameters, trajectory)
+        if name.endswith("001"):
+            result.success, result.reasons = False, ["touched wall_2"]
+        return result
+
+    monkeypatch.setattr(generate, "execute_scene", failing_second)
+    with pytest.raises(ExpertError, match=r"wall-avoidance .*gap_y.*the expert's own trajectory fails: touched wall_2"):
+        generate.generate_dataset("wall-avoidance", grid=2, image_size=32, world=world)
