@@ -213,9 +213,10 @@ def _load_for_inference(args: argparse.Namespace):
 def _predict(args: argparse.Namespace) -> int:
     from nfmp.data import read_scene_file
     from nfmp.eval.evaluate import predict_scenes
-    from nfmp.predictions import write_predictions
+    from nfmp.predictions import check_output_path, write_predictions
     from nfmp.safety import MotionLimits
 
+    check_output_path(args.out, args.modes == "all")
     method = _load_for_inference(args)
     info = method.dataset
     scenes = [read_scene_file(path, info["scene_modality"]) for path in args.scene]

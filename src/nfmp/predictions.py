@@ -16,6 +16,18 @@ from nfmp.ood import Verdict
 FORMATS = (".csv", ".json", ".npy")
 
 
+def check_output_path(path: str | os.PathLike, every_mode: bool = False) -> str:
+    """The lower-case suffix of an output ``path``, or :class:`ConfigError` if :func:`write_predictions` cannot
+    write it (an unknown format, or every mode into ``.npy``); callers check before a long inference."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise ConfigError(f"{path}: unknown output format {suffix!r}; use one of {', '.join(FORMATS)}")
+    if every_mode and suffix == ".npy":
+        raise ConfigError(f"{path}: an .npy file holds one trajectory per scene; write every mode to a .csv or .json file")
+    return suffix
+
+
 def write_predictions(
     path: str | os.PathLike,
     trajectories: np.ndarray,
@@ -49,11 +61,7 @@ def write_predictions(
       replaces an earlier sidecar, but never another file); one trajectory per scene only (no ``modes``).
     """
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in FORMATS:
-        raise ConfigError(f"{path}: unknown output format {suffix!r}; use one of {', '.join(FORMATS)}")
-    if modes is not None and suffix == ".npy":
-        raise ConfigError(f"{path}: an .npy file holds one trajectory per scene; write every mode to a .csv or .json file")
+    suffix = check_output_path(path, modes is not None)
     every = [s.trajectories for s in modes] if modes is not None else [t[None] for t in trajectories]
     bad = [name for name, trajectory in zip(scene_names, every) if not np.isfinite(trajectory).all()]
     if bad:
