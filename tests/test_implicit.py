@@ -85,10 +85,15 @@ def test_the_default_starts_are_the_trajectories_of_the_most_alike_scenes_withou
     """Scene 2's one trajectory (bent 1.5x as far) costs the least, but its scene misses a mode: scenes are scored by
     their worst trajectory, so scene 0 or 1 (one trajectory per side each) comes first."""
     times = torch.linspace(0, 1, 30)
-    one, two = (_two_valleys(start_scenes=k)._default_starts(torch.zeros(1, 4), times) for k in (1, 2))
+
+    def starts(scenes: int) -> torch.Tensor:
+        modality = _two_valleys(start_scenes=scenes)
+        return modality.default_starts(torch.zeros(1, 4), times, modality.start_candidates(times))
+
+    one, two = starts(1), starts(2)
     assert len(one) == 2 and one[0, 15, 1] * one[1, 15, 1] < 0  # one per side
     assert len(two) == 2  # the second scene's trajectories are near copies of the first's: skipped
-    assert len(_two_valleys(start_scenes=3)._default_starts(torch.zeros(1, 4), times)) == 3
+    assert len(starts(3)) == 3
 
 
 def test_implicit_settings_are_checked_and_overridable(small_config):

@@ -139,10 +139,14 @@ class ImplicitMotion(MotionModality):
             if init.shape != (len(z), steps, self.motion_dim) or not np.isfinite(init).all():
                 raise ConfigError(f"init must be finite starting trajectories of shape {(len(z), steps, self.motion_dim)}, got {init.shape}")
         times = torch.linspace(0.0, 1.0, steps, device=z.device)
+        candidates = self.start_candidates(times) if init is None else None
         solutions = []
         for index in range(len(z)):
             embedding = z[index : index + 1]
-            starts = self._default_starts(embedding, times) if init is None else torch.from_numpy(init[index : index + 1]).float().to(z.device)
+            if candidates is None:
+                starts = torch.from_numpy(init[index : index + 1]).float().to(z.device)
+            else:
+                starts = self.default_starts(embedding, times, candidates)
             paths, costs = self.extract(starts, embedding, times)
             solutions.append(_modes(paths, costs, self.settings.mode_distance))
         return solutions
@@ -168,14 +172,18 @@ class ImplicitMotion(MotionModality):
             costs = self.cost(paths, grid, embedding).mean(1)
         return paths.detach().cpu().double().numpy(), costs.cpu().double().numpy()
 
-    def _default_starts(self, z: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
-        """The trajectories ``(K, T, n)`` at ``times`` of the ``start_scenes`` training scenes most like ``z (1, k)``:
-        scored by the largest mean cost of their trajectories under ``z``, lowest first; a trajectory within
-        ``mode_distance`` of one already taken is skipped."""
-        grid = times.cpu().numpy()
+    def start_candidates(self, times: torch.Tensor) -> torch.Tensor:
+        """Every training trajectory (``start_paths``) resampled at ``times (T,)``: ``(S, T, n)``."""
         stored = self.start_paths.cpu().double().numpy()
         source = np.linspace(0.0, 1.0, stored.shape[1])
-        candidates = torch.from_numpy(np.stack([resample_trajectory(source, path, len(grid)) for path in stored])).float().to(z.device)
+        resampled = np.stack([resample_trajectory(source, path, len(times)) for path in stored])
+        return torch.from_numpy(resampled).float().to(times.device)
+
+    def default_starts(self, z: torch.Tensor, times: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+        """Of the :meth:`start_candidates` ``(S, T, n)`` at ``times``, the trajectories ``(K, T, n)`` of the
+        ``start_scenes`` training scenes most like ``z (1, k)``: scored by the largest mean cost of their
+        trajectories under ``z``, lowest first; a trajectory within ``mode_distance`` of one already taken is
+        skipped."""
         with torch.no_grad():
             costs = self.cost(candidates, times.expand(len(candidates), -1), z.expand(len(candidates), -1)).mean(1).cpu()
         scenes = self.start_scene.cpu()
@@ -193,7 +201,7 @@ def _scene_samples(paths: list[np.ndarray], low: np.ndarray, high: np.ndarray, s
     ``(T, n)`` evenly spaced in time), the rest uniform in the box ``[low, high] x [0, 1]``."""
     count = settings.samples_per_scene
     near, n = round(settings.near_share * count), paths[0].shape[1]
-    points = np.concatenate([np.concatenate([path, np.linspace(0.0, 1.0, len(path))[:, None]], axis=1) for path in paths])
+    points = np.concatenate([_scaled(path, 1.0) for path in paths])
     picked = points[rng.integers(len(points), size=near)]
     scales = rng.choice(np.asarray(settings.noise_scales), size=(near, 1))
     picked[:, :n] += scales * rng.standard_normal((near, n))
