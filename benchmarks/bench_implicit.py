@@ -24,6 +24,7 @@ import numpy as np
 from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import expert_motion, grid_dataset, grid_points
 from nfmp.eval.benchmark import machine
+from nfmp.eval.metrics import joint_error, match_modes
 from nfmp.infer import decode_motion, load_run, predict
 from nfmp.train import train
 
@@ -33,48 +34,36 @@ def experts(points: list[tuple[float, float]], steps: int) -> np.ndarray:
     return np.stack([[expert_motion(x, y, steps, side) for side in (-1, 1)] for x, y in points])
 
 
-def mean_error(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean over time steps of the joint-space distance (rad) between two ``(T, n)`` trajectories."""
-    return float(np.linalg.norm(a - b, axis=-1).mean())
-
-
 def score_implicit(run_dir: Path, test, points, steps: int) -> dict:
     run = load_run(run_dir)
     result = predict(run, test.scene_list())
     started = time.perf_counter()
     decode_motion(run.model, result.tto.embeddings, steps)
     seconds = (time.perf_counter() - started) / len(points)
-    truth = experts(points, steps)
     both, errors = [], []
-    for solutions, sides in zip(result.solutions, truth):
-        modes = solutions.trajectories[:2]
-        distance = np.array([[mean_error(m, expert) for m in modes] for expert in sides])  # (side, mode)
-        if len(modes) < 2:
+    for solutions, sides in zip(result.solutions, experts(points, steps)):
+        distances, assigned = match_modes(solutions.trajectories, sides)
+        if (assigned < 0).any():
             both.append(False)
-            errors.extend(distance.min(axis=1))
+            errors.extend(distances.min(axis=1))
             continue
-        pairings = [distance.diagonal(), distance[::-1].diagonal()]
-        right = pairings[int(np.argmin([p.sum() for p in pairings]))]
-        both.append(bool((right < distance.max(axis=1)).all()))
+        right, other = distances[[0, 1], assigned], distances[[0, 1], assigned[::-1]]
+        both.append(bool((right < other).all()))
         errors.extend(right)
     return {"both": float(np.mean(both)), "error": float(np.mean(errors)), "modes": [len(s.costs) for s in result.solutions], "seconds": seconds}
 
 
 def score_explicit(run_dir: Path, test, points, steps: int) -> float:
     result = predict(load_run(run_dir), test.scene_list())
-    truth = experts(points, steps)
-    return float(np.mean([min(mean_error(p, e) for e in sides) for p, sides in zip(result.trajectories, truth)]))
+    return float(np.mean([match_modes(p[None], sides)[0].min() for p, sides in zip(result.trajectories, experts(points, steps))]))
 
 
 def nearest_demo_error(points, steps: int) -> float:
     """Each side's expert against the same side of the training scene nearest in task parameters."""
     train_points = np.array(grid_points(3))
     train_truth, truth = experts(grid_points(3), steps), experts(points, steps)
-    errors = []
-    for (x, y), sides in zip(points, truth):
-        nearest = int(np.argmin(np.linalg.norm(train_points - (x, y), axis=1)))
-        errors.extend(mean_error(sides[k], train_truth[nearest, k]) for k in range(2))
-    return float(np.mean(errors))
+    nearest = [int(np.argmin(np.linalg.norm(train_points - point, axis=1))) for point in points]
+    return float(joint_error(truth.reshape(-1, steps, 3), train_truth[nearest].reshape(-1, steps, 3)).mean())
 
 
 def main() -> None:

@@ -16,6 +16,7 @@ from nfmp.config import ImplicitConfig, ModelConfig, with_overrides
 from nfmp.data import Trajectory
 from nfmp.data.synthetic import expert_motion, grid_dataset, make_dataset
 from nfmp.errors import ConfigError, DatasetError
+from nfmp.eval.metrics import match_modes
 from nfmp.infer import load_run, predict
 from nfmp.motions import ImplicitMotion, motion_modality
 from nfmp.motions.implicit import distance_costs
@@ -117,18 +118,20 @@ def train_two_way(run_dir, config, seed: int = 0):
 
 def two_way_errors(run) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Over the :data:`UNSEEN` scenes: the mean per-step joint distance (rad) from each side's expert to the mode
-    matched to it (the pairing of the two best modes with the two sides that is closer in total), the same to the
-    other mode, and the number of modes found."""
+    matched to it (:func:`nfmp.eval.metrics.match_modes`), the same to the mode matched to the other side, and the
+    number of modes found."""
     result = predict(run, make_dataset(UNSEEN, sides=(-1, 1)).scene_list())
     right, wrong, counts = [], [], []
     for solutions, (x, y) in zip(result.solutions, UNSEEN):
         counts.append(len(solutions.costs))
-        modes = solutions.trajectories[:2] if counts[-1] >= 2 else np.repeat(solutions.trajectories[:1], 2, axis=0)
-        distance = np.array([[np.linalg.norm(m - expert_motion(x, y, m.shape[0], side), axis=1).mean() for m in modes] for side in (-1, 1)])
-        pairings = [distance.diagonal(), distance[::-1].diagonal()]
-        best = int(np.argmin([p.sum() for p in pairings]))
-        right.extend(pairings[best])
-        wrong.extend(pairings[1 - best])
+        steps = solutions.trajectories.shape[1]
+        distances, assigned = match_modes(solutions.trajectories, np.stack([expert_motion(x, y, steps, side) for side in (-1, 1)]))
+        if (assigned < 0).any():
+            right.extend(distances.min(axis=1))
+            wrong.extend(distances.min(axis=1))
+            continue
+        right.extend(distances[[0, 1], assigned])
+        wrong.extend(distances[[0, 1], assigned[::-1]])
     return np.array(right), np.array(wrong), counts
 
 
@@ -193,3 +196,13 @@ def test_a_scene_without_a_trajectory_or_with_trajectories_of_other_sizes_is_ref
     with pytest.raises(DatasetError, match="demo_002' trajectory 1.*2 columns but the dataset declares 3"):
         train(mixed, config, tmp_path / "b", show_progress=False)
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_modes_are_matched_one_to_one_with_the_demonstrations():
+    line = np.linspace(0, 1, 10)[:, None] * np.ones((1, 2))
+    expected = np.stack([line, line + 1.0])
+    modes = np.stack([line + 0.4, line + 0.1, line + 2.0])  # both demonstrations are nearest the second mode
+    distances, assigned = match_modes(modes, expected)
+    assert distances.shape == (2, 3) and distances[0, 1] == pytest.approx(0.1 * np.sqrt(2))
+    assert assigned.tolist() == [1, 0]  # least total: 0.1 + 0.6 beats 0.4 + 0.9, and no mode serves both
+    assert match_modes(modes[:1], expected)[1].tolist() in ([0, -1], [-1, 0])

@@ -6,11 +6,13 @@
 
 A scene with several demonstrated trajectories (more than one right motion) is scored against the one nearest
 the prediction in joint error (:func:`nearest_trajectories`); with one trajectory per scene that is the plain error.
+Where a method gives several modes, :func:`match_modes` pairs them one to one with the demonstrated trajectories.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 _TO_DEGREES = {"rad": 180.0 / np.pi, "deg": 1.0}
 
@@ -26,6 +28,17 @@ def joint_error(predicted: np.ndarray, expected: np.ndarray) -> np.ndarray:
     """Per trajectory, the mean over time of the L2 norm over joints: ``(S, T, n), (S, T, n) -> (S,)``."""
     _check_shapes(predicted, expected)
     return np.linalg.norm(predicted - expected, axis=-1).mean(axis=-1)
+
+
+def match_modes(modes: np.ndarray, expected: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint error ``(E, K)`` of each of ``expected (E, T, n)`` to each of ``modes (K, T, n)``, and for each
+    expected trajectory the mode matched to it ``(E,)``: one to one, the pairing of least total error (``-1``
+    for an expected trajectory left without a mode when ``K < E``)."""
+    distances = np.array([[joint_error(mode[None], trajectory[None])[0] for mode in modes] for trajectory in expected])
+    assigned = np.full(len(expected), -1)
+    rows, columns = linear_sum_assignment(distances)
+    assigned[rows] = columns
+    return distances, assigned
 
 
 def joint_mae(predicted: np.ndarray, expected: np.ndarray) -> np.ndarray:
