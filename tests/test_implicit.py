@@ -70,6 +70,17 @@ def test_extraction_finds_both_valleys_of_a_known_cost_from_two_starts():
         assert np.abs(path - TwoValleys.valley(times, side).numpy()).max() < 0.01
 
 
+def test_extraction_holds_the_start_of_its_starting_trajectory_unless_told_otherwise():
+    times = torch.linspace(0, 1, 40)
+    user = torch.stack([times, 0.05 + 0.1 * torch.sin(torch.pi * times)], -1).numpy()[None]  # starts 5 cm off the valley
+    (held,) = _two_valleys(smoothness=0.0).decode(torch.zeros(1, 4), steps=40, init=user)
+    (moved,) = _two_valleys(smoothness=0.0, hold_start=False).decode(torch.zeros(1, 4), steps=40, init=user)
+    assert np.array_equal(held.trajectories[0][0], user[0, 0].astype(np.float32).astype(np.float64))
+    assert abs(moved.trajectories[0][0, 1]) < 0.01  # the start slid into the valley
+    for path in (held.trajectories[0], moved.trajectories[0]):
+        assert np.abs(path[5:] - TwoValleys.valley(times, 1.0).numpy()[5:]).max() < 0.01
+
+
 def test_extraction_from_a_user_trajectory_follows_its_side_and_checks_its_shape():
     modality = _two_valleys(smoothness=0.0)
     times = torch.linspace(0, 1, 40)

@@ -130,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     benchmark.add_argument("kind", choices=["generalisation"], help="which benchmark (generalisation: Table II)")
     benchmark.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder; reused when run again")
-    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole)")
+    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole); pick-place-wall runs the multi-valued benchmark (its own table: NFMP with the implicit and the explicit motion field)")
     benchmark.add_argument("--methods", metavar="LIST", help="comma-separated methods (default nfmp,tp-cnmp,tp-cnmp-encoder,c-cnmp,nearest,tp-interp)")
     benchmark.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")

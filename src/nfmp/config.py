@@ -51,16 +51,19 @@ class ImplicitConfig:
     like the new one, those whose trajectories cost least under its field, no two within ``mode_distance``; or the
     user's), ``extract_steps`` Adam steps with a learning rate decaying from ``extract_lr`` to 1 % of it minimise
     the mean cost along the path plus ``smoothness`` x the mean squared velocity; results within ``mode_distance``
-    (the largest per-step distance) of a better one are the same mode.
+    (the largest per-step distance) of a better one are the same mode. ``hold_start`` keeps the first row of each
+    starting trajectory where it is (a robot starts where it stands: at the demonstrations' start, or the first row
+    of the user's ``init``); without it the start moves too, and where the demonstrations begin slowly the field's
+    valley at ``t = 0`` runs along their first motion, so the start can slide several cm along it.
     """
 
     deformation: FieldConfig = FieldConfig(64, 2, 2)
-    time_scale: float = 0.5
-    clip: float = 0.5
-    noise_scales: tuple[float, ...] = (0.005, 0.02, 0.08)
+    time_scale: float = 2.0
+    clip: float = 0.3
+    noise_scales: tuple[float, ...] = (0.003, 0.01, 0.04)
     time_noise: float = 0.01
     samples_per_scene: int = 20000
-    near_share: float = 0.5
+    near_share: float = 0.7
     points_per_trajectory: int = 2000
     points_per_step: int = 2048
     deformation_weight: float = 1e-2
@@ -69,6 +72,7 @@ class ImplicitConfig:
     extract_lr: float = 0.02
     smoothness: float = 1e-3
     mode_distance: float = 0.05
+    hold_start: bool = True
 
     def problems(self) -> list[str]:
         """What is wrong with these values, in words (empty when nothing is)."""

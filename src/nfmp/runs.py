@@ -30,7 +30,7 @@ MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 3
+RUN_VERSION = 4
 """3: ``model.implicit`` in the config (2: modalities named in the config, ``scene_signature`` in the dataset
 summary; 1: RGB and explicit only)."""
 
@@ -113,6 +113,8 @@ def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
         meta = _upgrade_from_v1(meta)
     if version <= 2:
         meta = _upgrade_from_v2(meta)
+    if version <= 3:
+        meta = _upgrade_from_v3(meta)
     return meta
 
 
@@ -138,5 +140,18 @@ def _upgrade_from_v2(meta: dict) -> dict:
     model = config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None
     if isinstance(model, dict) and "implicit" not in model:
         model["implicit"] = dataclasses.asdict(ImplicitConfig())
+    meta["run_version"] = 3
+    return meta
+
+
+def _upgrade_from_v3(meta: dict) -> dict:
+    """v3: implicit extraction moved the start of the trajectory too; ``model.implicit.hold_start`` False keeps
+    that behaviour for such a run."""
+    meta = json.loads(json.dumps(meta))
+    config = meta.get("config")
+    model = config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None
+    implicit = model.get("implicit") if isinstance(model, dict) else None
+    if isinstance(implicit, dict) and "hold_start" not in implicit:
+        implicit["hold_start"] = False
     meta["run_version"] = RUN_VERSION
     return meta

@@ -25,3 +25,10 @@ def walls():
     """``(task, world)`` for wall avoidance."""
     pytest.importorskip("pybullet")
     yield from _world("wall-avoidance")
+
+
+@pytest.fixture(scope="session")
+def pick_place():
+    """``(task, world)`` for pick and place around a wall."""
+    pytest.importorskip("pybullet")
+    yield from _world("pick-place-wall")

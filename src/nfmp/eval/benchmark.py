@@ -42,7 +42,9 @@ from nfmp.methods import METHODS, CNMPConfig, Method, NFMPMethod, load_method
 from nfmp.runs import MODEL_FILE
 from nfmp.train import resolved_config
 
-TASK_NAMES = ("peg-in-hole", "wall-avoidance")
+TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall")
+MULTI_VALUED_TASK = "pick-place-wall"
+"""The task with two right motions per scene: scored by :mod:`nfmp.eval.multi_valued`, in a table of its own."""
 METRICS = ("joint_error_deg", "joint_mae_deg", "success_rate", "train_seconds", "train_steps", "predict_seconds")
 SETTINGS_FILE = "benchmark.json"
 EVALUATION_FILE = "evaluation.json"
@@ -65,7 +67,8 @@ class BenchmarkConfig:
 
     Attributes:
         preset: the benchmark preset this came from (``quick`` or ``default``).
-        tasks: simulated tasks (``peg-in-hole``, ``wall-avoidance``).
+        tasks: simulated tasks (``peg-in-hole``, ``wall-avoidance``; ``pick-place-wall`` runs NFMP with the implicit
+            and the explicit motion field on its own sets, :mod:`nfmp.eval.multi_valued`).
         methods: names in :data:`nfmp.methods.METHODS`.
         seeds: every method is fitted with seeds ``0 .. seeds-1``.
         method_preset: the preset of every method (``demo`` or ``paper``).
@@ -78,7 +81,7 @@ class BenchmarkConfig:
     """
 
     preset: str = "default"
-    tasks: tuple[str, ...] = TASK_NAMES
+    tasks: tuple[str, ...] = ("peg-in-hole", "wall-avoidance")
     methods: tuple[str, ...] = ("nfmp", "tp-cnmp", "tp-cnmp-encoder", "c-cnmp", "nearest", "tp-interp")
     seeds: int = 3
     method_preset: str = "demo"
@@ -159,8 +162,8 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         raise ConfigError(f"jobs must be >= 1, got {jobs}")
     out = Path(out)
     _claim_folder(out, config)
-    all_datasets = {task: _datasets(out, task, config, progress) for task in config.tasks}
-    if jobs > 1:
+    all_datasets = {task: _datasets(out, task, config, progress) for task in config.tasks if task != MULTI_VALUED_TASK}
+    if jobs > 1 and all_datasets:
         _run_in_workers(out, config, device, progress, jobs, {task: len(next(iter(d.values()))) for task, d in all_datasets.items()})
     results: dict = {}
     sets: dict = {}
@@ -185,6 +188,11 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
             world.close()
         if "nfmp" in config.methods:
             _scene_figures(out / "figures", task, load_method(out / "runs" / task / "nfmp" / "seed_0"), datasets)
+    multi_valued = None
+    if MULTI_VALUED_TASK in config.tasks:
+        from nfmp.eval.multi_valued import run_multi_valued
+
+        multi_valued = run_multi_valued(out, build_method("nfmp", config), config.seeds, config.image_size, machine(device), device, progress)
     report = {
         "benchmark": "generalisation",
         "config": dataclasses.asdict(config),
@@ -196,10 +204,13 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         "sets": sets,
         "results": results,
         "summary": summarise(results),
+        "multi_valued": multi_valued,
     }
     (out / "results.json").write_text(json.dumps(report, indent=2) + "\n")
-    (out / "table.md").write_text(format_table(report) + "\n")
-    error_bars(report, out / "figures" / "joint_error.png")
+    tables = ([format_table(report)] if results else []) + ([multi_valued["table"]] if multi_valued else [])
+    (out / "table.md").write_text("\n\n".join(tables) + "\n")
+    if results:
+        error_bars(report, out / "figures" / "joint_error.png")
     return report
 
 
@@ -259,7 +270,7 @@ def _run(
     prints the scores of a newly scored run, ``bars`` shows the training progress bar."""
     run_dir = out / "runs" / task / name / f"seed_{seed}"
     already_scored = (run_dir / EVALUATION_FILE).exists()
-    method = _fitted(name, config, next(iter(datasets.values())), run_dir, seed, device, bars)
+    method = _fitted(build_method(name, config), next(iter(datasets.values())), run_dir, seed, device, bars)
     scores = _scored(method, datasets, task, world, run_dir)
     if progress and not already_scored:
         print(f"{task} {name} seed {seed}: " + ", ".join(f"{s} {v['joint_error_deg']:.2f} deg {100 * v['success_rate']:.0f} %" for s, v in scores.items()), flush=True)
@@ -285,7 +296,7 @@ def _run_in_workers(out: Path, config: BenchmarkConfig, device: str, progress: b
     from multiprocessing import get_context
 
     cost = {"nfmp": 0, "c-cnmp": 1, "tp-cnmp": 2, "tp-cnmp-encoder": 2}
-    units = [(task, name, seed) for task in config.tasks for name in config.methods for seed in _seeds(name, config)]
+    units = [(task, name, seed) for task in train_sizes for name in config.methods for seed in _seeds(name, config)]
     units.sort(key=lambda unit: (cost.get(unit[1], 3), -train_sizes[unit[0]]))
     threads = _threads_per_job(jobs)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=torch.set_num_threads, initargs=(threads,)) as pool:
@@ -304,20 +315,21 @@ def _worker_run(out: Path, config: BenchmarkConfig, task: str, name: str, seed: 
         world.close()
 
 
-def _fitted(name: str, config: BenchmarkConfig, train_set: DemonstrationSet, run_dir: Path, seed: int, device: str, progress: bool) -> Method:
-    """The finished run in ``run_dir``, or a fresh fit there (a run interrupted before it finished is started over).
+def _fitted(fresh: Method, train_set: DemonstrationSet, run_dir: Path, seed: int, device: str, progress: bool) -> Method:
+    """The finished run in ``run_dir``, or a fit of the unfitted ``fresh`` there (a run interrupted before it
+    finished is started over).
 
-    A finished run made with another config (a preset changed since) is refused rather than reused.
+    A finished run made with another config than ``fresh``'s (a preset changed since) is refused rather than reused.
     """
     if (run_dir / MODEL_FILE).exists():
         method = load_method(run_dir)
-        if _config_key(method, train_set) != _config_key(build_method(name, config), train_set):
-            raise ConfigError(f"{run_dir} was fitted with another {name} config than this benchmark's; remove it or choose another --out")
+        if _config_key(method, train_set) != _config_key(fresh, train_set):
+            raise ConfigError(f"{run_dir} was fitted with another {fresh.name} config than this benchmark's; remove it or choose another --out")
         return method
     if run_dir.exists():
         print(f"{run_dir}: unfinished run, starting it again")
         shutil.rmtree(run_dir)
-    method = build_method(name, config)
+    method = fresh
     method.fit(train_set, run_dir, seed=seed, device=device, show_progress=progress)
     return method
 

@@ -153,15 +153,17 @@ class ImplicitMotion(MotionModality):
 
     def extract(self, starts: torch.Tensor, z: torch.Tensor, times: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """Minimise the cost along ``starts (K, T, n)`` for one embedding ``z (1, k)`` at ``times (T,)``: the paths
-        ``(K, T, n)`` and their mean costs ``(K,)``."""
+        ``(K, T, n)`` and their mean costs ``(K,)``; with ``hold_start`` the first row of each stays fixed."""
         settings = self.settings
-        paths = starts.detach().clone().requires_grad_(True)
-        optimiser = torch.optim.Adam([paths], lr=settings.extract_lr)
+        held = starts[:, :1].detach() if settings.hold_start else starts[:, :0].detach()
+        free = starts[:, held.shape[1] :].detach().clone().requires_grad_(True)
+        optimiser = torch.optim.Adam([free], lr=settings.extract_lr)
         decay = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, settings.extract_steps, eta_min=0.01 * settings.extract_lr)
-        embedding = z.expand(len(paths), -1)
-        grid = times.expand(len(paths), -1)
+        embedding = z.expand(len(starts), -1)
+        grid = times.expand(len(starts), -1)
         with torch.enable_grad():
             for _ in range(settings.extract_steps):
+                paths = torch.cat([held, free], dim=1)
                 velocity = (paths[:, 1:] - paths[:, :-1]) * (len(times) - 1)
                 objective = self.cost(paths, grid, embedding).mean(1) + settings.smoothness * (velocity**2).sum(-1).mean(1)
                 optimiser.zero_grad(set_to_none=True)
@@ -169,6 +171,7 @@ class ImplicitMotion(MotionModality):
                 optimiser.step()
                 decay.step()
         with torch.no_grad():
+            paths = torch.cat([held, free], dim=1)
             costs = self.cost(paths, grid, embedding).mean(1)
         return paths.detach().cpu().double().numpy(), costs.cpu().double().numpy()
 

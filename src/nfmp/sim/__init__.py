@@ -1,7 +1,9 @@
-"""The simulated benchmark (the paper's experiments A, peg-in-hole, and B, wall avoidance) on PyBullet.
+"""The simulated benchmark (the paper's experiments A, peg-in-hole, B, wall avoidance, and C, pick and place
+around a wall) on PyBullet.
 
 ``nfmp.sim`` knows nothing of neural networks: it generates ordinary nfmp datasets (:func:`generate_dataset`)
-and replays joint trajectories to judge success (:func:`execute_trajectories`). PyBullet and the robot models
+and replays joint trajectories, or tool positions turned into joints by IK, to judge success
+(:func:`execute_trajectories`). PyBullet and the robot models
 come from the ``sim`` extra (``pip install 'nfmp[sim]'``); importing this package and
 :mod:`nfmp.sim.commands` does not need them, using the simulator does.
 """

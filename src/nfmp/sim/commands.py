@@ -15,7 +15,7 @@ import numpy as np
 
 from nfmp.errors import NfmpError
 
-TASK_NAMES = ("peg-in-hole", "wall-avoidance")
+TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall")
 
 
 def register(subparsers) -> None:
@@ -28,13 +28,16 @@ def register(subparsers) -> None:
         help="generate a simulated dataset of expert demonstrations",
         description=(
             "Build scenes of a simulated task on a grid (each task parameter at G evenly spaced values between its "
-            "bounds; G=3 is the training grid, 4 and 5 test grids) or at random, render the scene camera, plan the "
-            "scripted expert and check it succeeds, and write an nfmp dataset folder."
+            "bounds; G=3 is the training grid, 4 and 5 test grids), at random or from a set the task names, render "
+            "the scene camera, plan the scripted expert (every mode of a task with several right motions) and check "
+            "it succeeds, and write an nfmp dataset folder."
         ),
     )
     generate.add_argument("task", choices=TASK_NAMES, help="the task")
     generate.add_argument("--grid", type=int, default=3, help="values per task parameter (default 3)")
     generate.add_argument("--random", type=int, metavar="N", help="instead of a grid, N scenes drawn uniformly in the bounds")
+    generate.add_argument("--set", dest="named", metavar="NAME", help="instead of a grid, a scene set the task names (pick-place-wall: test, the 12 unseen scenes)")
+    generate.add_argument("--distractors", type=int, default=0, metavar="N", help="add N objects the task does not involve to every scene, where no expert path touches them (pick-place-wall)")
     generate.add_argument("--out", required=True, type=Path, help="dataset folder to write")
     generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
     generate.add_argument("--overwrite", action="store_true", help="replace --out if it already holds something (it is replaced whole, once the new dataset is complete)")
@@ -55,8 +58,9 @@ def register(subparsers) -> None:
     execute.add_argument(
         "--trajectories",
         type=Path,
-        help='.npy (S, T, 6) or .json {"trajectories": [[[...]]]} joint angles in rad, in the dataset\'s demo order; '
-        "or a trained run folder (any method of nfmp train), which then predicts every scene of the dataset",
+        help='.npy (S, T, 6) or .json {"trajectories": [[[...]]]} joint angles in rad (pick-place-wall: (S, T, 3) tool '
+        "positions in m), in the dataset's demo order; or a trained run folder (any method of nfmp train), which then "
+        "predicts every scene of the dataset (its best mode for an implicit motion field)",
     )
     execute.add_argument("--json", type=Path, metavar="OUT", help="also write the report as JSON")
     execute.add_argument("--force", action="store_true", help="replay trajectories that leave the dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
@@ -67,9 +71,18 @@ def _run_generate(args: argparse.Namespace) -> int:
     def run() -> int:
         from nfmp.sim.generate import generate
 
-        grid = None if args.random is not None else args.grid
+        grid = None if args.random is not None or args.named is not None else args.grid
         dataset = generate(
-            args.task, args.out, overwrite=args.overwrite, grid=grid, random=args.random, seed=args.seed, image_size=args.image_size, progress=True
+            args.task,
+            args.out,
+            overwrite=args.overwrite,
+            grid=grid,
+            random=args.random,
+            named=args.named,
+            distractors=args.distractors,
+            seed=args.seed,
+            image_size=args.image_size,
+            progress=True,
         )
         print(f"wrote {len(dataset)} {args.task} demonstrations to {args.out}")
         return 0
@@ -91,7 +104,7 @@ def _run_execute(args: argparse.Namespace) -> int:
             from nfmp.safety import MotionLimits
 
             limits = MotionLimits.of_dataset(dataset)
-            trajectories = check_trajectories(trajectories, len(dataset))
+            trajectories = check_trajectories(trajectories, len(dataset), dataset.num_joints)
             for warning in limits.enforce(trajectories, dataset.joint_names, [d.name for d in dataset.demos], args.force):
                 print(f"warning (--force): {warning}", file=sys.stderr)
         report = execute_trajectories(args.task, dataset, trajectories, progress=True)

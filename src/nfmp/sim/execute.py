@@ -6,6 +6,13 @@ linear interpolation of the trajectory at that time (with its slope as feed-forw
 position motors, followed by :data:`SETTLE_TIME` seconds holding the last configuration. Contacts between the
 robot (including the gripper and a held peg) and each task object are recorded at every step; the task judges
 the log.
+
+A task whose motions are tool-centre-point positions (``motion_space`` ``position``, ``(T, 3)`` m) has them turned
+into joints first, by IK at every row seeded with the previous row's solution (the first with the task's home
+pose), the way its expert was planned. A scene with a carried object (a cube to pick and place) grasps it at the
+start if the tool centre point is within :data:`GRASP_TOLERANCE` of it: a fixed constraint then holds it to the
+tool (the gripper's collisions with it are off, the fingers stand closed around it) until the motion ends, when
+it is released and falls for the settle time. Its contacts with the task's objects are recorded while held.
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.errors import ConfigError
-from nfmp.sim.tasks import Scene, Task, get_task
+from nfmp.sim.experts import follow_path, home_joints
+from nfmp.sim.tasks import Distractor, Scene, Task, get_task
 from nfmp.sim.tasks.base import ReplayLog
 from nfmp.sim.world import TIME_STEP, World
 
@@ -28,6 +36,10 @@ SETTLE_TIME = 0.5
 """Seconds the last configuration is held before the end state is judged."""
 CONTACT_DISTANCE = 0.0
 """A contact point counts as touching when its signed distance (m) is at most this (penetration is negative)."""
+GRASP_TOLERANCE = 0.01
+"""A carried object is grasped only if the tool centre point starts within this distance (m) of its centre."""
+PATH_TOLERANCE = 0.002
+"""Largest IK position error (m) accepted when a position trajectory is turned into joints for replay."""
 
 
 @dataclass
@@ -85,27 +97,67 @@ def replay(world: World, scene: Scene, trajectory: np.ndarray) -> ReplayLog:
     trajectory = np.asarray(trajectory, dtype=np.float64)
     targets, velocities = _step_targets(trajectory)
     robot.reset(trajectory[0])
+    grasp_distance = None if scene.carried is None else _distance_to(client, robot, scene.carried)
+    grasp = _grasp(world, scene) if grasp_distance is not None and grasp_distance <= GRASP_TOLERANCE else None
+    release_step = int(round(EXECUTION_TIME / TIME_STEP))
     max_force = dict.fromkeys(scene.bodies, 0.0)
     contact_steps = dict.fromkeys(scene.bodies, 0)
     contact_links: dict[str, set[str]] = {name: set() for name in scene.bodies}
+    carried_steps = dict.fromkeys(scene.carried_contacts, 0)
     max_tracking = 0.0
-    for target, velocity in zip(targets, velocities):
+    for step, (target, velocity) in enumerate(zip(targets, velocities)):
+        if grasp is not None and step == release_step:
+            client.removeConstraint(grasp)
+            grasp = None
         robot.command(target, velocity)
         world.step()
         max_tracking = max(max_tracking, float(np.max(np.abs(robot.joint_positions() - target))))
         for name, body in scene.bodies.items():
-            points = [pt for pt in client.getContactPoints(bodyA=robot.body, bodyB=body) if pt[8] <= CONTACT_DISTANCE]
+            points = _touching(client, robot.body, body)
             if points:
                 contact_steps[name] += 1
                 max_force[name] = max(max_force[name], float(sum(pt[9] for pt in points)))
                 contact_links[name].update(robot.link_names[pt[3]] for pt in points)
+        if grasp is not None:
+            for name in scene.carried_contacts:
+                carried_steps[name] += bool(_touching(client, scene.carried, scene.bodies[name]))
+    carried = scene.carried is not None
     return ReplayLog(
         max_force=max_force,
         contact_steps=contact_steps,
         contact_links={name: sorted(links) for name, links in contact_links.items()},
         final_tcp=robot.tcp_pose()[0],
         max_tracking_error=max_tracking,
+        grasp_distance=grasp_distance,
+        carried_contact_steps=carried_steps,
+        carried_final=np.array(client.getBasePositionAndOrientation(scene.carried)[0]) if carried else None,
     )
+
+
+def _touching(client, body_a: int, body_b: int) -> list:
+    """Contact points between two bodies at most :data:`CONTACT_DISTANCE` apart."""
+    return [pt for pt in client.getContactPoints(bodyA=body_a, bodyB=body_b) if pt[8] <= CONTACT_DISTANCE]
+
+
+def _distance_to(client, robot, body: int) -> float:
+    """Distance (m) from the tool centre point to the origin of ``body``."""
+    return float(np.linalg.norm(robot.tcp_pose()[0] - client.getBasePositionAndOrientation(body)[0]))
+
+
+def _grasp(world: World, scene: Scene) -> int:
+    """Hold the scene's carried object to the tool where it is now; returns the fixed constraint's id."""
+    robot, client = world.robot, world.client
+    tcp_position, tcp_orientation = robot.tcp_pose()
+    position, orientation = client.getBasePositionAndOrientation(scene.carried)
+    for link in robot.link_names:
+        client.setCollisionFilterPair(robot.body, scene.carried, link, -1, 0)
+    inverse = client.invertTransform(tcp_position.tolist(), tcp_orientation.tolist())
+    offset, rotation = client.multiplyTransforms(inverse[0], inverse[1], position, orientation)
+    constraint = client.createConstraint(
+        robot.body, robot.tcp_link, scene.carried, -1, client.JOINT_FIXED, [0, 0, 0], offset, [0, 0, 0], rotation
+    )
+    client.changeConstraint(constraint, maxForce=200.0)
+    return constraint
 
 
 def _step_targets(trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -126,9 +178,24 @@ def _step_targets(trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return targets, velocities
 
 
-def execute_scene(task: Task, world: World, name: str, parameters: dict[str, float], trajectory: np.ndarray) -> SceneResult:
-    """Build the scene for ``parameters``, replay ``trajectory`` ``(T, 6)`` and judge it."""
-    scene = task.build(world, task.validate(parameters))
+def execute_scene(
+    task: Task, world: World, name: str, parameters: dict[str, float], trajectory: np.ndarray, distractors: list[Distractor] = ()
+) -> SceneResult:
+    """Build the scene for ``parameters`` (with ``distractors``), replay ``trajectory`` and judge it.
+
+    ``trajectory``: ``(T, 6)`` joint angles (rad), or ``(T, 3)`` tool centre point positions (m) for a task whose
+    ``motion_space`` is ``position`` (turned into joints by IK first; a path IK cannot follow fails).
+    """
+    scene = task.build_with(world, task.validate(parameters), distractors)
+    if task.motion_space == "position":
+        trajectory, errors = follow_path(world.robot, trajectory, home_joints(task, world.robot))
+        if errors.max() > PATH_TOLERANCE:
+            worst = int(np.argmax(errors))
+            reason = (
+                f"IK cannot follow the path: {1000 * errors[worst]:.0f} mm off at t = {worst / (len(errors) - 1):.2f} "
+                f"(out of the arm's reach)"
+            )
+            return SceneResult(name, dict(scene.parameters), False, [reason], {"max_ik_error_mm": float(1000 * errors.max())})
     log = replay(world, scene, trajectory)
     verdict = task.judge(scene, log)
     details = verdict.details | {"max_tracking_error_deg": float(np.degrees(log.max_tracking_error))}
@@ -146,10 +213,12 @@ def execute_trajectories(
     """Replay one trajectory per scene of ``dataset`` and report success.
 
     Args:
-        task_name: ``peg-in-hole`` or ``wall-avoidance``; must match ``dataset.task``.
-        dataset: a :class:`nfmp.data.DemonstrationSet` whose demos carry the task parameters of their scenes.
-        trajectories: ``(S, T, 6)`` joint angles in rad, one per demo in dataset order, on ``linspace(0, 1, T)``;
-            ``None`` replays the dataset's own (expert) trajectories.
+        task_name: a simulated task (:data:`nfmp.sim.tasks.TASKS`); must match ``dataset.task``.
+        dataset: a :class:`nfmp.data.DemonstrationSet` whose demos carry the task parameters of their scenes (and,
+            in ``metadata["distractor_objects"]``, the objects added to each scene).
+        trajectories: ``(S, T, n)`` one per demo in dataset order, on ``linspace(0, 1, T)``: joint angles in rad
+            (n = 6), or positions in m (n = 3) for a task whose ``motion_space`` is ``position``. ``None`` replays
+            the dataset's own (expert) trajectories, every one of a scene with several.
         world: a world built for this task to reuse (otherwise one is made and closed).
         progress: show a progress bar.
 
@@ -159,20 +228,25 @@ def execute_trajectories(
     task = get_task(task_name)
     if dataset.task != task.name:
         raise ConfigError(f"the dataset is for task {dataset.task!r}, not {task.name!r}")
+    by_scene = scene_distractors(dataset)
     if trajectories is None:
+        distractors = [by_scene[d.name] for d in dataset.demos for _ in d.trajectories]
+        dataset = dataset.one_trajectory_per_demo()
         trajectories = dataset.trajectories(len(dataset.demos[0].trajectories[0].times))
-    trajectories = check_trajectories(trajectories, len(dataset))
+    else:
+        distractors = [by_scene[d.name] for d in dataset.demos]
+    trajectories = check_trajectories(trajectories, len(dataset), motion_dimension(task))
     own_world = world is None
     world = world or World(task.robot_config())
     try:
-        demos = dataset.demos
+        items = list(zip(dataset.demos, trajectories, distractors))
         if progress:
             from tqdm import tqdm
 
-            demos = tqdm(demos, desc=f"execute {task.name}", unit="scene")
+            items = tqdm(items, desc=f"execute {task.name}", unit="scene")
         scenes = [
-            execute_scene(task, world, demo.name, demo.task_parameters, trajectory)
-            for demo, trajectory in zip(demos, trajectories)
+            execute_scene(task, world, demo.name, demo.task_parameters, trajectory, extra)
+            for demo, trajectory, extra in items
         ]
     finally:
         if own_world:
@@ -180,17 +254,33 @@ def execute_trajectories(
     return ExecutionReport(task.name, scenes, thresholds=thresholds(task))
 
 
+def scene_distractors(dataset) -> dict[str, list[Distractor]]:
+    """``{demo name: its distractor objects}`` from ``dataset.metadata["distractor_objects"]`` (none where absent)."""
+    stored = dataset.metadata.get("distractor_objects") or {}
+    if not isinstance(stored, dict) or not all(isinstance(items, list) for items in stored.values()):
+        raise ConfigError("dataset metadata 'distractor_objects' must map demo names to lists of objects")
+    return {demo.name: [Distractor.from_dict(item) for item in stored.get(demo.name, [])] for demo in dataset.demos}
+
+
+def motion_dimension(task: Task) -> int:
+    """Values per trajectory row of ``task``: 6 joint angles, or 3 coordinates of a position."""
+    return 3 if task.motion_space == "position" else 6
+
+
 def thresholds(task: Task) -> dict[str, float]:
     """The success thresholds and replay settings of ``task``, for reports."""
     config = {k: v for k, v in vars(task.config).items() if k in ("force_limit", "min_depth", "goal_tolerance")}
-    return config | {"execution_time_s": EXECUTION_TIME, "settle_time_s": SETTLE_TIME, "contact_distance_m": CONTACT_DISTANCE}
+    settings = {"execution_time_s": EXECUTION_TIME, "settle_time_s": SETTLE_TIME, "contact_distance_m": CONTACT_DISTANCE}
+    if task.motion_space == "position":
+        settings |= {"grasp_tolerance_m": GRASP_TOLERANCE, "path_tolerance_m": PATH_TOLERANCE}
+    return config | settings
 
 
-def check_trajectories(trajectories: np.ndarray, num_scenes: int) -> np.ndarray:
-    """Validate an ``(S, T, 6)`` array of finite joint angles for ``num_scenes`` scenes; raise :class:`ConfigError`."""
+def check_trajectories(trajectories: np.ndarray, num_scenes: int, dimension: int = 6) -> np.ndarray:
+    """Validate an ``(S, T, dimension)`` array of finite values for ``num_scenes`` scenes; raise :class:`ConfigError`."""
     array = np.asarray(trajectories, dtype=np.float64)
-    if array.ndim != 3 or array.shape[2] != 6 or array.shape[1] < 2:
-        raise ConfigError(f"trajectories must have shape (S, T, 6) with T >= 2, got {array.shape}")
+    if array.ndim != 3 or array.shape[2] != dimension or array.shape[1] < 2:
+        raise ConfigError(f"trajectories must have shape (S, T, {dimension}) with T >= 2, got {array.shape}")
     if array.shape[0] != num_scenes:
         raise ConfigError(f"got {array.shape[0]} trajectories for a dataset of {num_scenes} scenes")
     if not np.isfinite(array).all():

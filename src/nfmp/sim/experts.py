@@ -72,20 +72,28 @@ def home_joints(task: Task, robot) -> np.ndarray:
     return q
 
 
-def plan_expert(task: Task, robot, parameters: dict[str, float], steps: int = TRAJECTORY_STEPS) -> ExpertMotion:
-    """The expert's joint trajectory for (validated) ``parameters``; raise :class:`ExpertError` if IK fails.
+def follow_path(robot, path: np.ndarray, seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles ``(T, 6)`` that put the tool centre point, pointing down, at each row of ``path`` ``(T, 3)`` m,
+    each IK seeded with the previous solution (the first with ``seed`` ``(6,)``), and the position errors ``(T,)`` m."""
+    orientation = np.array(TOOL_DOWN)
+    q = np.asarray(seed, dtype=np.float64)
+    trajectory = np.empty((len(path), len(q)))
+    errors = np.empty(len(path))
+    for i, target in enumerate(np.asarray(path, dtype=np.float64)):
+        q, errors[i] = robot.solve_ik(target, orientation, q)
+        trajectory[i] = q
+    return trajectory, errors
+
+
+def plan_expert(task: Task, robot, parameters: dict[str, float], steps: int = TRAJECTORY_STEPS, mode: str = "") -> ExpertMotion:
+    """The expert's joint trajectory for (validated) ``parameters`` (and one of ``task.modes``); raise
+    :class:`ExpertError` if IK fails.
 
     Leaves the robot at the final pose (callers reset it).
     """
-    waypoints = task.waypoints(parameters)
+    waypoints = task.waypoints(parameters, mode) if mode else task.waypoints(parameters)
     path, waypoint_times = minimum_jerk_path(waypoints, steps)
-    orientation = np.array(TOOL_DOWN)
-    q = home_joints(task, robot)
-    trajectory = np.empty((steps, len(q)))
-    errors = np.empty(steps)
-    for i, target in enumerate(path):
-        q, errors[i] = robot.solve_ik(target, orientation, q)
-        trajectory[i] = q
+    trajectory, errors = follow_path(robot, path, home_joints(task, robot))
     worst = float(errors.max())
     if worst > IK_TOLERANCE:
         raise ExpertError(

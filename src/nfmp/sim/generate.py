@@ -1,7 +1,8 @@
-"""Generating nfmp datasets from the simulator: scenes on a grid or drawn at random, one expert demo each.
+"""Generating nfmp datasets from the simulator: scenes on a grid, drawn at random or a set the task names.
 
-For every scene: build it, render the scene camera's RGB image with the robot at home, plan the expert's
-100 x 6 joint trajectory, replay it with physics and refuse to save it unless it succeeds.
+For every scene: build it (with distractor objects if asked), render the scene camera's RGB image with the robot
+in the task's image pose, plan the expert's 100-step motion in each of the task's modes (joint angles, or tool
+centre point positions for a position task), replay each with physics and refuse to save any unless it succeeds.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset
 from nfmp.errors import ConfigError
 from nfmp.safety import STEP_ROWS
 from nfmp.sim import assets
-from nfmp.sim.camera import DEFAULT_IMAGE_SIZE, CameraConfig
+from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
 from nfmp.sim.execute import EXECUTION_TIME, execute_scene, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
 from nfmp.sim.robot import ARM_JOINT_NAMES, arm_joint_limits
@@ -25,10 +26,23 @@ from nfmp.sim.world import World
 MAX_IMAGE_SIZE = 1024
 
 
-def scene_parameters(task: Task, grid: int | None = None, random: int | None = None, seed: int = 0) -> list[dict[str, float]]:
-    """The scenes to generate: a ``grid`` (``grid**m`` scenes) or ``random`` uniform draws, exactly one of them."""
-    if (grid is None) == (random is None):
-        raise ConfigError("give exactly one of a grid size or a number of random scenes")
+MAX_TCP_SPEED = 1.0
+"""Largest tool speed (m/s) a position trajectory may ask for (``max_joint_step`` of position datasets)."""
+POSITION_NAMES = ("tcp_x", "tcp_y", "tcp_z")
+
+
+def scene_parameters(
+    task: Task, grid: int | None = None, random: int | None = None, seed: int = 0, named: str | None = None
+) -> list[dict[str, float]]:
+    """The scenes to generate: a ``grid`` (``grid**m`` scenes), ``random`` uniform draws or the task's ``named``
+    set (:meth:`~nfmp.sim.tasks.Task.named_sets`), exactly one of them."""
+    if sum(option is not None for option in (grid, random, named)) != 1:
+        raise ConfigError("give exactly one of a grid size, a number of random scenes or a named scene set")
+    if named is not None:
+        sets = task.named_sets()
+        if named not in sets:
+            raise ConfigError(f"task {task.name!r} names the scene sets {sorted(sets) or 'none'}, not {named!r}")
+        return sets[named]
     return task.grid(grid) if grid is not None else task.sample(random, seed)
 
 
@@ -39,6 +53,8 @@ def generate_dataset(
     seed: int = 0,
     image_size: int = DEFAULT_IMAGE_SIZE,
     *,
+    named: str | None = None,
+    distractors: int = 0,
     world: World | None = None,
     progress: bool = False,
 ) -> DemonstrationSet:
@@ -48,14 +64,18 @@ def generate_dataset(
         task_name: ``peg-in-hole`` or ``wall-avoidance``.
         grid: G evenly spaced values per parameter between its bounds (3: training grid; 4, 5: test grids).
         random: instead of a grid, this many scenes drawn uniformly inside the bounds (pass ``grid=None``).
-        seed: seed of the random draws (recorded in the metadata).
+        seed: seed of the random draws and of the distractors (recorded in the metadata).
         image_size: side of the square RGB scene images in pixels.
+        named: instead of a grid, a scene set the task names (``test`` of ``pick-place-wall``; pass ``grid=None``).
+        distractors: objects the task does not involve added to every scene (placed by the task where no expert
+            path touches them; recorded in ``metadata["distractor_objects"]`` so that a replay rebuilds them).
         world: a world built for this task to reuse (its camera's image size is overridden).
         progress: show a tqdm progress bar.
 
     Returns:
-        A validated :class:`~nfmp.data.DemonstrationSet`: scenes ``(N, H, W, 3)`` uint8, trajectories
-        ``(100, 6)`` rad on ``linspace(0, 1, 100)``, each demo's task parameters and the bounds.
+        A validated :class:`~nfmp.data.DemonstrationSet`: scenes ``(N, H, W, 3)`` uint8, per scene one trajectory
+        per task mode, ``(100, 6)`` rad (or ``(100, 3)`` m for a position task) on ``linspace(0, 1, 100)``, each
+        demo's task parameters and the bounds.
 
     Raises:
         ConfigError: unknown task, bad grid size, bad image size.
@@ -64,19 +84,23 @@ def generate_dataset(
     task = get_task(task_name)
     if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= MAX_IMAGE_SIZE:
         raise ConfigError(f"image size must be an integer from 16 to {MAX_IMAGE_SIZE} pixels, got {image_size!r}")
-    scenes = scene_parameters(task, grid, random, seed)
-    camera = CameraConfig(image_size=int(image_size))
+    if isinstance(distractors, bool) or not isinstance(distractors, (int, np.integer)) or distractors < 0:
+        raise ConfigError(f"the number of distractors must be a whole number >= 0, got {distractors!r}")
+    scenes = [task.validate(p) for p in scene_parameters(task, grid, random, seed, named)]
+    rng = np.random.default_rng(seed)
+    extras = [task.distractors(p, distractors, rng) if distractors else [] for p in scenes]
+    camera = task.camera(int(image_size))
     own_world = world is None
     world = world or World(task.robot_config(), camera)
     world.camera = camera
     try:
-        items = enumerate(scenes)
+        items = enumerate(zip(scenes, extras))
         if progress:
             from tqdm import tqdm
 
             items = tqdm(items, total=len(scenes), desc=f"generate {task.name}", unit="demo")
         home = home_joints(task, world.robot)
-        demos = [_demo(task, world, home, f"demo_{index:03d}", parameters) for index, parameters in items]
+        demos = [_demo(task, world, home, f"demo_{index:03d}", parameters, extra) for index, (parameters, extra) in items]
     finally:
         if own_world:
             world.close()
@@ -84,7 +108,10 @@ def generate_dataset(
         "generator": "nfmp.sim",
         "grid": grid,
         "random": random,
+        "named": named,
         "seed": seed,
+        "distractors": int(distractors),
+        "modes": list(task.modes),
         "image_size": int(image_size),
         "trajectory_steps": TRAJECTORY_STEPS,
         "camera": camera.to_dict(),
@@ -96,31 +123,43 @@ def generate_dataset(
         }
         | {"python": platform.python_version()},
     }
-    positions, velocities = arm_joint_limits()
+    if distractors:
+        metadata["distractor_objects"] = {demo.name: [item.to_dict() for item in extra] for demo, extra in zip(demos, extras)}
+    if task.motion_space == "position":
+        names, units, limits = list(POSITION_NAMES), "m", task.workspace()
+        step = MAX_TCP_SPEED * EXECUTION_TIME / (STEP_ROWS - 1)
+    else:
+        names, units = list(ARM_JOINT_NAMES), "rad"
+        limits, velocities = arm_joint_limits()
+        # the slowest joint's speed limit over one step of a 100-row trajectory replayed in EXECUTION_TIME seconds
+        step = min(velocities.values()) * EXECUTION_TIME / (STEP_ROWS - 1)
     return DemonstrationSet(
         task=task.name,
         scene_modality="rgb",
-        joint_names=list(ARM_JOINT_NAMES),
-        units="rad",
+        joint_names=names,
+        units=units,
         demos=demos,
         task_parameter_bounds=task.bounds(),
         metadata=metadata,
-        joint_limits=positions,
-        # the slowest joint's speed limit over one step of a 100-row trajectory replayed in EXECUTION_TIME seconds
-        max_joint_step=min(velocities.values()) * EXECUTION_TIME / (STEP_ROWS - 1),
+        joint_limits=limits,
+        max_joint_step=step,
     )
 
 
-def _demo(task: Task, world: World, home: np.ndarray, name: str, parameters: dict[str, float]) -> Demonstration:
-    parameters = task.validate(parameters)
-    task.build(world, parameters)
-    world.robot.reset(home)
+def _demo(task: Task, world: World, home: np.ndarray, name: str, parameters: dict[str, float], distractors: list) -> Demonstration:
+    task.build_with(world, parameters, distractors)
+    world.robot.reset(task.image_pose(home))
     image = world.render()
-    motion = plan_expert(task, world.robot, parameters)
-    result = execute_scene(task, world, name, parameters, motion.trajectory)
-    if not result.success:
-        raise ExpertError(f"{task.name} {parameters}: the expert's own trajectory fails: {'; '.join(result.reasons)}")
-    return Demonstration(name=name, scene=image, trajectories=[Trajectory(motion.trajectory)], task_parameters=parameters)
+    trajectories = []
+    for mode in task.modes:
+        motion = plan_expert(task, world.robot, parameters, mode=mode)
+        values = motion.tcp_path if task.motion_space == "position" else motion.trajectory
+        result = execute_scene(task, world, name, parameters, values, distractors)
+        if not result.success:
+            around = f" ({mode})" if mode else ""
+            raise ExpertError(f"{task.name} {parameters}: the expert's own trajectory{around} fails: {'; '.join(result.reasons)}")
+        trajectories.append(Trajectory(values))
+    return Demonstration(name=name, scene=image, trajectories=trajectories, task_parameters=parameters)
 
 
 def generate(task_name: str, out_dir: str | os.PathLike, overwrite: bool = False, **options) -> DemonstrationSet:

@@ -40,6 +40,26 @@ class Box:
     centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+@dataclass(frozen=True)
+class Solid:
+    """A simple static object: ``kind`` ``box`` (``size`` = full extents), ``cylinder`` (``size`` = radius, radius,
+    height; upright) or ``sphere`` (``size`` = radius, radius, radius); ``rgba`` its colour."""
+
+    kind: str
+    size: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+
+    @property
+    def height(self) -> float:
+        """Height (m) of the object standing on the table."""
+        return 2 * self.size[0] if self.kind == "sphere" else self.size[2]
+
+    @property
+    def radius(self) -> float:
+        """Radius (m) of a vertical cylinder that holds the object's footprint."""
+        return float(np.hypot(self.size[0], self.size[1]) / 2) if self.kind == "box" else self.size[0]
+
+
 class World:
     """A PyBullet physics world with the table, robot and camera.
 
@@ -80,6 +100,51 @@ class World:
     def add_object(self, boxes: tuple[Box, ...], rgba: tuple[float, float, float, float], position) -> int:
         """Add a static compound object made of ``boxes`` at ``position`` ``(3,)``; removed by :meth:`clear_objects`."""
         body = self._create(boxes, rgba, position)
+        self._objects.append(body)
+        return body
+
+    def add_loose_box(self, size: tuple[float, float, float], rgba, position, mass: float) -> int:
+        """Add a box of ``mass`` kg that moves under physics (e.g. an object to carry); removed by :meth:`clear_objects`."""
+        key = ("loose", tuple(size), tuple(rgba))
+        if key not in self._shapes:
+            half = [s / 2 for s in size]
+            self._shapes[key] = (
+                self.client.createCollisionShape(self.client.GEOM_BOX, halfExtents=half),
+                self.client.createVisualShape(self.client.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba)),
+            )
+        collision, visual = self._shapes[key]
+        body = self.client.createMultiBody(
+            baseMass=float(mass), baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual, basePosition=list(map(float, position))
+        )
+        self.client.changeDynamics(body, -1, lateralFriction=0.8)
+        self._objects.append(body)
+        return body
+
+    def add_solid(self, shape: Solid, position) -> int:
+        """Add a static cylinder, sphere or box standing on its lowest point at ``position`` ``(3,)``."""
+        key = ("solid", shape)
+        if key not in self._shapes:
+            c = self.client
+            if shape.kind == "cylinder":
+                radius, height = shape.size[0], shape.size[2]
+                geometry = {"shapeType": c.GEOM_CYLINDER, "radius": radius}
+                collision = c.createCollisionShape(**geometry, height=height)
+                visual = c.createVisualShape(**geometry, length=height, rgbaColor=list(shape.rgba))
+            elif shape.kind == "sphere":
+                collision = c.createCollisionShape(c.GEOM_SPHERE, radius=shape.size[0])
+                visual = c.createVisualShape(c.GEOM_SPHERE, radius=shape.size[0], rgbaColor=list(shape.rgba))
+            elif shape.kind == "box":
+                half = [s / 2 for s in shape.size]
+                collision = c.createCollisionShape(c.GEOM_BOX, halfExtents=half)
+                visual = c.createVisualShape(c.GEOM_BOX, halfExtents=half, rgbaColor=list(shape.rgba))
+            else:
+                raise ValueError(f"unknown solid kind {shape.kind!r}")
+            self._shapes[key] = (collision, visual)
+        collision, visual = self._shapes[key]
+        centre = np.add(position, (0.0, 0.0, shape.height / 2))
+        body = self.client.createMultiBody(
+            baseMass=0.0, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual, basePosition=list(map(float, centre))
+        )
         self._objects.append(body)
         return body
 

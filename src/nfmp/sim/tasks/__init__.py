@@ -1,13 +1,14 @@
-"""The simulated tasks, by name: ``peg-in-hole`` (paper's A) and ``wall-avoidance`` (paper's B)."""
+"""The simulated tasks, by name: ``peg-in-hole`` (paper's A), ``wall-avoidance`` (B), ``pick-place-wall`` (C)."""
 
 from __future__ import annotations
 
 from nfmp.errors import ConfigError
-from nfmp.sim.tasks.base import ReplayLog, Scene, Task, TaskParameter, Verdict
+from nfmp.sim.tasks.base import Distractor, ReplayLog, Scene, Task, TaskParameter, Verdict
 from nfmp.sim.tasks.peg_in_hole import PegInHole, PegInHoleConfig
+from nfmp.sim.tasks.pick_place_wall import PickPlaceWall, PickPlaceWallConfig
 from nfmp.sim.tasks.wall_avoidance import WallAvoidance, WallAvoidanceConfig
 
-TASKS: dict[str, type[Task]] = {PegInHole.name: PegInHole, WallAvoidance.name: WallAvoidance}
+TASKS: dict[str, type[Task]] = {PegInHole.name: PegInHole, WallAvoidance.name: WallAvoidance, PickPlaceWall.name: PickPlaceWall}
 
 
 def get_task(name: str) -> Task:
@@ -19,8 +20,11 @@ def get_task(name: str) -> Task:
 
 __all__ = [
     "TASKS",
+    "Distractor",
     "PegInHole",
     "PegInHoleConfig",
+    "PickPlaceWall",
+    "PickPlaceWallConfig",
     "ReplayLog",
     "Scene",
     "Task",

@@ -13,7 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nfmp.errors import ConfigError
+from nfmp.sim.camera import CameraConfig
 from nfmp.sim.robot import RobotConfig
+from nfmp.sim.world import TABLE_TOP_Z, Solid
 
 HOME_SEED = (0.0, -1.2, 1.8, -2.17, -1.5708, 0.0)
 """Joint angles (rad) that seed the IK of every task's home pose: elbow up, tool pointing down."""
@@ -33,6 +35,7 @@ class TaskParameter:
         high: upper bound (inclusive).
         unit: unit of the value.
         description: what it is, for help texts and docs.
+        integer: only whole numbers are valid (a count, e.g. of wall boxes).
     """
 
     name: str
@@ -40,6 +43,32 @@ class TaskParameter:
     high: float
     unit: str
     description: str
+    integer: bool = False
+
+
+@dataclass(frozen=True)
+class Distractor:
+    """An object a task does not involve, standing on the table at ``(x, y)`` m."""
+
+    solid: Solid
+    x: float
+    y: float
+
+    def to_dict(self) -> dict:
+        """JSON form (kept in a dataset's metadata so that a replay rebuilds the same scene)."""
+        return {"kind": self.solid.kind, "size": list(self.solid.size), "rgba": list(self.solid.rgba), "x": self.x, "y": self.y}
+
+    @classmethod
+    def from_dict(cls, item: dict) -> Distractor:
+        """The inverse of :meth:`to_dict`; :class:`ConfigError` for a malformed entry."""
+        try:
+            solid = Solid(str(item["kind"]), tuple(map(float, item["size"])), tuple(map(float, item["rgba"])))
+            distractor = cls(solid, float(item["x"]), float(item["y"]))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ConfigError(f"malformed distractor entry {item!r} ({err})") from None
+        if solid.kind not in ("box", "cylinder", "sphere") or len(solid.size) != 3 or len(solid.rgba) != 4:
+            raise ConfigError(f"malformed distractor entry {item!r}: kind box/cylinder/sphere, 3 sizes, 4 colour values")
+        return distractor
 
 
 @dataclass
@@ -49,10 +78,15 @@ class Scene:
     Attributes:
         parameters: the task parameters it was built from.
         bodies: ``{object name: PyBullet body id}`` of the task's objects (checked for contacts).
+        carried: PyBullet body id of a loose object the robot carries (grasped at the start of a replay and
+            released at its end, see :mod:`nfmp.sim.execute`), or None.
+        carried_contacts: names in ``bodies`` that the carried object must not touch while it is held.
     """
 
     parameters: dict[str, float]
     bodies: dict[str, int]
+    carried: int | None = None
+    carried_contacts: tuple[str, ...] = ()
 
 
 @dataclass
@@ -65,6 +99,10 @@ class ReplayLog:
         contact_links: ``{object name: sorted robot link names that touched it}``.
         final_tcp: tool centre point position ``(3,)`` m after the settle time.
         max_tracking_error: largest joint error (rad) between the commanded and the simulated arm.
+        grasp_distance: distance (m) from the tool centre point to the carried object at the start (None: the
+            scene has no carried object); the grasp is made only within :data:`nfmp.sim.execute.GRASP_TOLERANCE`.
+        carried_contact_steps: ``{object name: steps in which the held object touched it}``.
+        carried_final: the carried object's position ``(3,)`` m after the settle time, or None.
     """
 
     max_force: dict[str, float]
@@ -72,6 +110,9 @@ class ReplayLog:
     contact_links: dict[str, list[str]]
     final_tcp: np.ndarray
     max_tracking_error: float
+    grasp_distance: float | None = None
+    carried_contact_steps: dict[str, int] = field(default_factory=dict)
+    carried_final: np.ndarray | None = None
 
 
 @dataclass
@@ -84,10 +125,20 @@ class Verdict:
 
 
 class Task(ABC):
-    """A simulated benchmark task. Subclasses define the scene, the expert's waypoints and the success check."""
+    """A simulated benchmark task. Subclasses define the scene, the expert's waypoints and the success check.
+
+    Class attributes:
+        name: the task's name on the command line.
+        parameters: the task parameters.
+        motion_space: ``joints`` (demonstrations are joint angles, rad) or ``position`` (tool centre point
+            positions, m, turned into joints by IK at every step when replayed).
+        modes: names of the expert's alternative motions in one scene (one demonstration each, in this order).
+    """
 
     name: str
     parameters: tuple[TaskParameter, ...]
+    motion_space: str = "joints"
+    modes: tuple[str, ...] = ("",)
 
     @abstractmethod
     def robot_config(self) -> RobotConfig:
@@ -102,8 +153,39 @@ class Task(ABC):
         """Add the scene's objects for (validated) ``parameters`` to ``world``, whose old objects are cleared."""
 
     @abstractmethod
-    def waypoints(self, parameters: dict[str, float]) -> np.ndarray:
-        """The expert's Cartesian tool-centre-point waypoints ``(K, 3)`` m, from the start to the end."""
+    def waypoints(self, parameters: dict[str, float], mode: str = "") -> np.ndarray:
+        """The expert's Cartesian tool-centre-point waypoints ``(K, 3)`` m, from the start to the end, for one of
+        :attr:`modes`."""
+
+    def camera(self, image_size: int) -> CameraConfig:
+        """The scene camera of this task, rendering ``image_size`` square images."""
+        return CameraConfig(image_size=int(image_size))
+
+    def image_pose(self, home: np.ndarray) -> np.ndarray:
+        """Arm joint angles ``(6,)`` while the scene image is rendered; by default the ``home`` pose."""
+        return home
+
+    def distractors(self, parameters: dict[str, float], count: int, rng: np.random.Generator) -> list[Distractor]:
+        """``count`` objects the task does not involve, placed where no expert path can touch them."""
+        raise ConfigError(f"task {self.name!r} has no layout for distractor objects")
+
+    def build_with(self, world, parameters: dict[str, float], distractors: list[Distractor] = ()) -> Scene:
+        """:meth:`build`, then the ``distractors`` on the table (bodies ``distractor_1`` ...; nothing may touch them)."""
+        scene = self.build(world, parameters)
+        for index, item in enumerate(distractors, start=1):
+            name = f"distractor_{index}"
+            scene.bodies[name] = world.add_solid(item.solid, (item.x, item.y, TABLE_TOP_Z))
+            scene.carried_contacts = (*scene.carried_contacts, name)
+        return scene
+
+    def workspace(self) -> dict[str, tuple[float, float]]:
+        """Bounds (m) of the tool centre point for a position task: ``{tcp_x|tcp_y|tcp_z: (low, high)}``, the
+        ``joint_limits`` of its datasets."""
+        raise ConfigError(f"task {self.name!r} moves in joint space and has no position workspace")
+
+    def named_sets(self) -> dict[str, list[dict[str, float]]]:
+        """Scene sets the task defines besides grids and random draws (e.g. the paper's unseen scenes)."""
+        return {}
 
     @abstractmethod
     def judge(self, scene: Scene, log: ReplayLog) -> Verdict:
@@ -148,7 +230,9 @@ class Task(ABC):
                     f"task {self.name!r}: parameter {p.name} = {value} {p.unit} is outside its bounds "
                     f"[{p.low}, {p.high}] {p.unit}"
                 )
-            checked[p.name] = value
+            if p.integer and value != round(value):
+                raise ConfigError(f"task {self.name!r}: parameter {p.name} = {value} must be a whole number")
+            checked[p.name] = float(round(value)) if p.integer else value
         return checked
 
     def grid(self, size: int) -> list[dict[str, float]]:
@@ -159,6 +243,12 @@ class Task(ABC):
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 2 <= size <= MAX_GRID:
             raise ConfigError(f"grid size must be an integer from 2 to {MAX_GRID}, got {size!r}")
         axes = [np.linspace(p.low, p.high, int(size)) for p in self.parameters]
+        for axis, p in zip(axes, self.parameters):
+            if p.integer and not np.allclose(axis, np.round(axis)):
+                raise ConfigError(
+                    f"task {self.name!r}: a grid of {size} values of {p.name} from {p.low:g} to {p.high:g} is not made "
+                    f"of whole numbers; choose a size with (high - low) divisible by size - 1"
+                )
         return [dict(zip(self.parameter_names, map(float, values))) for values in itertools.product(*axes)]
 
     def sample(self, count: int, seed: int) -> list[dict[str, float]]:
@@ -169,4 +259,8 @@ class Task(ABC):
         lows = np.array([p.low for p in self.parameters])
         highs = np.array([p.high for p in self.parameters])
         draws = rng.uniform(lows, highs, size=(int(count), len(lows)))
+        for column, p in enumerate(self.parameters):
+            if p.integer:  # every whole number equally likely, bounds included
+                draws[:, column] = np.floor(p.low + (draws[:, column] - p.low) / (p.high - p.low) * (p.high - p.low + 1))
+                draws[:, column] = np.minimum(draws[:, column], p.high)
         return [dict(zip(self.parameter_names, map(float, row))) for row in draws]

@@ -88,7 +88,7 @@ class PegInHole(Task):
         box = world.add_object(self._box, (0.85, 0.12, 0.12, 1.0), (parameters["x"], parameters["y"], TABLE_TOP_Z))
         return Scene(parameters=dict(parameters), bodies={"box": box})
 
-    def waypoints(self, parameters: dict[str, float]) -> np.ndarray:
+    def waypoints(self, parameters: dict[str, float], mode: str = "") -> np.ndarray:
         c = self.config
         x, y = parameters["x"], parameters["y"]
         above = TABLE_TOP_Z + c.box_height + c.approach_height

@@ -102,7 +102,7 @@ class WallAvoidance(Task):
         world.add_marker((0.08, 0.08, 0.002), (0.1, 0.8, 0.2, 1.0), (c.goal[0], c.goal[1], TABLE_TOP_Z + 0.001))
         return Scene(parameters=dict(parameters), bodies=bodies)
 
-    def waypoints(self, parameters: dict[str, float]) -> np.ndarray:
+    def waypoints(self, parameters: dict[str, float], mode: str = "") -> np.ndarray:
         c = self.config
         x1, x2, x3 = c.wall_x
         d = c.standoff

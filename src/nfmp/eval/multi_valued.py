@@ -1,0 +1,292 @@
+"""The multi-valued benchmark: pick and place around a wall (the paper's task C), where every scene has two right
+motions, around the near and around the far end of the wall.
+
+For every seed, NFMP is trained on the 3x3 training grid (9 scenes, both demonstrations of each scene) with the
+implicit motion field and, as the ablation, with the explicit one (which pulls both demonstrations of a scene to
+one trajectory). Each run predicts the 12 unseen scenes (:meth:`~nfmp.sim.tasks.PickPlaceWall.named_sets`), once
+as they are and once with 3 distractor objects per scene; every mode it returns is replayed in simulation. Scored
+per set (:func:`score_modes`): success of the best mode, both modes found (two results, each nearer its own
+expert than the other), both found and both succeeding, and the tool position error (per step L2 in mm, mean over
+steps, experts and scenes) of each expert's matched mode. The nearest training scene by task parameters, with its
+two demonstrations, is the reference. The output folder (inside the generalisation benchmark's)::
+
+    data/pick-place-wall/<set>/                 train_3, test, test_distractors
+    runs/pick-place-wall/<variant>/seed_<s>/    nfmp-implicit, nfmp-explicit; evaluation.json per run
+    figures/pick-place-wall_modes.png           top view of both extracted modes, several unseen scenes
+    figures/pick-place-wall_scenes.png          distractor scenes and their reconstructions from the TTO embedding
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nfmp.config import with_overrides
+from nfmp.data import DemonstrationSet
+from nfmp.eval.figures import bordered, image_grid, save_png
+from nfmp.eval.metrics import match_modes
+from nfmp.infer import decode_motion, render_scenes
+from nfmp.methods import NFMPMethod
+
+TASK = "pick-place-wall"
+SETS = {
+    "train_3": {"grid": 3},
+    "test": {"grid": None, "named": "test"},
+    "test_distractors": {"grid": None, "named": "test", "distractors": 3, "seed": 1},
+}
+"""Set name -> options of :func:`nfmp.sim.generate.generate`; the first is the training grid."""
+VARIANTS = {"nfmp-implicit": ("model.motion_modality=implicit",), "nfmp-explicit": ("model.motion_modality=explicit",)}
+"""NFMP variants -> the overrides that make them (on top of the benchmark's own NFMP overrides)."""
+METRICS = ("success_best", "both_found", "both_succeed", "position_error_mm", "modes", "extraction_seconds", "starts")
+LABELS = {
+    "nfmp-implicit": "NFMP, implicit motion",
+    "nfmp-explicit": "NFMP, explicit motion (ablation)",
+    "nearest": "nearest demo (by task parameters)",
+}
+FIGURE_SCENES = 4
+
+
+def variant_method(variant: str, base: NFMPMethod) -> NFMPMethod:
+    """A fresh NFMP method of ``variant`` (:data:`VARIANTS`) on top of the benchmark's NFMP ``base``."""
+    return NFMPMethod(with_overrides(base.config, list(VARIANTS[variant])))
+
+
+def score_modes(
+    modes: list[np.ndarray], dataset: DemonstrationSet, world, steps: int, extraction_seconds: float = 0.0, starts: int = 0
+) -> dict:
+    """Score per scene ``modes[i] (K_i, steps, 3)`` (best first) against the two experts of scene ``i`` of ``dataset``,
+    replaying every mode in simulation.
+
+    Returns the set's means: ``success_best``, ``both_found``, ``both_succeed`` (fractions of scenes),
+    ``position_error_mm``, ``modes`` (mean count), the given ``extraction_seconds`` (per scene) and ``starts``,
+    and ``scenes``: per scene the matched modes, their errors and the replay's reasons.
+    """
+    from nfmp.sim.execute import execute_trajectories
+
+    flat = [(index, k) for index, group in enumerate(modes) for k in range(len(group))]
+    replayed = dataclasses.replace(dataset, demos=[dataset.demos[index] for index, _ in flat])
+    report = execute_trajectories(TASK, replayed, np.stack([modes[i][k] for i, k in flat]), world=world)
+    success = {pair: result for pair, result in zip(flat, report.scenes)}
+    scenes, errors = [], []
+    for index, (group, experts) in enumerate(zip(modes, dataset.trajectory_groups(steps))):
+        distances, assigned = match_modes(group, experts)
+        found = bool((assigned >= 0).all()) and all(
+            distances[e, assigned[e]] < distances[1 - e, assigned[e]] for e in range(len(experts))
+        )
+        matched = [float(distances[e, assigned[e]] if assigned[e] >= 0 else distances[e].min()) for e in range(len(experts))]
+        errors.extend(matched)
+        scenes.append(
+            {
+                "name": dataset.demos[index].name,
+                "parameters": dataset.demos[index].task_parameters,
+                "modes": len(group),
+                "assigned": assigned.tolist(),
+                "error_mm": [1000 * e for e in matched],
+                "both_found": found,
+                "both_succeed": found and all(success[(index, int(k))].success for k in assigned),
+                "success": [success[(index, k)].success for k in range(len(group))],
+                "reasons": [success[(index, k)].reasons for k in range(len(group))],
+            }
+        )
+    return {
+        "success_best": float(np.mean([s["success"][0] for s in scenes])),
+        "both_found": float(np.mean([s["both_found"] for s in scenes])),
+        "both_succeed": float(np.mean([s["both_succeed"] for s in scenes])),
+        "position_error_mm": float(1000 * np.mean(errors)),
+        "modes": float(np.mean([s["modes"] for s in scenes])),
+        "extraction_seconds": float(extraction_seconds),
+        "starts": float(starts),
+        "scenes": scenes,
+    }
+
+
+def predicted_modes(method: NFMPMethod, dataset: DemonstrationSet, steps: int) -> tuple[list[np.ndarray], float, int, object]:
+    """NFMP's modes of every scene ``[(K_i, steps, 3)]`` (one for an explicit field), the motion decoding time per
+    scene (s; the extraction, for an implicit field), the number of starting trajectories and the prediction."""
+    prediction = method.infer(dataset.scene_list(), steps)
+    started = time.perf_counter()
+    decode_motion(method.run.model, prediction.tto.embeddings, steps)
+    seconds = (time.perf_counter() - started) / len(dataset)
+    motion = method.run.model.motion_field
+    starts = len(motion.default_starts(prediction.tto.embeddings[:1], *_candidates(motion, steps))) if motion.name == "implicit" else 0
+    return [solution.trajectories for solution in prediction.solutions], seconds, starts, prediction
+
+
+def _candidates(motion, steps: int):
+    import torch
+
+    times = torch.linspace(0.0, 1.0, steps)
+    return times, motion.start_candidates(times)
+
+
+def nearest_modes(train: DemonstrationSet, dataset: DemonstrationSet, steps: int) -> list[np.ndarray]:
+    """Per scene of ``dataset``, the demonstrations ``(2, steps, 3)`` of the training scene nearest in task
+    parameters (each scaled by its bounds' width)."""
+    width = np.array([high - low for low, high in train.task_parameter_bounds.values()])
+    seen = train.task_parameter_matrix() / width
+    groups = train.trajectory_groups(steps)
+    return [groups[int(np.argmin(np.linalg.norm(seen - row / width, axis=1)))] for row in dataset.task_parameter_matrix()]
+
+
+def summarise_modes(results: dict) -> dict:
+    """Mean, sample std and count over seeds of every metric: method -> set -> metric."""
+    summary: dict = {}
+    for name, sets in results.items():
+        for set_name, seeds in sets.items():
+            entry = summary.setdefault(name, {}).setdefault(set_name, {})
+            for metric in METRICS:
+                values = np.array([seed[metric] for seed in seeds.values()])
+                entry[metric] = {"mean": float(values.mean()), "std": float(values.std(ddof=1)) if len(values) > 1 else 0.0, "n": len(values)}
+    return summary
+
+
+def format_modes_table(report: dict) -> str:
+    """Markdown: per method and unseen set, best-mode success, both modes found, both succeeding, position error."""
+    summary, sets = report["summary"], [name for name in SETS if name != "train_3"]
+    columns = [
+        ("best mode succeeds (%)", "success_best", 100.0, 0),
+        ("both modes found (%)", "both_found", 100.0, 0),
+        ("both found and succeed (%)", "both_succeed", 100.0, 0),
+        ("position error (mm)", "position_error_mm", 1.0, 1),
+    ]
+
+    def cell(name: str, set_name: str, metric: str, scale: float, digits: int) -> str:
+        entry = summary[name][set_name][metric]
+        return f"{scale * entry['mean']:.{digits}f}" + (f" ± {scale * entry['std']:.{digits}f}" if entry["n"] > 1 else "")
+
+    header = "| method | set | " + " | ".join(title for title, *_ in columns) + " |"
+    rows = [
+        f"| {LABELS[name]} | {set_name.replace('_', ' ')} | " + " | ".join(cell(name, set_name, *rest) for _, *rest in columns) + " |"
+        for name in summary
+        for set_name in sets
+    ]
+    implicit = summary.get("nfmp-implicit", {}).get("test", {})
+    timing = (
+        f" Extraction of all modes: {implicit['extraction_seconds']['mean']:.2f} s per scene from "
+        f"{implicit['starts']['mean']:.0f} starting trajectories." if implicit else ""
+    )
+    caption = (
+        f"{len(report['datasets']['test'])} unseen scenes (2 and 4 wall blocks x 6 container offsets), as they are "
+        "and with 3 distractor objects each; NFMP trained on 9 scenes with both demonstrations each. Best mode: the "
+        "lowest-cost result (the one trajectory of an explicit field). Both found: two results, each nearer its own "
+        "expert (near or far end of the wall) than the other. Position error: per step L2 distance of the tool "
+        "position to the matched expert, mean over 100 steps, both experts and the scenes. "
+        f"{_seed_words(report)}.{timing} Machine: {report['machine']}."
+    )
+    return "\n".join(["## Multi-valued motion: pick and place around a wall (task C)", "", header, "|---|---|" + "---|" * len(columns), *rows, "", caption])
+
+
+def _seed_words(report: dict) -> str:
+    seeds = report["seeds"]
+    return f"Mean ± sample std over seeds 0..{seeds - 1} (the nearest demo: one value)" if seeds > 1 else "One seed (0)"
+
+
+def modes_figure(path: Path, task, dataset: DemonstrationSet, implicit: list[np.ndarray], explicit: list[np.ndarray] | None, steps: int) -> Path:
+    """Top view (x along the table away from the robot, y sideways) of the wall, the container, the experts and the
+    extracted modes for up to :data:`FIGURE_SCENES` scenes of ``dataset``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    shown = np.unique(np.linspace(0, len(dataset) - 1, min(FIGURE_SCENES, len(dataset))).round().astype(int))
+    figure, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.6), squeeze=False)
+    groups = dataset.trajectory_groups(steps)
+    c = task.config
+    for axis, index in zip(axes[0], shown):
+        parameters = dataset.demos[index].task_parameters
+        length = task.wall_length(parameters)
+        axis.add_patch(Rectangle((-c.block_size[1] / 2, c.centre_x - length / 2), c.block_size[1], length, color="0.5"))
+        centre = task.container_centre(parameters)
+        size = c.container_size
+        axis.add_patch(Rectangle((centre[1] - size[1] / 2, centre[0] - size[0] / 2), size[1], size[0], fill=False, color="green", lw=2))
+        for expert in groups[index]:
+            axis.plot(expert[:, 1], expert[:, 0], color="0.3", lw=4, alpha=0.35)
+        for k, mode in enumerate(implicit[index]):
+            axis.plot(mode[:, 1], mode[:, 0], lw=1.5, label="implicit" if k == 0 else None, color=("tab:blue", "tab:orange", "tab:purple")[k % 3])
+        if explicit is not None:
+            axis.plot(explicit[index][0][:, 1], explicit[index][0][:, 0], "r--", lw=1.2, label="explicit")
+        axis.set_title(f"{int(parameters['boxes'])} blocks, offset {parameters['offset']:+.3f} m", fontsize=9)
+        axis.set_xlabel("y (m)")
+        axis.set_aspect("equal")
+        axis.set_xlim(-0.5, 0.5)
+        axis.set_ylim(0.3, 1.1)
+    axes[0][0].set_ylabel("x (m, away from the robot)")
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
+
+
+def scenes_figure(path: Path, method: NFMPMethod, dataset: DemonstrationSet, prediction) -> Path:
+    """Rows: distractor scenes as observed, and as the scene field renders their TTO embeddings."""
+    shown = np.unique(np.linspace(0, len(dataset) - 1, min(6, len(dataset))).round().astype(int))
+    renders = render_scenes(method.run, prediction.tto.embeddings[shown])
+    rows = [[bordered(dataset.scenes()[i], "unseen") for i in shown], [bordered(image, "unseen") for image in renders]]
+    return save_png(image_grid(rows), path, scale=2)
+
+
+def _figures(out: Path, task, unseen: dict[str, DemonstrationSet], steps: int) -> None:
+    """The modes and scenes figures from seed 0's runs (predicted again: the scores keep no trajectories)."""
+    from nfmp.methods import load_method
+
+    runs = {variant: load_method(out / "runs" / TASK / variant / "seed_0") for variant in VARIANTS}
+    implicit = predicted_modes(runs["nfmp-implicit"], unseen["test"], steps)[0]
+    explicit = predicted_modes(runs["nfmp-explicit"], unseen["test"], steps)[0]
+    modes_figure(out / "figures" / f"{TASK}_modes.png", task, unseen["test"], implicit, explicit, steps)
+    distractors = unseen["test_distractors"]
+    prediction = predicted_modes(runs["nfmp-implicit"], distractors, steps)[3]
+    scenes_figure(out / "figures" / f"{TASK}_scenes.png", runs["nfmp-implicit"], distractors, prediction)
+
+
+def run_multi_valued(out: Path, base: NFMPMethod, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True) -> dict:
+    """Run (or continue) the multi-valued benchmark in ``out`` (the generalisation benchmark's folder); returns its
+    report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, ``seeds``, ``machine``) and
+    writes the figures. Finished runs and scored sets are reused."""
+    from nfmp.eval.benchmark import _dataset, _fitted, _world
+    from nfmp.sim.tasks import get_task
+
+    task = get_task(TASK)
+    datasets = {name: _dataset(out / "data" / TASK / name, TASK, options, image_size, progress) for name, options in SETS.items()}
+    train, unseen = datasets["train_3"], {name: d for name, d in datasets.items() if name != "train_3"}
+    steps = train.metadata["trajectory_steps"]
+    results: dict = {name: {} for name in (*VARIANTS, "nearest")}
+    world = _world(TASK)
+    try:
+        for variant in VARIANTS:
+            for seed in range(seeds):
+                run_dir = out / "runs" / TASK / variant / f"seed_{seed}"
+                method = _fitted(variant_method(variant, base), train, run_dir, seed, device, progress)
+                path = run_dir / "evaluation.json"
+                done = json.loads(path.read_text()) if path.exists() else {}
+                for set_name, dataset in unseen.items():
+                    if set_name not in done:
+                        modes, seconds, starts, _ = predicted_modes(method, dataset, steps)
+                        done[set_name] = score_modes(modes, dataset, world, steps, seconds, starts)
+                        path.write_text(json.dumps(done, indent=2) + "\n")
+                    results[variant].setdefault(set_name, {})[f"seed_{seed}"] = done[set_name]
+                if progress:
+                    print(f"{TASK} {variant} seed {seed}: " + ", ".join(
+                        f"{s} best {100 * v['success_best']:.0f} %, both {100 * v['both_succeed']:.0f} %, {v['position_error_mm']:.1f} mm"
+                        for s, v in ((s, done[s]) for s in unseen)), flush=True)
+        for set_name, dataset in unseen.items():
+            results["nearest"][set_name] = {"seed_0": score_modes(nearest_modes(train, dataset, steps), dataset, world, steps)}
+    finally:
+        world.close()
+    _figures(out, task, unseen, steps)
+    report = {
+        "datasets": {name: len(d) for name, d in datasets.items()},
+        "seeds": seeds,
+        "machine": machine,
+        "results": results,
+        "summary": summarise_modes(results),
+    }
+    report["table"] = format_modes_table(report)
+    return report
