@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.config import preset, with_overrides
-from nfmp.data.synthetic import expert_motion, grid_dataset, grid_points
+from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, grid_points
 from nfmp.eval.benchmark import machine
 from nfmp.eval.metrics import joint_error, match_modes
 from nfmp.infer import decode_motion, load_run, predict
@@ -78,7 +78,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         for seed in args.seeds:
             for modality in ("implicit", "explicit"):
-                config = with_overrides(preset("demo"), [f"model.motion_modality={modality}", f"train.steps={args.steps}", f"train.seed={seed}"])
+                settings = list(TWO_WAY_IMPLICIT) if modality == "implicit" else []
+                config = with_overrides(preset("demo"), [f"model.motion_modality={modality}", f"train.steps={args.steps}", f"train.seed={seed}", *settings])
                 run_dir = Path(folder) / f"{modality}_{seed}"
                 started = time.perf_counter()
                 train(train_set, config, run_dir, show_progress=False)

@@ -3,9 +3,10 @@
 Generates the 3x3 training grid and the 12 unseen scenes (or reuses them in ``--data``), trains NFMP with the
 implicit motion field once per variant (``name=key=value;key=value``; the default list is the one that chose
 the defaults of :class:`nfmp.config.ImplicitConfig`) and scores every variant on the unseen scenes with
-:func:`nfmp.eval.multi_valued.score_modes`, with the start of extraction held and free (``hold_start``):
+:func:`nfmp.eval.multi_valued.score_modes`, with the start of extraction held and free (``hold_start``) and at
+each extraction ``--smoothness`` (inference-only settings, so one training serves them all):
 
-    .venv/bin/python benchmarks/bench_pick_place_variants.py --data /tmp/ppw-bench [--seed 0] [--variant NAME=K=V;K=V ...]
+    .venv/bin/python benchmarks/bench_pick_place_variants.py --data /tmp/ppw-bench [--seed 0] [--variant NAME=K=V;K=V ...] [--smoothness 0.001 0.01]
 
 Prints one row per variant and start: best-mode success, both modes found and succeeding, position error (mm),
 the mean distance of the extracted start from the cube (mm) and the training time.
@@ -40,6 +41,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="folder for the datasets and runs (reused)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variant", action="append", help="NAME=key=value;key=value (repeatable; default: the list above)")
+    parser.add_argument("--smoothness", type=float, nargs="+", default=[0.001, 0.01], help="extraction smoothness values to score")
     args = parser.parse_args()
     train = _dataset(args.data / "train_3", TASK, SETS["train_3"], 128, progress=True)
     test = _dataset(args.data / "test", TASK, SETS["test"], 128, progress=True)
@@ -47,8 +49,8 @@ def main() -> None:
     start = train.trajectory_groups(steps)[0][0, 0]
     world = _world(TASK)
     print(f"{TASK}, seed {args.seed}, 12 unseen scenes; {machine('cpu')}")
-    print("| variant | start | best mode succeeds | both succeed | position error (mm) | start off the cube (mm) | train (s) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| variant | start | smoothness | best mode succeeds | both succeed | position error (mm) | start off the cube (mm) | train (s) |")
+    print("|---|---|---|---|---|---|---|---|")
     for spec in args.variant or VARIANTS:
         name, _, overrides = spec.partition("=")
         run_dir = args.data / "runs" / f"{name.replace(' ', '_').replace(',', '').replace('(', '').replace(')', '')}_seed_{args.seed}"
@@ -62,15 +64,16 @@ def main() -> None:
         method = load_method(run_dir)
         motion = method.run.model.motion_field
         for hold in (False, True):
-            motion.settings = dataclasses.replace(motion.settings, hold_start=hold)
-            modes, extraction, starts, _ = predicted_modes(method, test, steps)
-            scores = score_modes(modes, test, world, steps, extraction, starts)
-            off = 1000 * np.mean([np.linalg.norm(group[:, 0] - start, axis=-1).mean() for group in modes])
-            print(
-                f"| {name} | {'held' if hold else 'free'} | {100 * scores['success_best']:.0f} % | {100 * scores['both_succeed']:.0f} % | "
-                f"{scores['position_error_mm']:.1f} | {off:.1f} | {seconds:.0f} |",
-                flush=True,
-            )
+            for smoothness in args.smoothness:
+                motion.settings = dataclasses.replace(motion.settings, hold_start=hold, smoothness=smoothness)
+                modes, extraction, starts, _ = predicted_modes(method, test, steps)
+                scores = score_modes(modes, test, world, steps, extraction, starts)
+                off = 1000 * np.mean([np.linalg.norm(group[:, 0] - start, axis=-1).mean() for group in modes])
+                print(
+                    f"| {name} | {'held' if hold else 'free'} | {smoothness:g} | {100 * scores['success_best']:.0f} % | "
+                    f"{100 * scores['both_succeed']:.0f} % | {scores['position_error_mm']:.1f} | {off:.1f} | {seconds:.0f} |",
+                    flush=True,
+                )
     world.close()
 
 

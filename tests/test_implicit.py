@@ -14,7 +14,7 @@ import torch
 from nfmp.cli import main
 from nfmp.config import ImplicitConfig, ModelConfig, with_overrides
 from nfmp.data import Trajectory
-from nfmp.data.synthetic import expert_motion, grid_dataset, make_dataset
+from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, make_dataset
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import match_modes
 from nfmp.infer import load_run, predict
@@ -122,7 +122,7 @@ UNSEEN = [(0.3, 0.6), (0.7, 0.2)]
 
 def train_two_way(run_dir, config, seed: int = 0):
     """The small implicit model on the two-way 3x3 grid (600 steps), trained with ``seed`` into ``run_dir``."""
-    changes = ["model.motion_modality=implicit", "train.steps=600", "model.implicit.samples_per_scene=8000", f"train.seed={seed}"]
+    changes = ["model.motion_modality=implicit", "train.steps=600", "model.implicit.samples_per_scene=8000", f"train.seed={seed}", *TWO_WAY_IMPLICIT]
     train(grid_dataset(3, sides=(-1, 1)), with_overrides(config, changes), run_dir, show_progress=False)
     return load_run(run_dir)
 
@@ -217,3 +217,19 @@ def test_modes_are_matched_one_to_one_with_the_demonstrations():
     assert distances.shape == (2, 3) and distances[0, 1] == pytest.approx(0.1 * np.sqrt(2))
     assert assigned.tolist() == [1, 0]  # least total: 0.1 + 0.6 beats 0.4 + 0.9, and no mode serves both
     assert match_modes(modes[:1], expected)[1].tolist() in ([0, -1], [-1, 0])
+
+
+def test_a_run_of_format_3_keeps_extracting_with_a_free_start(two_way_dir, tmp_path):
+    """Runs written before ``hold_start`` existed moved the start too; they load with it off."""
+    import shutil
+
+    from nfmp.checkpoint import load_checkpoint, save_checkpoint
+
+    folder = tmp_path / "v3"
+    shutil.copytree(two_way_dir, folder)
+    tensors, meta = load_checkpoint(folder / "model.safetensors")
+    meta["run_version"] = 3
+    del meta["config"]["model"]["implicit"]["hold_start"]
+    save_checkpoint(folder / "model.safetensors", tensors, meta)
+    assert load_run(folder).model.motion_field.settings.hold_start is False
+    assert load_run(two_way_dir).model.motion_field.settings.hold_start is True

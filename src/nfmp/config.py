@@ -70,7 +70,7 @@ class ImplicitConfig:
     start_scenes: int = 1
     extract_steps: int = 150
     extract_lr: float = 0.02
-    smoothness: float = 1e-3
+    smoothness: float = 1e-2
     mode_distance: float = 0.05
     hold_start: bool = True
 

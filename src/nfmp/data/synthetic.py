@@ -36,6 +36,17 @@ def render_scene(x: float, y: float, size: int = 32) -> np.ndarray:
 
 DETOUR = 0.6
 """How far (rad) joint 2 swings out, at mid-motion, on either side of a two-way demonstration."""
+TWO_WAY_IMPLICIT = (
+    "model.implicit.time_scale=0.5",
+    "model.implicit.clip=0.5",
+    "model.implicit.noise_scales=0.005,0.02,0.08",
+    "model.implicit.near_share=0.5",
+    "model.implicit.smoothness=0.001",
+)
+"""Implicit-field settings for the two-way task (``--set`` overrides): its motions span about 1 rad, several
+times the 10-40 cm of the pick-and-place positions the defaults of :class:`nfmp.config.ImplicitConfig` are set
+for, so it takes wider noise, a longer clip, a softer time scale and less smoothing (measured: BENCHMARKS.md
+"Implicit motion")."""
 
 
 def expert_motion(x: float, y: float, steps: int = 100, side: int = 0) -> np.ndarray:

@@ -170,7 +170,7 @@ def format_modes_table(report: dict) -> str:
         f"{implicit['starts']['mean']:.0f} starting trajectories." if implicit else ""
     )
     caption = (
-        f"{len(report['datasets']['test'])} unseen scenes (2 and 4 wall blocks x 6 container offsets), as they are "
+        f"{report['datasets']['test']} unseen scenes (2 and 4 wall blocks x 6 container offsets), as they are "
         "and with 3 distractor objects each; NFMP trained on 9 scenes with both demonstrations each. Best mode: the "
         "lowest-cost result (the one trajectory of an explicit field). Both found: two results, each nearer its own "
         "expert (near or far end of the wall) than the other. Position error: per step L2 distance of the tool "
