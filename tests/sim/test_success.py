@@ -88,8 +88,8 @@ def test_generation_refuses_a_dataset_whose_expert_fails(walls, monkeypatch):
     task, world = walls
     replay = generate.execute_scene
 
-    def failing_second(task, world, name, parameters, trajectory):
-        result = replay(task, world, name, parameters, trajectory)
+    def failing_second(task, world, name, parameters, trajectory, distractors=()):
+        result = replay(task, world, name, parameters, trajectory, distractors)
         if name.endswith("001"):
             result.success, result.reasons = False, ["touched wall_2"]
         return result
