@@ -379,16 +379,27 @@ def score(method: Method, dataset: DemonstrationSet, task: str, world=None) -> d
 
 def summarise(results: dict) -> dict:
     """Mean, std (sample, ddof 1; 0 for one seed) and seed count of every metric: task -> method -> set -> metric."""
+    return {task: seed_statistics(methods, METRICS) for task, methods in results.items()}
+
+
+def seed_statistics(results: dict, metrics: tuple[str, ...]) -> dict:
+    """``method -> set -> seed -> scores`` to ``method -> set -> metric -> {mean, std, n}`` over the seeds (sample
+    std, ddof 1; 0 for one seed)."""
     summary: dict = {}
-    for task, methods in results.items():
-        for name, sets in methods.items():
-            for set_name, seeds in sets.items():
-                entry = summary.setdefault(task, {}).setdefault(name, {}).setdefault(set_name, {})
-                for metric in METRICS:
-                    values = np.array([seed[metric] for seed in seeds.values()])
-                    std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
-                    entry[metric] = {"mean": float(values.mean()), "std": std, "n": len(values)}
+    for name, sets in results.items():
+        for set_name, seeds in sets.items():
+            entry = summary.setdefault(name, {}).setdefault(set_name, {})
+            for metric in metrics:
+                values = np.array([seed[metric] for seed in seeds.values()])
+                std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+                entry[metric] = {"mean": float(values.mean()), "std": std, "n": len(values)}
     return summary
+
+
+def mean_std(entry: dict, scale: float, digits: int) -> str:
+    """``mean ± std`` of a :func:`seed_statistics` entry times ``scale``, just the mean for one seed."""
+    text = f"{scale * entry['mean']:.{digits}f}"
+    return text + (f" ± {scale * entry['std']:.{digits}f}" if entry["n"] > 1 else "")
 
 
 def machine(device: str) -> str:
@@ -420,9 +431,7 @@ def format_table(report: dict) -> str:
     seeds = report["config"]["seeds"]
 
     def cell(task: str, method: str, set_name: str, metric: str, scale: float, digits: int) -> str:
-        entry = report["summary"][task][method][set_name][metric]
-        text = f"{scale * entry['mean']:.{digits}f}"
-        return text + (f" ± {scale * entry['std']:.{digits}f}" if entry["n"] > 1 else "")
+        return mean_std(report["summary"][task][method][set_name][metric], scale, digits)
 
     header = "| method | " + " | ".join(f"{task} {report['sets'][task][name]['label']}" for task, name in columns) + " |"
     rule = "|---|" + "---|" * len(columns)

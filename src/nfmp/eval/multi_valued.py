@@ -27,6 +27,7 @@ import numpy as np
 
 from nfmp.config import with_overrides
 from nfmp.data import DemonstrationSet
+from nfmp.eval.benchmark import _dataset, _fitted, _world, mean_std, seed_statistics
 from nfmp.eval.figures import bordered, image_grid, save_png
 from nfmp.eval.metrics import match_modes
 from nfmp.infer import decode_motion, render_scenes
@@ -132,18 +133,6 @@ def nearest_modes(train: DemonstrationSet, dataset: DemonstrationSet, steps: int
     return [groups[int(np.argmin(np.linalg.norm(seen - row / width, axis=1)))] for row in dataset.task_parameter_matrix()]
 
 
-def summarise_modes(results: dict) -> dict:
-    """Mean, sample std and count over seeds of every metric: method -> set -> metric."""
-    summary: dict = {}
-    for name, sets in results.items():
-        for set_name, seeds in sets.items():
-            entry = summary.setdefault(name, {}).setdefault(set_name, {})
-            for metric in METRICS:
-                values = np.array([seed[metric] for seed in seeds.values()])
-                entry[metric] = {"mean": float(values.mean()), "std": float(values.std(ddof=1)) if len(values) > 1 else 0.0, "n": len(values)}
-    return summary
-
-
 def format_modes_table(report: dict) -> str:
     """Markdown: per method and unseen set, best-mode success, both modes found, both succeeding, position error."""
     summary, sets = report["summary"], [name for name in SETS if name != "train_3"]
@@ -154,13 +143,9 @@ def format_modes_table(report: dict) -> str:
         ("position error (mm)", "position_error_mm", 1.0, 1),
     ]
 
-    def cell(name: str, set_name: str, metric: str, scale: float, digits: int) -> str:
-        entry = summary[name][set_name][metric]
-        return f"{scale * entry['mean']:.{digits}f}" + (f" ± {scale * entry['std']:.{digits}f}" if entry["n"] > 1 else "")
-
     header = "| method | set | " + " | ".join(title for title, *_ in columns) + " |"
     rows = [
-        f"| {LABELS[name]} | {set_name.replace('_', ' ')} | " + " | ".join(cell(name, set_name, *rest) for _, *rest in columns) + " |"
+        f"| {LABELS[name]} | {set_name.replace('_', ' ')} | " + " | ".join(mean_std(summary[name][set_name][metric], scale, digits) for _, metric, scale, digits in columns) + " |"
         for name in summary
         for set_name in sets
     ]
@@ -250,7 +235,6 @@ def run_multi_valued(out: Path, base: NFMPMethod, seeds: int, image_size: int, m
     """Run (or continue) the multi-valued benchmark in ``out`` (the generalisation benchmark's folder); returns its
     report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, ``seeds``, ``machine``) and
     writes the figures. Finished runs and scored sets are reused."""
-    from nfmp.eval.benchmark import _dataset, _fitted, _world
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
@@ -286,7 +270,7 @@ def run_multi_valued(out: Path, base: NFMPMethod, seeds: int, image_size: int, m
         "seeds": seeds,
         "machine": machine,
         "results": results,
-        "summary": summarise_modes(results),
+        "summary": seed_statistics(results, METRICS),
     }
     report["table"] = format_modes_table(report)
     return report

@@ -27,7 +27,7 @@ import numpy as np
 from nfmp.errors import ConfigError
 from nfmp.sim.experts import follow_path, home_joints
 from nfmp.sim.tasks import Distractor, Scene, Task, get_task
-from nfmp.sim.tasks.base import ReplayLog
+from nfmp.sim.tasks.base import GRASP_TOLERANCE, ReplayLog
 from nfmp.sim.world import TIME_STEP, World
 
 EXECUTION_TIME = 5.0
@@ -36,8 +36,6 @@ SETTLE_TIME = 0.5
 """Seconds the last configuration is held before the end state is judged."""
 CONTACT_DISTANCE = 0.0
 """A contact point counts as touching when its signed distance (m) is at most this (penetration is negative)."""
-GRASP_TOLERANCE = 0.01
-"""A carried object is grasped only if the tool centre point starts within this distance (m) of its centre."""
 PATH_TOLERANCE = 0.002
 """Largest IK position error (m) accepted when a position trajectory is turned into joints for replay."""
 

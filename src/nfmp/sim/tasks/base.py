@@ -23,6 +23,8 @@ TOOL_DOWN = (-0.7071067811865476, 0.7071067811865476, 0.0, 0.0)
 """Tool orientation (xyzw) kept along every expert path: approach axis straight down, the gripper's wide side
 (and finger opening) along world y, its narrow side (84 mm) along x, the direction the wall task moves in."""
 MAX_GRID = 20
+GRASP_TOLERANCE = 0.01
+"""A carried object is grasped only if the tool centre point starts within this distance (m) of its centre."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,7 @@ class ReplayLog:
         final_tcp: tool centre point position ``(3,)`` m after the settle time.
         max_tracking_error: largest joint error (rad) between the commanded and the simulated arm.
         grasp_distance: distance (m) from the tool centre point to the carried object at the start (None: the
-            scene has no carried object); the grasp is made only within :data:`nfmp.sim.execute.GRASP_TOLERANCE`.
+            scene has no carried object); the grasp is made only within :data:`GRASP_TOLERANCE`.
         carried_contact_steps: ``{object name: steps in which the held object touched it}``.
         carried_final: the carried object's position ``(3,)`` m after the settle time, or None.
     """

@@ -17,7 +17,7 @@ import numpy as np
 from nfmp.errors import ConfigError
 from nfmp.sim.camera import CameraConfig
 from nfmp.sim.robot import RobotConfig
-from nfmp.sim.tasks.base import Distractor, ReplayLog, Scene, Task, TaskParameter, Verdict
+from nfmp.sim.tasks.base import GRASP_TOLERANCE, Distractor, ReplayLog, Scene, Task, TaskParameter, Verdict
 from nfmp.sim.world import ROBOT_BASE, TABLE_TOP_Z, TABLE_X, TABLE_Y, Box, Solid
 
 WALL_NAME = "wall"
@@ -200,8 +200,6 @@ class PickPlaceWall(Task):
                 reasons.append(f"the cube touched {name} in {steps} steps while carried")
         if log.grasp_distance is None or log.carried_final is None:
             raise ConfigError(f"{self.name}: the replay log has no carried cube")
-        from nfmp.sim.execute import GRASP_TOLERANCE
-
         if log.grasp_distance > GRASP_TOLERANCE:
             reasons.append(
                 f"starts {1000 * log.grasp_distance:.0f} mm from the cube (a grasp needs {1000 * GRASP_TOLERANCE:.0f} mm)"
