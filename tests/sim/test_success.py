@@ -86,14 +86,14 @@ def test_generation_refuses_a_dataset_whose_expert_fails(walls, monkeypatch):
     import nfmp.sim.generate as generate
 
     task, world = walls
-    replay = generate.execute_scene
+    replay = generate.judged_replay
 
-    def failing_second(task, world, name, parameters, trajectory, distractors=()):
-        result = replay(task, world, name, parameters, trajectory, distractors)
+    def failing_second(task, world, name, scene, joints):
+        result = replay(task, world, name, scene, joints)
         if name.endswith("001"):
             result.success, result.reasons = False, ["touched wall_2"]
         return result
 
-    monkeypatch.setattr(generate, "execute_scene", failing_second)
+    monkeypatch.setattr(generate, "judged_replay", failing_second)
     with pytest.raises(ExpertError, match=r"wall-avoidance .*gap_y.*the expert's own trajectory fails: touched wall_2"):
         generate.generate_dataset("wall-avoidance", grid=2, image_size=32, world=world)

@@ -194,7 +194,12 @@ def execute_scene(
                 f"(out of the arm's reach)"
             )
             return SceneResult(name, dict(scene.parameters), False, [reason], {"max_ik_error_mm": float(1000 * errors.max())})
-    log = replay(world, scene, trajectory)
+    return judged_replay(task, world, name, scene, trajectory)
+
+
+def judged_replay(task: Task, world: World, name: str, scene: Scene, joints: np.ndarray) -> SceneResult:
+    """Replay joint angles ``joints`` ``(T, 6)`` rad in the freshly built ``scene`` and judge it."""
+    log = replay(world, scene, joints)
     verdict = task.judge(scene, log)
     details = verdict.details | {"max_tracking_error_deg": float(np.degrees(log.max_tracking_error))}
     return SceneResult(name, dict(scene.parameters), verdict.success, verdict.reasons, details)

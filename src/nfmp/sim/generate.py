@@ -17,7 +17,7 @@ from nfmp.errors import ConfigError
 from nfmp.safety import STEP_ROWS
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
-from nfmp.sim.execute import EXECUTION_TIME, execute_scene, thresholds
+from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
 from nfmp.sim.robot import ARM_JOINT_NAMES, arm_joint_limits
 from nfmp.sim.tasks import Task, get_task
@@ -153,12 +153,12 @@ def _demo(task: Task, world: World, home: np.ndarray, name: str, parameters: dic
     trajectories = []
     for mode in task.modes:
         motion = plan_expert(task, world.robot, parameters, mode=mode)
-        values = motion.tcp_path if task.motion_space == "position" else motion.trajectory
-        result = execute_scene(task, world, name, parameters, values, distractors)
+        # replay the planned joints: for a position task execute_scene would solve the same IK again
+        result = judged_replay(task, world, name, task.build_with(world, parameters, distractors), motion.trajectory)
         if not result.success:
             around = f" ({mode})" if mode else ""
             raise ExpertError(f"{task.name} {parameters}: the expert's own trajectory{around} fails: {'; '.join(result.reasons)}")
-        trajectories.append(Trajectory(values))
+        trajectories.append(Trajectory(motion.tcp_path if task.motion_space == "position" else motion.trajectory))
     return Demonstration(name=name, scene=image, trajectories=trajectories, task_parameters=parameters)
 
 
