@@ -1,9 +1,10 @@
 """Time one training step (9 demos) and test-time optimisation per scene (16 scenes together) for each preset
-and hypernetwork form, on 128x128 RGB scenes, with peak memory.
+and hypernetwork form, on 128x128 RGB scenes and on surface scenes (``sdf``: 50,000 signed-distance samples per
+scene, as fused depth gives them), with peak memory.
 
 Each configuration runs in its own process (so peak RSS is its own); the step times are medians. Run:
 
-    .venv/bin/python benchmarks/bench_core.py [--repeats 10] [--only paper]
+    .venv/bin/python benchmarks/bench_core.py [--repeats 10] [--only paper] [--modality rgb|sdf]
 
 and it prints a Markdown table for BENCHMARKS.md. Nothing else should run on the machine meanwhile: two torch
 processes on 2 cores slow each other down many times over.
@@ -22,15 +23,18 @@ import tempfile
 import time
 
 VARIANTS = [
-    ("demo", "fused"),
-    ("paper", "fused"),
-    ("paper", "per-tensor"),
-    ("official", "per-tensor"),
-    ("official", "fused"),
+    ("demo", "fused", "rgb"),
+    ("paper", "fused", "rgb"),
+    ("paper", "per-tensor", "rgb"),
+    ("official", "per-tensor", "rgb"),
+    ("official", "fused", "rgb"),
+    ("demo", "fused", "sdf"),
+    ("paper", "fused", "sdf"),
 ]
+SURFACE_SAMPLES = 50000
 
 
-def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_steps: int) -> dict:
+def measure(preset_name: str, form: str, modality: str, repeats: int, pixels: int | None, tto_steps: int) -> dict:
     """Runs in the child process: returns the timings of one configuration."""
     import numpy as np
     import torch
@@ -38,6 +42,7 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
     from nfmp.config import preset, with_overrides
     from nfmp.data import Demonstration, DemonstrationSet, Trajectory
     from nfmp.infer import test_time_optimise
+    from nfmp.scenes import SurfaceSamples
     from nfmp.train import Trainer
 
     overrides = [f"model.hyper.form={form}", "train.demos_per_step=0"]
@@ -46,13 +51,18 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
     config = with_overrides(preset(preset_name), overrides)
     rng = np.random.default_rng(0)
 
-    def demos(count: int, prefix: str) -> list[Demonstration]:
-        return [
-            Demonstration(f"{prefix}{i}", rng.integers(0, 256, (128, 128, 3), dtype=np.uint8), [Trajectory(rng.normal(size=(100, 6)))])
-            for i in range(count)
-        ]
+    bounds = np.array([[0.0, 0.0, 0.0], [0.4, 0.4, 0.3]])
 
-    dataset = DemonstrationSet("bench", "rgb", [f"j{i}" for i in range(6)], "rad", demos(9, "d"))
+    def scene():
+        if modality == "rgb":
+            return rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
+        points = rng.uniform(bounds[0], bounds[1], (SURFACE_SAMPLES, 3)).astype(np.float32)
+        return SurfaceSamples(points, rng.normal(0.0, 0.02, SURFACE_SAMPLES).astype(np.float32), bounds)
+
+    def demos(count: int, prefix: str) -> list[Demonstration]:
+        return [Demonstration(f"{prefix}{i}", scene(), [Trajectory(rng.normal(size=(100, 6)))]) for i in range(count)]
+
+    dataset = DemonstrationSet("bench", modality, [f"j{i}" for i in range(6)], "rad", demos(9, "d"))
     with tempfile.TemporaryDirectory() as folder:
         trainer = Trainer(dataset, config, folder)
         step_times = []
@@ -61,7 +71,7 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
             trainer.train_step()
             if index >= 3:
                 step_times.append(time.perf_counter() - started)
-    scenes = np.stack([d.scene for d in demos(16, "t")])
+    scenes = [d.scene for d in demos(16, "t")]
 
     def tto_seconds(steps: int) -> float:
         """Median of 3 runs: one run of a few steps is too short to time on a shared machine."""
@@ -80,6 +90,7 @@ def measure(preset_name: str, form: str, repeats: int, pixels: int | None, tto_s
     return {
         "preset": preset_name,
         "form": form,
+        "modality": modality,
         "parameters": sum(p.numel() for p in trainer.model.parameters()),
         "pixels": config.train.pixels_per_scene,
         "train_step_ms": 1000 * float(np.median(step_times)),
@@ -99,28 +110,31 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=10, help="timed training steps per configuration")
     parser.add_argument("--tto-steps", type=int, default=10, help="timed TTO steps (scaled to the preset's count)")
     parser.add_argument("--only", help="only this preset")
-    parser.add_argument("--pixels", type=int, help="pixels per scene for every preset (default: each preset's own)")
-    parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument("--modality", choices=["rgb", "sdf"], help="only this scene modality")
+    parser.add_argument("--pixels", type=int, help="pixels (samples) per scene for every preset (default: each preset's own)")
+    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        print(json.dumps(measure(args.child[0], args.child[1], args.repeats, args.pixels, args.tto_steps)))
+        print(json.dumps(measure(*args.child, args.repeats, args.pixels, args.tto_steps)))
         return
     rows = []
-    for preset_name, form in VARIANTS:
-        if args.only and preset_name != args.only:
+    for preset_name, form, modality in VARIANTS:
+        if (args.only and preset_name != args.only) or (args.modality and modality != args.modality):
             continue
-        command = [sys.executable, __file__, "--child", preset_name, form, "--repeats", str(args.repeats), "--tto-steps", str(args.tto_steps)]
+        command = [sys.executable, __file__, "--child", preset_name, form, modality, "--repeats", str(args.repeats), "--tto-steps", str(args.tto_steps)]
         if args.pixels:
             command += ["--pixels", str(args.pixels)]
         output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(output.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]), file=sys.stderr)
-    print(f"\nmachine: {platform.processor() or platform.machine()}, {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
-    print("| preset | hypernet | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | TTO step, 16 scenes (ms) | TTO fixed, 16 scenes (s) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    from nfmp.eval.benchmark import machine
+
+    print(f"\nmachine: {machine('cpu')}, Python {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
+    print("| preset | hypernet | scenes | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | TTO step, 16 scenes (ms) | TTO fixed, 16 scenes (s) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['preset']} | {r['form']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
+            f"| {r['preset']} | {r['form']} | {r['modality']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
             f"{r['tto_pixels']} | {r['tto_step_ms_16_scenes']:.0f} | {r['tto_fixed_s_16_scenes']:.1f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | {r['peak_rss_mb']:.0f} |"
         )
 

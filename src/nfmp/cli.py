@@ -1,4 +1,5 @@
-"""The ``nfmp`` command line: validate, train, predict, evaluate, reconstruct (+ generate, execute with ``sim``)."""
+"""The ``nfmp`` command line: validate, train, predict, evaluate, calibrate, reconstruct, fuse, demo, benchmark (+ generate,
+execute, view with ``sim``)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import torch
 from nfmp import __version__
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, NfmpError, OutOfDistributionError
 from nfmp.ood import DEFAULT_MARGIN
+from nfmp.scenes.fusion import FusionConfig
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,13 +106,39 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--novelty-limit", type=float, help="the largest novelty in distribution (default: the scene modality's, 0.01 of the image for rgb)")
     calibrate.set_defaults(func=_calibrate)
 
-    reconstruct = commands.add_parser("reconstruct", help="render the learned scenes and an interpolation strip", description="Render the scene field for every training demo and for embeddings interpolated between two demos (PNG).")
+    reconstruct = commands.add_parser(
+        "reconstruct",
+        help="export the learned scenes and an interpolation between two of them",
+        description=(
+            "Export the scene field for every training demo and for embeddings interpolated between two demos, in the "
+            "scene modality's format (rgb: PNG images; sdf: PLY meshes by marching cubes), with PNG pictures of both."
+        ),
+    )
     reconstruct.add_argument("run", type=Path, metavar="RUN_DIR", help="a trained run folder")
-    reconstruct.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the PNG files")
+    reconstruct.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the exported scenes and pictures")
     reconstruct.add_argument("--data", type=Path, metavar="DATA_DIR", help="the training dataset, to show ground truth beside the renders")
     reconstruct.add_argument("--between", type=int, nargs=2, metavar=("I", "J"), help="demo indices to interpolate between (default: first and last)")
     reconstruct.add_argument("--frames", type=int, default=7, help="images in the interpolation strip (default 7)")
     reconstruct.set_defaults(func=_reconstruct)
+
+    fuse = commands.add_parser(
+        "fuse",
+        help="fuse depth images into a surface scene (mesh.ply + sdf.npz)",
+        description=(
+            "Fuse depth images (16-bit PNG in mm or float .npy in m) taken by pinhole cameras with known poses, as listed "
+            "in a cameras.json (see nfmp.scenes.depth), into a TSDF, extract its mesh and sample signed distances: writes "
+            "SCENE_DIR/mesh.ply and SCENE_DIR/sdf.npz, the scene files of the sdf modality. Needs the surface extra."
+        ),
+    )
+    fuse.add_argument("depth_dir", type=Path, metavar="DEPTH_DIR", help="folder with the depth images")
+    fuse.add_argument("--cameras", type=Path, metavar="FILE", help="the cameras.json (default DEPTH_DIR/cameras.json)")
+    fuse.add_argument("--out", type=Path, required=True, metavar="SCENE_DIR", help="folder for mesh.ply and sdf.npz")
+    fuse.add_argument("--bounds", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="fusion box (m; default: the bounds of cameras.json); a dataset's scenes share one box")
+    fuse.add_argument("--voxel", type=float, default=FusionConfig.voxel, help=f"voxel side in m (default {FusionConfig.voxel})")
+    fuse.add_argument("--truncation", type=float, default=FusionConfig.truncation, help=f"TSDF truncation in m (default {FusionConfig.truncation})")
+    fuse.add_argument("--samples", type=int, nargs=2, default=(FusionConfig.near_samples, FusionConfig.uniform_samples), metavar=("NEAR", "UNIFORM"), help=f"signed-distance samples near the surface and uniform in the box (default {FusionConfig.near_samples} {FusionConfig.uniform_samples})")
+    fuse.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
+    fuse.set_defaults(func=_fuse)
 
     demo = commands.add_parser("demo", help="run the end-to-end peg-in-hole demo", description="Generate peg-in-hole 3x3 (train) and 4x4 (unseen test) in simulation, train NFMP, predict, execute in simulation and print the table.")
     demo.add_argument("--out", type=Path, default=Path("demo_output"), metavar="DIR", help="output folder (default demo_output); reused when run again")
@@ -130,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     benchmark.add_argument("kind", choices=["generalisation"], help="which benchmark (generalisation: Table II)")
     benchmark.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder; reused when run again")
-    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole); pick-place-wall runs the multi-valued benchmark (its own table: NFMP with the implicit and the explicit motion field)")
+    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole); pick-place-wall runs the multi-valued benchmark (its own table: NFMP with the implicit and the explicit motion field); tilted-box the surface benchmark (depth cameras, its own table)")
     benchmark.add_argument("--methods", metavar="LIST", help="comma-separated methods (default nfmp,tp-cnmp,tp-cnmp-encoder,c-cnmp,nearest,tp-interp)")
     benchmark.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")
@@ -356,30 +384,53 @@ def _reconstruct(args: argparse.Namespace) -> int:
             raise NfmpError(f"--between index {index} is outside 0..{len(names) - 1}")
     if args.frames < 2:
         raise NfmpError("--frames must be at least 2")
-    renders = render_scenes(run, codes)
-    args.out.mkdir(parents=True, exist_ok=True)
-    suffix = Path(modality.file_name).suffix
-    for name, render in zip(names, renders):
-        modality.write(render, args.out / f"{name}{suffix}")
-    rows = [renders]
+    truth = None
     if args.data:
         dataset = load_dataset(args.data)
         if [d.name for d in dataset.demos] != names:
             raise NfmpError(f"{args.data}: its demos are not the ones this run was trained on")
-        rows.insert(0, dataset.scene_list())
+        truth = dataset.scene_list()
+    renders = render_scenes(run, codes)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, render in zip(names, renders):
+        modality.save_export(render, args.out / name)
     mix = torch.linspace(0.0, 1.0, args.frames).unsqueeze(1)
     strip = render_scenes(run, (1 - mix) * codes[first] + mix * codes[last])
-    written = f"{len(names)} renders"
+    for k, render in enumerate(strip):
+        modality.save_export(render, args.out / f"interpolation_{k}")
+    written = f"{len(names)} scenes and {len(strip)} interpolation_<k> scenes"
+    rows = [renders] if truth is None else [truth, renders]
     previews = [[modality.preview(o) for o in row] for row in [*rows, strip]]
     if all(p is not None for row in previews for p in row):
         save_png(image_grid(previews[:-1]), args.out / "training.png", scale=2)
         save_png(image_grid(previews[-1:]), args.out / "interpolation.png", scale=2)
         written += ", training.png and interpolation.png"
-    else:
-        for k, render in enumerate(strip):
-            modality.write(render, args.out / f"interpolation_{k}{suffix}")
-        written += f" and {len(strip)} interpolation_<k>{suffix}"
     print(f"wrote {written} ({names[first]} -> {names[last]}) to {args.out}")
+    return 0
+
+
+def _fuse(args: argparse.Namespace) -> int:
+    import time
+
+    from nfmp.scenes.depth import read_cameras
+    from nfmp.scenes.fusion import fuse_scene
+    from nfmp.scenes.sdf import MESH_FILE, SignedDistanceModality
+
+    started = time.perf_counter()
+    views, bounds = read_cameras(args.cameras or args.depth_dir / "cameras.json", args.depth_dir)
+    if args.bounds is not None:
+        bounds = np.array(args.bounds, dtype=np.float64).reshape(2, 3)
+        if not (bounds[1] > bounds[0]).all():
+            raise NfmpError(f"--bounds: every low must be below its high, got {bounds.tolist()}")
+    config = FusionConfig(voxel=args.voxel, truncation=args.truncation, near_samples=args.samples[0], uniform_samples=args.samples[1], seed=args.seed)
+    scene = fuse_scene(views, bounds, config)
+    args.out.mkdir(parents=True, exist_ok=True)
+    modality = SignedDistanceModality()
+    modality.write(scene, args.out / modality.file_name)  # and the mesh beside it
+    print(
+        f"fused {len(views)} depth images: {len(scene.mesh.vertices)} vertices, {len(scene.points)} signed-distance samples "
+        f"in {time.perf_counter() - started:.1f} s; wrote {args.out / MESH_FILE} and {args.out / modality.file_name}"
+    )
     return 0
 
 

@@ -87,6 +87,32 @@ class ImplicitConfig:
         return [f"model.implicit: {message}" for ok, message in checks if not ok]
 
 
+SURFACE_LOSSES = ("squared", "clamped-l1")
+
+
+@dataclass(frozen=True)
+class SurfaceConfig:
+    """The signed-distance scene modality (``sdf``, :mod:`nfmp.scenes.sdf`).
+
+    The field fits signed distances clamped to ``±truncation`` (m) and divided by it; ``loss`` is ``squared`` (the
+    paper's) or ``clamped-l1`` (DeepSDF's: absolute error, the prediction clamped too). Exported meshes are marching
+    cubes on a grid of ``mesh_resolution`` cells along the scene box's longest side.
+    """
+
+    truncation: float = 0.05
+    loss: str = "squared"
+    mesh_resolution: int = 96
+
+    def problems(self) -> list[str]:
+        """What is wrong with these values, in words (empty when nothing is)."""
+        checks = [
+            (self.truncation > 0, "truncation must be positive (m)"),
+            (self.loss in SURFACE_LOSSES, f"loss must be one of {SURFACE_LOSSES}, got {self.loss!r}"),
+            (self.mesh_resolution >= 4, "mesh_resolution must be at least 4 cells"),
+        ]
+        return [f"model.surface: {message}" for ok, message in checks if not ok]
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """What the NFMP model is made of, and its sizes.
@@ -109,6 +135,7 @@ class ModelConfig:
     hyper: HyperConfig = HyperConfig()
     open_bands_at: float = 1.0 / 3.0
     implicit: ImplicitConfig = ImplicitConfig()
+    surface: SurfaceConfig = SurfaceConfig()
 
 
 @dataclass(frozen=True)
@@ -212,7 +239,7 @@ class Config:
         ]
         for section in (m.template, m.deformation, m.motion, m.implicit.deformation):
             checks.append((section.hidden_width >= 1 and section.hidden_layers >= 1 and section.bands >= 0, f"invalid field {section}"))
-        checks += [(False, problem) for problem in m.implicit.problems()]
+        checks += [(False, problem) for problem in [*m.implicit.problems(), *m.surface.problems()]]
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)

@@ -49,7 +49,7 @@ class NFMP(nn.Module):
             raise ConfigError("model.scene_modality is 'auto'; the trainer sets it from the dataset before building")
         self.config = config
         self.spec = spec
-        self.scene_modality: SceneModality = scene_modality(config.scene_modality)
+        self.scene_modality: SceneModality = scene_modality(config.scene_modality, config)
         if (spec.coord_dim, spec.value_dim) != (self.scene_modality.coord_dim, self.scene_modality.value_dim):
             raise ConfigError(
                 f"the model spec's scene field is {spec.coord_dim} -> {spec.value_dim}, but {config.scene_modality!r} "

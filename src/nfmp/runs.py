@@ -23,14 +23,14 @@ from pathlib import Path
 import torch
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
-from nfmp.config import ImplicitConfig
+from nfmp.config import ImplicitConfig, SurfaceConfig
 from nfmp.errors import CheckpointError
 
 MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 4
+RUN_VERSION = 5
 """3: ``model.implicit`` in the config (2: modalities named in the config, ``scene_signature`` in the dataset
 summary; 1: RGB and explicit only)."""
 
@@ -115,6 +115,8 @@ def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
         meta = _upgrade_from_v2(meta)
     if version <= 3:
         meta = _upgrade_from_v3(meta)
+    if version <= 4:
+        meta = _upgrade_from_v4(meta)
     return meta
 
 
@@ -136,8 +138,7 @@ def _upgrade_from_v2(meta: dict) -> dict:
     """v2: no implicit motion modality, so an NFMP config has no ``model.implicit`` options; the defaults stand in
     (an explicit run never reads them)."""
     meta = json.loads(json.dumps(meta))
-    config = meta.get("config")
-    model = config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None
+    model = _nfmp_model_config(meta)
     if isinstance(model, dict) and "implicit" not in model:
         model["implicit"] = dataclasses.asdict(ImplicitConfig())
     meta["run_version"] = 3
@@ -148,10 +149,26 @@ def _upgrade_from_v3(meta: dict) -> dict:
     """v3: implicit extraction moved the start of the trajectory too; ``model.implicit.hold_start`` False keeps
     that behaviour for such a run."""
     meta = json.loads(json.dumps(meta))
-    config = meta.get("config")
-    model = config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None
+    model = _nfmp_model_config(meta)
     implicit = model.get("implicit") if isinstance(model, dict) else None
     if isinstance(implicit, dict) and "hold_start" not in implicit:
         implicit["hold_start"] = False
+    meta["run_version"] = 4
+    return meta
+
+
+def _upgrade_from_v4(meta: dict) -> dict:
+    """v4: no surface scene modality, so an NFMP config has no ``model.surface`` options; the defaults stand in
+    (an RGB run never reads them)."""
+    meta = json.loads(json.dumps(meta))
+    model = _nfmp_model_config(meta)
+    if isinstance(model, dict) and "surface" not in model:
+        model["surface"] = dataclasses.asdict(SurfaceConfig())
     meta["run_version"] = RUN_VERSION
     return meta
+
+
+def _nfmp_model_config(meta: dict) -> dict | None:
+    """The ``config.model`` entry of an NFMP run's metadata, if it has one."""
+    config = meta.get("config")
+    return config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None

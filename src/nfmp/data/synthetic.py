@@ -2,6 +2,8 @@
 motion whose shape depends smoothly (and non-linearly) on that position.
 
 Used by tests and as a quick sanity check of the whole pipeline. Task parameters are ``x`` and ``y`` in [0, 1].
+The surface variant (:func:`surface_dataset`, modality ``sdf``) shows the same task as a sphere whose centre moves
+with x and whose radius grows with y, sampled from its exact signed distance.
 The two-way variant (``sides=(-1, 1)``) demonstrates two right motions per scene, the same reach with a detour of
 joint 2 one way or the other (as around either end of a wall), for multi-valued motion fields.
 """
@@ -13,6 +15,9 @@ import itertools
 import numpy as np
 
 from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory
+from nfmp.scenes.fusion import FusionConfig, signed_distance_samples
+from nfmp.scenes.mesh import marching_cubes
+from nfmp.scenes.sdf import SurfaceSamples
 
 JOINT_NAMES = ["joint_1", "joint_2", "joint_3"]
 BOUNDS = {"x": (0.0, 1.0), "y": (0.0, 1.0)}
@@ -85,6 +90,42 @@ def make_dataset(
         demos=demos,
         task_parameter_bounds=dict(BOUNDS),
         metadata={"generator": "nfmp.data.synthetic", "image_size": size},
+    )
+
+
+SURFACE_BOUNDS = np.array([[-0.15, -0.15, -0.15], [0.15, 0.15, 0.15]])
+"""The scene box (m) of the surface variant."""
+
+
+def sphere(x: float, y: float) -> tuple[np.ndarray, float]:
+    """Centre ``(3,)`` and radius (m) of the surface variant's sphere for task parameters (x, y)."""
+    return np.array([-0.05 + 0.1 * x, 0.0, 0.0]), 0.05 + 0.03 * y
+
+
+def surface_scene(x: float, y: float, near: int = 6000, uniform: int = 2000, seed: int = 0) -> SurfaceSamples:
+    """The sphere of (x, y) as signed-distance samples in :data:`SURFACE_BOUNDS` (its mesh: marching cubes of the
+    exact distance on a 3 mm grid)."""
+    centre, radius = sphere(x, y)
+
+    def distance(points: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(points - centre, axis=-1) - radius
+
+    spacing = 0.003
+    axes = [np.arange(lo, hi + spacing / 2, spacing) for lo, hi in SURFACE_BOUNDS.T]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    mesh = marching_cubes(distance(grid), SURFACE_BOUNDS, spacing)
+    return signed_distance_samples(distance, mesh, SURFACE_BOUNDS, FusionConfig(near_samples=near, uniform_samples=uniform, seed=seed))
+
+
+def surface_dataset(points: list[tuple[float, float]], steps: int = 100, near: int = 6000, uniform: int = 2000) -> DemonstrationSet:
+    """One demo per (x, y) point: its sphere (:func:`surface_scene`) and the reach of :func:`expert_motion`."""
+    demos = [
+        Demonstration(f"demo_{i:03d}", surface_scene(x, y, near, uniform, seed=i), [Trajectory(expert_motion(x, y, steps))], {"x": x, "y": y})
+        for i, (x, y) in enumerate(points)
+    ]
+    return DemonstrationSet(
+        task="synthetic-reach-surface", scene_modality="sdf", joint_names=list(JOINT_NAMES), units="rad", demos=demos,
+        task_parameter_bounds=dict(BOUNDS), metadata={"generator": "nfmp.data.synthetic"},
     )
 
 

@@ -42,9 +42,11 @@ from nfmp.methods import METHODS, CNMPConfig, Method, NFMPMethod, load_method
 from nfmp.runs import MODEL_FILE
 from nfmp.train import resolved_config
 
-TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall")
+TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall", "tilted-box")
 MULTI_VALUED_TASK = "pick-place-wall"
 """The task with two right motions per scene: scored by :mod:`nfmp.eval.multi_valued`, in a table of its own."""
+SURFACE_TASK = "tilted-box"
+"""The task seen by depth cameras (surface scenes): scored by :mod:`nfmp.eval.surface`, in a table of its own."""
 METRICS = ("joint_error_deg", "joint_mae_deg", "success_rate", "train_seconds", "train_steps", "predict_seconds")
 SETTINGS_FILE = "benchmark.json"
 EVALUATION_FILE = "evaluation.json"
@@ -68,7 +70,8 @@ class BenchmarkConfig:
     Attributes:
         preset: the benchmark preset this came from (``quick`` or ``default``).
         tasks: simulated tasks (``peg-in-hole``, ``wall-avoidance``; ``pick-place-wall`` runs NFMP with the implicit
-            and the explicit motion field on its own sets, :mod:`nfmp.eval.multi_valued`).
+            and the explicit motion field on its own sets, :mod:`nfmp.eval.multi_valued`; ``tilted-box`` the methods
+            that take surface scenes on its own sets, :mod:`nfmp.eval.surface`).
         methods: names in :data:`nfmp.methods.METHODS`.
         seeds: every method is fitted with seeds ``0 .. seeds-1``.
         method_preset: the preset of every method (``demo`` or ``paper``).
@@ -162,7 +165,7 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         raise ConfigError(f"jobs must be >= 1, got {jobs}")
     out = Path(out)
     _claim_folder(out, config)
-    all_datasets = {task: _datasets(out, task, config, progress) for task in config.tasks if task != MULTI_VALUED_TASK}
+    all_datasets = {task: _datasets(out, task, config, progress) for task in config.tasks if task not in (MULTI_VALUED_TASK, SURFACE_TASK)}
     if jobs > 1 and all_datasets:
         _run_in_workers(out, config, device, progress, jobs, {task: len(next(iter(d.values()))) for task, d in all_datasets.items()})
     results: dict = {}
@@ -193,6 +196,11 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         from nfmp.eval.multi_valued import run_multi_valued
 
         multi_valued = run_multi_valued(out, build_method("nfmp", config), config.seeds, config.image_size, machine(device), device, progress)
+    surface = None
+    if SURFACE_TASK in config.tasks:
+        from nfmp.eval.surface import run_surface
+
+        surface = run_surface(out, config, machine(device), device, progress)
     report = {
         "benchmark": "generalisation",
         "config": dataclasses.asdict(config),
@@ -205,9 +213,10 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         "results": results,
         "summary": summarise(results),
         "multi_valued": multi_valued,
+        "surface": surface,
     }
     (out / "results.json").write_text(json.dumps(report, indent=2) + "\n")
-    tables = ([format_table(report)] if results else []) + ([multi_valued["table"]] if multi_valued else [])
+    tables = ([format_table(report)] if results else []) + [extra["table"] for extra in (multi_valued, surface) if extra]
     (out / "table.md").write_text("\n\n".join(tables) + "\n")
     if results:
         error_bars(report, out / "figures" / "joint_error.png")

@@ -12,12 +12,15 @@ import hashlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
 
 from nfmp.errors import CheckpointError, DatasetError
+
+if TYPE_CHECKING:
+    from nfmp.config import ModelConfig
 
 FieldEvaluator = Callable[[torch.Tensor], torch.Tensor]
 """``coords (P, coord_dim) -> values (M, P, value_dim)``: a trained scene field for M embeddings."""
@@ -37,6 +40,12 @@ class SceneModality(ABC):
     value_dim: ClassVar[int]
     file_name: ClassVar[str]
     one_signature: ClassVar[bool] = False
+
+    @classmethod
+    def from_config(cls, config: ModelConfig | None) -> SceneModality:
+        """The modality with the options a model config gives it (``None``: its defaults, enough to read, write
+        and validate observations). The default takes no options."""
+        return cls()
 
     @abstractmethod
     def read(self, path: Path) -> Any:
@@ -66,6 +75,13 @@ class SceneModality(ABC):
     @abstractmethod
     def export(self, field: FieldEvaluator, signature: list) -> list[Any]:
         """The observations a trained field describes for M embeddings (e.g. images of ``signature``'s size)."""
+
+    def save_export(self, exported: Any, stem: Path) -> Path:
+        """Write one :meth:`export` result as ``stem`` plus the file's suffix; returns the path. The default writes
+        it as an observation, in :attr:`file_name`'s format."""
+        path = Path(f"{stem}{Path(self.file_name).suffix}")
+        self.write(exported, path)
+        return path
 
     def check_compatible(self, observations: Sequence[Any], signature: list, where: str) -> None:
         """Raise :class:`DatasetError` if ``observations`` cannot be used with a model trained on ``signature``."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from nfmp.errors import NfmpError
 
-TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall")
+TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall", "tilted-box")
 
 
 def register(subparsers) -> None:
@@ -28,20 +28,23 @@ def register(subparsers) -> None:
         help="generate a simulated dataset of expert demonstrations",
         description=(
             "Build scenes of a simulated task on a grid (each task parameter at G evenly spaced values between its "
-            "bounds; G=3 is the training grid, 4 and 5 test grids), at random or from a set the task names, render "
-            "the scene camera, plan the scripted expert (every mode of a task with several right motions) and check "
+            "bounds; G=3 is the training grid, 4 and 5 test grids), at random or from a set the task names, observe "
+            "them (the scene camera's image; tilted-box: eight depth images fused into a mesh and signed-distance "
+            "samples), plan the scripted expert (every mode of a task with several right motions) and check "
             "it succeeds, and write an nfmp dataset folder."
         ),
     )
     generate.add_argument("task", choices=TASK_NAMES, help="the task")
     generate.add_argument("--grid", type=int, default=3, help="values per task parameter (default 3)")
     generate.add_argument("--random", type=int, metavar="N", help="instead of a grid, N scenes drawn uniformly in the bounds")
-    generate.add_argument("--set", dest="named", metavar="NAME", help="instead of a grid, a scene set the task names (pick-place-wall: test, the 12 unseen scenes)")
+    generate.add_argument("--set", dest="named", metavar="NAME", help="instead of a grid, a scene set the task names (pick-place-wall: test, the 12 unseen scenes; tilted-box: train, the 9 training poses, and test, the 12 unseen ones)")
     generate.add_argument("--distractors", type=int, default=0, metavar="N", help="add N objects the task does not involve to every scene, where no expert path touches them (pick-place-wall)")
     generate.add_argument("--out", required=True, type=Path, help="dataset folder to write")
     generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
     generate.add_argument("--overwrite", action="store_true", help="replace --out if it already holds something (it is replaced whole, once the new dataset is complete)")
     generate.add_argument("--image-size", type=int, default=128, help="scene image side in pixels (default 128)")
+    generate.add_argument("--depth-noise", type=float, default=0.0, metavar="MM", help="Gaussian noise (standard deviation, mm) on every depth pixel (tilted-box; default 0)")
+    generate.add_argument("--depth-dropout", type=float, default=0.0, metavar="SHARE", help="share of depth pixels left without a measurement (tilted-box; default 0)")
     generate.set_defaults(func=_run_generate)
 
     execute = subparsers.add_parser(
@@ -82,6 +85,8 @@ def _run_generate(args: argparse.Namespace) -> int:
             distractors=args.distractors,
             seed=args.seed,
             image_size=args.image_size,
+            depth_noise_mm=args.depth_noise,
+            depth_dropout=args.depth_dropout,
             progress=True,
         )
         print(f"wrote {len(dataset)} {args.task} demonstrations to {args.out}")
@@ -124,7 +129,7 @@ def _predict_with_run(run_dir: Path, dataset) -> np.ndarray:
 
     method = load_method(run_dir)
     parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
-    return method.predict(dataset.scenes(), parameters, dataset.metadata.get("trajectory_steps", 100))
+    return method.predict(dataset.scene_list(), parameters, dataset.metadata.get("trajectory_steps", 100))
 
 
 def _guarded(run) -> int:

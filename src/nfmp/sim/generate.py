@@ -1,20 +1,26 @@
 """Generating nfmp datasets from the simulator: scenes on a grid, drawn at random or a set the task names.
 
-For every scene: build it (with distractor objects if asked), render the scene camera's RGB image with the robot
-in the task's image pose, plan the expert's 100-step motion in each of the task's modes (joint angles, or tool
-centre point positions for a position task), replay each with physics and refuse to save any unless it succeeds.
+For every scene: build it (with distractor objects if asked), observe it with the robot in the task's image pose
+(an ``rgb`` task: the scene camera's image; an ``sdf`` task: depth images from the task's depth cameras, fused into
+a mesh and sampled as signed distances, :mod:`nfmp.scenes.fusion`), plan the expert's 100-step motion in each of
+the task's modes (joint angles, or tool centre point positions for a position task), replay each with physics and
+refuse to save any unless it succeeds.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset_folder, write_dataset
 from nfmp.errors import ConfigError
 from nfmp.safety import STEP_ROWS
+from nfmp.scenes.fusion import FusionConfig, fuse_scene
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
 from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds
@@ -55,6 +61,8 @@ def generate_dataset(
     *,
     named: str | None = None,
     distractors: int = 0,
+    depth_noise_mm: float = 0.0,
+    depth_dropout: float = 0.0,
     world: World | None = None,
     progress: bool = False,
 ) -> DemonstrationSet:
@@ -65,15 +73,19 @@ def generate_dataset(
         grid: G evenly spaced values per parameter between its bounds (3: training grid; 4, 5: test grids).
         random: instead of a grid, this many scenes drawn uniformly inside the bounds (pass ``grid=None``).
         seed: seed of the random draws and of the distractors (recorded in the metadata).
-        image_size: side of the square RGB scene images in pixels.
+        image_size: side of the square RGB scene images in pixels (``rgb`` tasks).
         named: instead of a grid, a scene set the task names (``test`` of ``pick-place-wall``; pass ``grid=None``).
         distractors: objects the task does not involve added to every scene (placed by the task where no expert
             path touches them; recorded in ``metadata["distractor_objects"]`` so that a replay rebuilds them).
+        depth_noise_mm: Gaussian noise (standard deviation, mm) on every depth pixel of an ``sdf`` task, and
+        depth_dropout: the share of its depth pixels left without a measurement; both drawn from ``seed`` and the
+            scene's index, closer to a real sensor than the exact render.
         world: a world built for this task to reuse (its camera's image size is overridden).
         progress: show a tqdm progress bar.
 
     Returns:
-        A validated :class:`~nfmp.data.DemonstrationSet`: scenes ``(N, H, W, 3)`` uint8, per scene one trajectory
+        A validated :class:`~nfmp.data.DemonstrationSet`: scenes ``(H, W, 3)`` uint8 images (or
+        :class:`~nfmp.scenes.SurfaceSamples` with their fused mesh for an ``sdf`` task), per scene one trajectory
         per task mode, ``(100, 6)`` rad (or ``(100, 3)`` m for a position task) on ``linspace(0, 1, 100)``, each
         demo's task parameters and the bounds.
 
@@ -86,6 +98,8 @@ def generate_dataset(
         raise ConfigError(f"image size must be an integer from 16 to {MAX_IMAGE_SIZE} pixels, got {image_size!r}")
     if isinstance(distractors, bool) or not isinstance(distractors, (int, np.integer)) or distractors < 0:
         raise ConfigError(f"the number of distractors must be a whole number >= 0, got {distractors!r}")
+    if not (np.isfinite(depth_noise_mm) and depth_noise_mm >= 0 and 0 <= depth_dropout < 1):
+        raise ConfigError(f"depth noise must be >= 0 mm and depth dropout in [0, 1), got {depth_noise_mm} and {depth_dropout}")
     scenes = [task.validate(p) for p in scene_parameters(task, grid, random, seed, named)]
     rng = np.random.default_rng(seed)
     extras = [task.distractors(p, distractors, rng) if distractors else [] for p in scenes]
@@ -100,7 +114,8 @@ def generate_dataset(
 
             items = tqdm(items, total=len(scenes), desc=f"generate {task.name}", unit="demo")
         home = home_joints(task, world.robot)
-        demos = [_demo(task, world, home, f"demo_{index:03d}", parameters, extra) for index, (parameters, extra) in items]
+        observe = _observer(task, world, depth_noise_mm, depth_dropout, seed)
+        demos = [_demo(task, world, home, f"demo_{index:03d}", parameters, extra, observe) for index, (parameters, extra) in items]
     finally:
         if own_world:
             world.close()
@@ -123,6 +138,10 @@ def generate_dataset(
         }
         | {"python": platform.python_version()},
     }
+    if task.scene_modality == "sdf":
+        metadata["depth_cameras"] = [camera.to_dict(f"view_{k}") for k, camera in enumerate(task.depth_cameras())]
+        metadata["fusion"] = dataclasses.asdict(FusionConfig())
+        metadata["depth_noise_mm"], metadata["depth_dropout"] = float(depth_noise_mm), float(depth_dropout)
     if distractors:
         metadata["distractor_objects"] = {demo.name: [item.to_dict() for item in extra] for demo, extra in zip(demos, extras)}
     if task.motion_space == "position":
@@ -135,7 +154,7 @@ def generate_dataset(
         step = min(velocities.values()) * EXECUTION_TIME / (STEP_ROWS - 1)
     return DemonstrationSet(
         task=task.name,
-        scene_modality="rgb",
+        scene_modality=task.scene_modality,
         joint_names=names,
         units=units,
         demos=demos,
@@ -146,10 +165,28 @@ def generate_dataset(
     )
 
 
-def _demo(task: Task, world: World, home: np.ndarray, name: str, parameters: dict[str, float], distractors: list) -> Demonstration:
+def _observer(task: Task, world: World, noise_mm: float, dropout: float, seed: int) -> Callable[[str], Any]:
+    """``demo name -> observation`` of the scene built in ``world`` now, in the task's scene modality."""
+    if task.scene_modality == "rgb":
+        return lambda name: world.render()
+    from nfmp.sim.depth_render import render_depth_views
+
+    cameras, bounds = task.depth_cameras(), task.fusion_bounds()
+
+    def observe(name: str) -> Any:
+        rng = np.random.default_rng([seed, int(name.rsplit("_", 1)[-1])])
+        views = render_depth_views(world.client, cameras, noise_mm=noise_mm, dropout=dropout, rng=rng)
+        return fuse_scene(views, bounds, FusionConfig())
+
+    return observe
+
+
+def _demo(
+    task: Task, world: World, home: np.ndarray, name: str, parameters: dict[str, float], distractors: list, observe: Callable[[str], Any]
+) -> Demonstration:
     task.build_with(world, parameters, distractors)
     world.robot.reset(task.image_pose(home))
-    image = world.render()
+    image = observe(name)
     trajectories = []
     for mode in task.modes:
         motion = plan_expert(task, world.robot, parameters, mode=mode)

@@ -82,6 +82,11 @@ class World:
         self._objects: list[int] = []
         self._build_static_scene()
         self.robot = Robot(self.client, robot)
+        # the arm is bolted onto the table: its base (the links before the first joint) always touches it, which is
+        # no contact a task should judge
+        base = self.client.getJointInfo(self.robot.body, self.robot.arm_joints[0])[16]
+        for link in {-1, base}:
+            self.client.setCollisionFilterPair(self.robot.body, self.table, link, -1, 0)
 
     def _build_static_scene(self) -> None:
         x0, x1 = TABLE_X
@@ -97,9 +102,12 @@ class World:
         self.table = self._create((top,), _TABLE_RGBA, (0.0, 0.0, 0.0))
         self.table_legs = self._create(legs, _LEG_RGBA, (0.0, 0.0, 0.0))
 
-    def add_object(self, boxes: tuple[Box, ...], rgba: tuple[float, float, float, float], position) -> int:
-        """Add a static compound object made of ``boxes`` at ``position`` ``(3,)``; removed by :meth:`clear_objects`."""
-        body = self._create(boxes, rgba, position)
+    def add_object(
+        self, boxes: tuple[Box, ...], rgba: tuple[float, float, float, float], position, orientation=(0.0, 0.0, 0.0, 1.0)
+    ) -> int:
+        """Add a static compound object made of ``boxes`` at ``position`` ``(3,)``, its frame turned by ``orientation``
+        ``(4,)`` xyzw; removed by :meth:`clear_objects`."""
+        body = self._create(boxes, rgba, position, orientation)
         self._objects.append(body)
         return body
 
@@ -167,7 +175,7 @@ class World:
             self.client.removeBody(body)
         self._objects = []
 
-    def _create(self, boxes: tuple[Box, ...], rgba, position) -> int:
+    def _create(self, boxes: tuple[Box, ...], rgba, position, orientation=(0.0, 0.0, 0.0, 1.0)) -> int:
         key = (boxes, tuple(rgba))
         if key not in self._shapes:
             half_extents = [[s / 2 for s in box.size] for box in boxes]
@@ -188,6 +196,7 @@ class World:
             baseCollisionShapeIndex=collision,
             baseVisualShapeIndex=visual,
             basePosition=list(map(float, position)),
+            baseOrientation=list(map(float, orientation)),
         )
 
     def render(self) -> np.ndarray:

@@ -1,7 +1,8 @@
 """What every simulated task shares: parameters and bounds, grids, validation, scenes, replay logs, verdicts.
 
 A task turns task parameters into a scene (static objects in a :class:`~nfmp.sim.world.World`), into the
-Cartesian waypoints of its scripted expert, and judges a replayed motion from its :class:`ReplayLog`.
+Cartesian waypoints (and tool orientations) of its scripted expert, and judges a replayed motion from its
+:class:`ReplayLog`.
 """
 
 from __future__ import annotations
@@ -135,12 +136,15 @@ class Task(ABC):
         motion_space: ``joints`` (demonstrations are joint angles, rad) or ``position`` (tool centre point
             positions, m, turned into joints by IK at every step when replayed).
         modes: names of the expert's alternative motions in one scene (one demonstration each, in this order).
+        scene_modality: how its scenes are observed: ``rgb`` (the scene camera's image, :meth:`camera`) or ``sdf``
+            (depth images of :meth:`depth_cameras` fused into a surface inside :meth:`fusion_bounds`).
     """
 
     name: str
     parameters: tuple[TaskParameter, ...]
     motion_space: str = "joints"
     modes: tuple[str, ...] = ("",)
+    scene_modality: str = "rgb"
 
     @abstractmethod
     def robot_config(self) -> RobotConfig:
@@ -159,9 +163,23 @@ class Task(ABC):
         """The expert's Cartesian tool-centre-point waypoints ``(K, 3)`` m, from the start to the end, for one of
         :attr:`modes`."""
 
+    def tool_orientations(self, parameters: dict[str, float], mode: str = "") -> np.ndarray:
+        """The tool orientation ``(K, 4)`` xyzw at each of :meth:`waypoints` (the expert turns the tool from one to
+        the next along its path); by default :data:`TOOL_DOWN` at every waypoint."""
+        waypoints = self.waypoints(parameters, mode) if mode else self.waypoints(parameters)
+        return np.tile(TOOL_DOWN, (len(waypoints), 1))
+
     def camera(self, image_size: int) -> CameraConfig:
         """The scene camera of this task, rendering ``image_size`` square images."""
         return CameraConfig(image_size=int(image_size))
+
+    def depth_cameras(self) -> list:
+        """The depth cameras (:class:`nfmp.scenes.depth.PinholeCamera`) of an ``sdf`` task."""
+        raise ConfigError(f"task {self.name!r} is observed by its RGB camera and has no depth cameras")
+
+    def fusion_bounds(self) -> np.ndarray:
+        """The box ``(2, 3)`` m (world frame) an ``sdf`` task's depth views are fused in, the same for every scene."""
+        raise ConfigError(f"task {self.name!r} is observed by its RGB camera and has no fusion box")
 
     def image_pose(self, home: np.ndarray) -> np.ndarray:
         """Arm joint angles ``(6,)`` while the scene image is rendered; by default the ``home`` pose."""
