@@ -7,11 +7,13 @@ the NFMP model of ``tests/test_end_to_end.py``, the out-of-distribution margins 
 (``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image; the same trained
 model as ``nfmp``), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
 ``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
-error to the first one, rad) and the two-way implicit fit of ``tests/test_implicit.py`` (``implicit``: the worst
-mean error of a side's expert to its matched mode and the least to the other mode, rad) with every seed and
-thread count, and prints min / median / max:
+error to the first one, rad), the two-way implicit fit of ``tests/test_implicit.py`` (``implicit``: the worst
+mean error of a side's expert to its matched mode and the least to the other mode, rad) and the surface field of
+``tests/test_sdf.py`` (``surface-volume``: the largest |volume ratio - 1| of a decoded sphere and the largest centre
+error, mm; ``surface-mixture``: the largest weight error and motion error, deg, of TTO on known mixtures) with
+every seed and thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood plugin grouped implicit]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood plugin grouped implicit surface-volume surface-mixture]
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from test_grouped_demos import fit_grouped  # noqa: E402
 from test_implicit import train_two_way, two_way_errors  # noqa: E402
 from test_ood import odd_scenes  # noqa: E402
 from test_plugins import CENTRES, LineMotion, SignalScenes, train_toy  # noqa: E402
+from test_sdf import MIXTURES, mixture_errors, train_spheres, volume_errors  # noqa: E402
 
 from nfmp.data.synthetic import grid_dataset, render_scene  # noqa: E402
 from nfmp.eval.benchmark import machine  # noqa: E402
@@ -105,12 +108,26 @@ def implicit_errors(seed: int, folder: Path) -> tuple[float, float]:
     return (float(right.max()) if counts == [2, 2] else float("inf")), float(wrong.min())
 
 
+def surface_errors(case: str, seed: int, folder: Path) -> tuple[float, float]:
+    """test_sdf's numbers for the sphere field trained with ``seed`` (once for both cases): (|volume ratio - 1|,
+    centre error mm) or (weight error, motion error deg), each the worst over the spheres or mixtures."""
+    run_dir = folder / f"spheres_{seed}_{torch.get_num_threads()}"
+    run = load_run(run_dir) if run_dir.exists() else train_spheres(run_dir, seed)
+    if case == "surface-volume":
+        ratio, centre = volume_errors(run)
+        return float(np.abs(ratio - 1).max()), 1000 * centre
+    weights, motion = mixture_errors(run)
+    return float(np.abs(weights - MIXTURES.numpy()).max()), float(motion.max())
+
+
 LIMITS = {
     "nfmp": "NFMP deg / ratio to nearest < 0.75",
     "ood": "unseen error / bound <= 1 / blank or noise error / bound > 3",
     "plugin": "end-point error < 0.06 / motion loss < 1e-3",
     "grouped": "to the mean < 0.04 / to the first > 0.06",
     "implicit": "two modes in each scene; right mode < 0.32 / wrong mode > 0.45",
+    "surface-volume": "|volume ratio - 1| < 0.15 / centre < 6 mm",
+    "surface-mixture": "weights < 0.03 / motion < 0.5 deg",
 }
 
 
@@ -118,7 +135,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "plugin", "grouped", "implicit"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture"])
     args = parser.parse_args()
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
@@ -142,6 +159,8 @@ def main() -> None:
                         values.append(grouped_errors(seed, Path(folder)))
                     elif case == "implicit":
                         values.append(implicit_errors(seed, Path(folder)))
+                    elif case.startswith("surface-"):
+                        values.append(surface_errors(case, seed, Path(folder)))
                     else:
                         values.append(baseline_errors(case, seed, train_set, test_set, Path(folder)))
                     print(f"  {case} threads {threads} seed {seed}: {values[-1][0]:.3f} / {values[-1][1]:.3f}", file=sys.stderr, flush=True)

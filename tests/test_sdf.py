@@ -75,11 +75,51 @@ def views():
     return _rendered_views()
 
 
+def train_spheres(run_dir, seed: int = 0):
+    """The surface field of these tests (three spheres, :data:`SURFACE_CONFIG`) trained with ``seed``, loaded."""
+    config = SURFACE_CONFIG.replace(train=dataclasses.replace(SURFACE_CONFIG.train, seed=seed))
+    train(surface_dataset(SPHERES), config, run_dir, show_progress=False)
+    return load_run(run_dir)
+
+
+def volume_errors(run) -> tuple[np.ndarray, float]:
+    """Volume of each training sphere's decoded mesh over the true volume ``(3,)``, and the largest distance (m)
+    between a mesh's vertex mean and the true centre."""
+    meshes = render_scenes(run, run.model.embeddings.detach())
+    exact = np.array([4 / 3 * np.pi * sphere(x, y)[1] ** 3 for x, y in SPHERES])
+    centres = np.array([mesh.vertices.mean(axis=0) for mesh in meshes])
+    return np.array([mesh.volume() for mesh in meshes]) / exact, float(np.abs(centres - np.array([sphere(x, y)[0] for x, y in SPHERES])).max())
+
+
+MIXTURES = torch.tensor([[0.5, 0.5, 0.0], [0.5, 0.3, 0.2]])
+
+
+def mixture_errors(run) -> tuple[np.ndarray, np.ndarray]:
+    """TTO of scenes made from :data:`MIXTURES` of the training embeddings: the field itself at each mixture (as the
+    RGB test renders its image), sampled near that mixture's mesh and uniformly in the box. Returns the weights TTO
+    finds ``(2, 3)`` and the joint error (deg) of their motion to the mixture's ``(2,)``."""
+    model, modality = run.model, run.modality
+    targets = MIXTURES @ model.embeddings.detach()
+    frame = BoxFrame.of(SURFACE_BOUNDS)
+    scenes = []
+    for index, mesh in enumerate(render_scenes(run, targets)):
+
+        def field_distance(points, code=targets[index]):
+            with torch.no_grad():
+                values = model.scene(frame.to_field(points).unsqueeze(0), code.unsqueeze(0))[0]
+            return values[0, :, 0].numpy() * modality.surface.truncation
+
+        config = FusionConfig(near_samples=6000, uniform_samples=2000, seed=100 + index)
+        scenes.append(signed_distance_samples(field_distance, mesh, SURFACE_BOUNDS, config))
+    result = optimise_scenes(model, modality, scenes, dataclasses.replace(run.config.tto, steps=200))
+    expected = best_trajectories(decode_motion(model, targets, 100)[0])
+    found = best_trajectories(decode_motion(model, result.embeddings, 100)[0])
+    return result.weights, joint_error(found, expected) * DEG
+
+
 @pytest.fixture(scope="module")
 def surface_run(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("runs") / "spheres"
-    train(surface_dataset(SPHERES), SURFACE_CONFIG, run_dir, show_progress=False)
-    return load_run(run_dir)
+    return train_spheres(tmp_path_factory.mktemp("runs") / "spheres")
 
 
 def test_sdf_files_round_trip_exactly_with_their_mesh(tmp_path):
@@ -188,38 +228,16 @@ def test_fuse_command_writes_a_scene_the_modality_reads(views, tmp_path, capsys)
 
 
 def test_meshes_of_a_trained_surface_field_have_the_right_volume(surface_run):
-    meshes = render_scenes(surface_run, surface_run.model.embeddings.detach())
-    exact = np.array([4 / 3 * np.pi * sphere(x, y)[1] ** 3 for x, y in SPHERES])
-    ratio = np.array([mesh.volume() for mesh in meshes]) / exact
+    ratio, centre_error = volume_errors(surface_run)
     assert np.all(np.abs(ratio - 1) < 0.15), ratio  # measured 0.94-1.10 (seeds 0-2, 1 and 2 threads)
-    centres = np.array([mesh.vertices.mean(axis=0) for mesh in meshes])
-    assert np.abs(centres - np.array([sphere(x, y)[0] for x, y in SPHERES])).max() < 0.006  # m; measured 2.9-3.4 mm
+    assert centre_error < 0.006  # m; measured 2.9-3.4 mm
 
 
 def test_tto_recovers_a_surface_made_from_a_known_mixture(surface_run):
-    """The scene is the field itself at a mixture of the training embeddings (as the RGB test renders its image),
-    sampled near that mixture's mesh and uniformly in the box."""
-    model, modality = surface_run.model, surface_run.modality
-    codes = model.embeddings.detach()
-    mixtures = torch.tensor([[0.5, 0.5, 0.0], [0.5, 0.3, 0.2]])
-    targets = mixtures @ codes
-    frame = BoxFrame.of(SURFACE_BOUNDS)
-    scenes = []
-    for index, mesh in enumerate(render_scenes(surface_run, targets)):
-
-        def field_distance(points, code=targets[index]):
-            with torch.no_grad():
-                values = model.scene(frame.to_field(points).unsqueeze(0), code.unsqueeze(0))[0]
-            return values[0, :, 0].numpy() * modality.surface.truncation
-
-        config = FusionConfig(near_samples=6000, uniform_samples=2000, seed=100 + index)
-        scenes.append(signed_distance_samples(field_distance, mesh, SURFACE_BOUNDS, config))
-    result = optimise_scenes(model, modality, scenes, dataclasses.replace(surface_run.config.tto, steps=200))
-    expected = best_trajectories(decode_motion(model, targets, 100)[0])
-    found = best_trajectories(decode_motion(model, result.embeddings, 100)[0])
-    assert np.abs(result.weights - mixtures.numpy()).max() < 0.03, result.weights  # measured <= 0.006 (seeds 0-2)
-    assert (joint_error(found, expected) * DEG < 0.5).all(), joint_error(found, expected) * DEG  # measured 0.02-0.13
-    assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-5)
+    weights, motion_error = mixture_errors(surface_run)
+    assert np.abs(weights - MIXTURES.numpy()).max() < 0.03, weights  # measured <= 0.006 (seeds 0-2)
+    assert (motion_error < 0.5).all(), motion_error  # degrees; measured 0.02-0.13
+    assert np.allclose(weights.sum(axis=1), 1.0, atol=1e-5)
 
 
 def test_reconstruct_exports_meshes_and_pictures(surface_run, tmp_path, capsys):
@@ -238,3 +256,18 @@ def test_a_surface_scene_must_be_surface_samples():
     scene = SurfaceSamples(np.zeros((2, 3), np.float32), np.zeros(2, np.float32), np.array([[0.0, 0, 0], [0, 1, 1]]))
     with pytest.raises(DatasetError, match="every low below its high"):
         scene_modality("sdf").validate(scene, "scene")
+
+
+def test_predict_reads_surface_scene_files(surface_run, tmp_path, capsys):
+    modality = scene_modality("sdf")
+    (tmp_path / "scene").mkdir()
+    modality.write(surface_scene(0.4, 0.3, near=3000, uniform=1000, seed=9), tmp_path / "scene" / modality.file_name)
+    out = tmp_path / "motion.csv"
+    assert main(["predict", str(surface_run.path.parent), "--scene", str(tmp_path / "scene" / "sdf.npz"), "--out", str(out)]) == 0
+    assert "scene reconstruction MSE" in capsys.readouterr().out
+    assert len(out.read_text().splitlines()) == 1 + 100
+    moved = tmp_path / "moved.npz"
+    scene = surface_scene(0.4, 0.3, near=300, uniform=100)
+    np.savez(moved, points=scene.points, distances=scene.distances, bounds=scene.bounds * 1.1)
+    assert main(["predict", str(surface_run.path.parent), "--scene", str(moved), "--out", str(tmp_path / "m2.csv")]) == 2
+    assert "the model was trained in" in capsys.readouterr().err

@@ -38,7 +38,7 @@ from nfmp.eval.figures import image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import unit_factor
 from nfmp.infer import render_scenes
 from nfmp.methods import METHODS, NFMPMethod, load_method
-from nfmp.scenes.mesh import SurfaceMesh, chamfer_distance, require
+from nfmp.scenes.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
 from nfmp.scenes.sdf import BoxFrame
 
 TASK = "tilted-box"
@@ -67,9 +67,8 @@ def surface_errors(mesh: SurfaceMesh, boxes, bounds: np.ndarray, count: int = 30
     on_mesh, _ = mesh.sample(count, rng)
     truth = outer_surface(boxes, bounds)
     truth = truth[rng.choice(len(truth), min(count, len(truth)), replace=False)]
-    pcu = require("point_cloud_utils")
-    nearest = pcu.closest_points_on_mesh(np.ascontiguousarray(truth), np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.faces, dtype=np.int32))[0]
-    accuracy, completeness = 1000 * float(np.abs(union_distance(boxes, on_mesh)).mean()), 1000 * float(np.mean(nearest))
+    accuracy = 1000 * float(np.abs(union_distance(boxes, on_mesh)).mean())
+    completeness = 1000 * float(distance_to_mesh(truth, mesh).mean())
     return {"accuracy_mm": accuracy, "completeness_mm": completeness, "chamfer_mm": 0.5 * (accuracy + completeness)}
 
 
@@ -190,9 +189,15 @@ def _figures(out: Path, task, world, datasets: dict[str, DemonstrationSet], meth
     task.build(world, test.demos[shown[0]].task_parameters)
     world.robot.reset(task.image_pose(home))
     views = render_depth_views(world.client, task.depth_cameras())
-    depth = [view.depth for view in views]
-    low, high = min(float(d[d > 0].min()) for d in depth), max(float(d.max()) for d in depth)
-    pictures = [np.where(d[..., None] > 0, (colours((d - low) / (high - low))[..., :3] * 255), 255).astype(np.uint8) for d in depth]
+    bounds = task.fusion_bounds()
+    # colour the depth range of what lies in the fusion box (box and stand), not of the far floor
+    seen = [view.points() for view in views]
+    near = np.concatenate([view.depth[view.depth > 0][((p >= bounds[0]) & (p <= bounds[1])).all(axis=1)] for view, p in zip(views, seen)])
+    low, high = float(near.min()), float(near.max())
+    pictures = [
+        np.where(view.depth[..., None] > 0, colours(np.clip((view.depth - low) / (high - low), 0, 1))[..., :3] * 255, 255).astype(np.uint8)
+        for view in views
+    ]
     save_png(image_grid([pictures[:4], pictures[4:]]), folder / f"{TASK}_depth.png")
     run, modality = method.run, method.run.modality
     steps = run.dataset["trajectory_steps"]

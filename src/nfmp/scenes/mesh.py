@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from nfmp.errors import DatasetError, NfmpError
 
@@ -110,15 +109,22 @@ def marching_cubes(values: np.ndarray, bounds: np.ndarray, spacing: float, mask:
     return SurfaceMesh(vertices.astype(np.float64) + bounds[0], faces.astype(np.int64), bounds)
 
 
+def distance_to_mesh(points: np.ndarray, mesh: SurfaceMesh) -> np.ndarray:
+    """Distance ``(P,)`` m from each of ``points (P, 3)`` to the nearest point of ``mesh`` (point-cloud-utils)."""
+    pcu = require("point_cloud_utils")
+    vertices, faces = np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.faces, dtype=np.int32)
+    return np.asarray(pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64), vertices, faces)[0])
+
+
 def chamfer_distance(first: SurfaceMesh, second: SurfaceMesh, count: int = 30000, seed: int = 0) -> float:
-    """Symmetric Chamfer distance (m): the mean over ``count`` points sampled on each mesh of the distance to the
-    nearest point sampled on the other, averaged over both directions; ``inf`` if either mesh is empty."""
+    """Symmetric Chamfer distance (m): the mean distance from ``count`` points sampled on each mesh to the other
+    mesh (its nearest point, not its nearest sample), averaged over both directions; ``inf`` if either is empty."""
     if first.empty or second.empty:
         return float("inf")
     rng = np.random.default_rng(seed)
     a, _ = first.sample(count, rng)
     b, _ = second.sample(count, rng)
-    return float(0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))
+    return float(0.5 * (distance_to_mesh(a, second).mean() + distance_to_mesh(b, first).mean()))
 
 
 def render_mesh(
