@@ -137,12 +137,7 @@ def _upgrade_from_v1(meta: dict) -> dict:
 def _upgrade_from_v2(meta: dict) -> dict:
     """v2: no implicit motion modality, so an NFMP config has no ``model.implicit`` options; the defaults stand in
     (an explicit run never reads them)."""
-    meta = json.loads(json.dumps(meta))
-    model = _nfmp_model_config(meta)
-    if isinstance(model, dict) and "implicit" not in model:
-        model["implicit"] = dataclasses.asdict(ImplicitConfig())
-    meta["run_version"] = 3
-    return meta
+    return _with_model_defaults(meta, "implicit", ImplicitConfig(), 3)
 
 
 def _upgrade_from_v3(meta: dict) -> dict:
@@ -160,11 +155,17 @@ def _upgrade_from_v3(meta: dict) -> dict:
 def _upgrade_from_v4(meta: dict) -> dict:
     """v4: no surface scene modality, so an NFMP config has no ``model.surface`` options; the defaults stand in
     (an RGB run never reads them)."""
+    return _with_model_defaults(meta, "surface", SurfaceConfig(), RUN_VERSION)
+
+
+def _with_model_defaults(meta: dict, section: str, defaults: object, version: int) -> dict:
+    """A copy of ``meta`` at run format ``version`` whose NFMP config has the ``model.<section>`` options of the
+    dataclass ``defaults`` where it had none."""
     meta = json.loads(json.dumps(meta))
     model = _nfmp_model_config(meta)
-    if isinstance(model, dict) and "surface" not in model:
-        model["surface"] = dataclasses.asdict(SurfaceConfig())
-    meta["run_version"] = RUN_VERSION
+    if isinstance(model, dict) and section not in model:
+        model[section] = dataclasses.asdict(defaults)
+    meta["run_version"] = version
     return meta
 
 

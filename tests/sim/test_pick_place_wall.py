@@ -20,12 +20,6 @@ def _path(task, parameters, mode):
     return minimum_jerk_path(task.waypoints(parameters, mode))[0]
 
 
-def _fails(task, world, path, parameters, expected):
-    result = execute_scene(task, world, "probe", parameters, path)
-    assert not result.success
-    assert any(expected in reason for reason in result.reasons), result.reasons
-    return result
-
 
 def test_both_experts_go_around_opposite_ends_and_succeed(pick_place):
     task, world = pick_place
@@ -40,37 +34,37 @@ def test_both_experts_go_around_opposite_ends_and_succeed(pick_place):
         assert result.details["cube_offset_mm"] < 5 and result.details["cube_below_rim_mm"] > 30
 
 
-def test_success_check_fails_a_path_through_the_wall(pick_place):
+def test_success_check_fails_a_path_through_the_wall(pick_place, replay_fails):
     task, world = pick_place
     near = task.waypoints(SCENE, "near")
     straight = minimum_jerk_path(near[[0, 1, 4, 5]])[0]  # lift, straight over y = 0 at carrying height, lower
-    _fails(task, world, straight, SCENE, f"touched {WALL_NAME}")
+    replay_fails(task, world, straight, SCENE, f"touched {WALL_NAME}")
     # the mean of the two right motions (what an explicit field learns from both) runs into the wall too
     mean = (_path(task, SCENE, "near") + _path(task, SCENE, "far")) / 2
-    _fails(task, world, mean, SCENE, f"touched {WALL_NAME}")
+    replay_fails(task, world, mean, SCENE, f"touched {WALL_NAME}")
 
 
-def test_success_check_fails_a_drop_outside_the_container(pick_place):
+def test_success_check_fails_a_drop_outside_the_container(pick_place, replay_fails):
     task, world = pick_place
     other = {"boxes": 3.0, "offset": -0.15}  # the container 15 cm nearer the robot than where the cube is released
-    result = _fails(task, world, _path(task, other, "far"), {"boxes": 3.0, "offset": 0.15}, "not inside it")
+    result = replay_fails(task, world, _path(task, other, "far"), {"boxes": 3.0, "offset": 0.15}, "not inside it")
     assert result.details["cube_offset_mm"] == pytest.approx(300, abs=5)
     # released 6 cm from the centre: the cube catches the container's wall on the way down
-    _fails(task, world, _path(task, {"boxes": 3.0, "offset": 0.06}, "far"), SCENE, f"cube touched {CONTAINER_NAME}")
+    replay_fails(task, world, _path(task, {"boxes": 3.0, "offset": 0.06}, "far"), SCENE, f"cube touched {CONTAINER_NAME}")
 
 
-def test_success_check_fails_a_motion_that_starts_away_from_the_cube(pick_place):
+def test_success_check_fails_a_motion_that_starts_away_from_the_cube(pick_place, replay_fails):
     task, world = pick_place
     path = _path(task, SCENE, "far")
     path[:10] += np.linspace([0.03, 0.0, 0.0], [0.0, 0.0, 0.0], 10)
-    _fails(task, world, path, SCENE, "from the cube (a grasp needs 10 mm)")
+    replay_fails(task, world, path, SCENE, "from the cube (a grasp needs 10 mm)")
 
 
-def test_a_path_out_of_reach_fails_without_a_replay(pick_place):
+def test_a_path_out_of_reach_fails_without_a_replay(pick_place, replay_fails):
     task, world = pick_place
     path = _path(task, SCENE, "far")
     path[50:] += (1.5, 0.0, 0.0)
-    _fails(task, world, path, SCENE, "IK cannot follow the path")
+    replay_fails(task, world, path, SCENE, "IK cannot follow the path")
 
 
 def test_boxes_are_whole_numbers():

@@ -25,29 +25,12 @@ EXTREMES = [{"yaw": -30.0, "gap": 1.0}, {"yaw": 30.0, "gap": 5.0}, {"yaw": 0.0, 
 SCENE = {"yaw": 15.0, "gap": 4.0}
 
 
-@pytest.fixture(scope="module")
-def tilted():
-    """``(task, world)`` for the tilted box, shared by this module."""
-    from nfmp.sim.tasks import get_task
-    from nfmp.sim.world import World
-
-    task = get_task("tilted-box")
-    world = World(task.robot_config())
-    yield task, world
-    world.close()
-
 
 def _joints(task, world, waypoints, orientations):
     """The expert's path law and IK through other ``waypoints`` ``(K, 3)`` / ``orientations`` ``(K, 4)``."""
     path, turns = minimum_jerk_path(waypoints)[0], minimum_jerk_orientations(waypoints, orientations)
     return follow_path(world.robot, path, home_joints(task, world.robot), turns)[0]
 
-
-def _fails(task, world, joints, parameters, expected):
-    result = execute_scene(task, world, "probe", parameters, joints)
-    assert not result.success
-    assert any(expected in reason for reason in result.reasons), result.reasons
-    return result
 
 
 def test_expert_reaches_every_waypoint_pose_and_succeeds(tilted):
@@ -73,32 +56,31 @@ def test_expert_reaches_every_waypoint_pose_and_succeeds(tilted):
         assert abs(result.details["cube_offset_x_mm"]) < 1 and abs(result.details["cube_offset_y_mm"]) < 1
 
 
-def test_a_motion_into_the_rim_or_the_lid_fails_by_contact(tilted):
+def test_a_motion_into_the_rim_or_the_lid_fails_by_contact(tilted, replay_fails):
     task, world = tilted
     waypoints, orientations = task.waypoints(SCENE), task.tool_orientations(SCENE)
     rotation = task.box_pose(SCENE)[1]
     along, across = rotation.apply([0.0, 1.0, 0.0]), rotation.apply([1.0, 0.0, 0.0])
     shifted = waypoints + np.outer([0.0, 1.0, 1.0], 0.04 * along)  # 4 cm along the opening: the fingers hit the rim
-    result = _fails(task, world, _joints(task, world, shifted, orientations), SCENE, "touched box (gripper_")
+    result = replay_fails(task, world, _joints(task, world, shifted, orientations), SCENE, "touched box (gripper_")
     assert result.details["box_contact_steps"] > 0
     at_lid = waypoints + np.outer([0.0, 1.0, 1.0], 0.07 * across)  # aimed at the lid beside the opening
-    _fails(task, world, _joints(task, world, at_lid, orientations), SCENE, "touched box (cube")
+    replay_fails(task, world, _joints(task, world, at_lid, orientations), SCENE, "touched box (cube")
 
 
-def test_a_motion_that_stops_short_of_the_opening_fails(tilted):
+def test_a_motion_that_stops_short_of_the_opening_fails(tilted, replay_fails):
     task, world = tilted
     # ends at the pre-place pose
     short = _joints(task, world, task.waypoints(SCENE)[:2], task.tool_orientations(SCENE)[:2])
-    result = _fails(task, world, short, SCENE, "below the rim (needs 30 mm)")
+    result = replay_fails(task, world, short, SCENE, "below the rim (needs 30 mm)")
     assert result.details["cube_below_rim_mm"] == pytest.approx(-(15 + 120), abs=1)
     assert result.details["box_contact_steps"] == 0
 
 
-def test_the_expert_of_another_tilt_fails(tilted):
+def test_the_expert_of_another_tilt_fails(tilted, replay_fails):
     task, world = tilted
     other = plan_expert(task, world.robot, {"yaw": 15.0, "gap": 2.0}).trajectory
-    result = execute_scene(task, world, "wrong", SCENE, other)
-    assert not result.success and any("touched box" in reason for reason in result.reasons), result.reasons
+    replay_fails(task, world, other, SCENE, "touched box")
 
 
 def test_gap_is_a_whole_number_and_scene_sets():
