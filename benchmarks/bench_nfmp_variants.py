@@ -22,7 +22,7 @@ import torch
 from nfmp.config import preset, with_overrides
 from nfmp.data import load_dataset
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, load_run, test_time_optimise
+from nfmp.infer import decode_motion, fit_hull_to_motion, load_run, test_time_optimise
 from nfmp.motions import best_trajectories
 from nfmp.runs import MODEL_FILE
 from nfmp.sim.execute import execute_trajectories
@@ -31,21 +31,6 @@ from nfmp.sim.world import World
 from nfmp.train import train
 
 SETS = ("train_3", "test_4", "random_20")
-
-
-def oracle_embeddings(run, target: np.ndarray, steps: int = 400) -> torch.Tensor:
-    """Convex-hull embeddings ``(M, k)`` whose decoded motion best fits ``target (M, T, n)`` (MSE, Adam)."""
-    codes = run.model.embeddings.detach()
-    goal = torch.from_numpy(target).float()
-    logits = torch.zeros(len(goal), len(codes), requires_grad=True)
-    optimizer = torch.optim.Adam([logits], lr=0.05)
-    times = torch.linspace(0, 1, goal.shape[1]).expand(len(goal), -1)
-    for _ in range(steps):
-        loss = ((run.model.motion_field(times, torch.softmax(logits, 1) @ codes) - goal) ** 2).mean()
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    return torch.softmax(logits, 1).detach() @ codes
 
 
 def main() -> None:
@@ -87,7 +72,7 @@ def main() -> None:
             cells.append(scored(dataset, embeddings))
         print(f"| TTO {variant or 'default'} | " + " | ".join(cells) + f" | {seconds:.0f} |", flush=True)
     if args.oracle:
-        cells = [scored(d, oracle_embeddings(run, d.trajectories(100))) for d in datasets.values()]
+        cells = [scored(d, fit_hull_to_motion(run.model, d.trajectories(100))) for d in datasets.values()]
         print("| oracle hull (fitted to the true motion) | " + " | ".join(cells) + " | |")
     world.close()
 

@@ -8,7 +8,7 @@ import torch
 
 from nfmp.errors import DatasetError
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, predict, render_scenes
+from nfmp.infer import decode_motion, fit_hull_to_motion, predict, render_scenes
 from nfmp.infer import test_time_optimise as optimise_scenes
 from nfmp.methods import NFMPMethod
 from nfmp.motions import best_trajectories
@@ -99,3 +99,18 @@ def test_leave_one_out_keeps_a_training_scene_off_its_own_embedding(trained_run,
     assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-5)
     own = optimise_scenes(model, modality, scenes, config)
     assert (result.reconstruction_error > own.reconstruction_error).all()
+
+
+def test_the_oracle_hull_recovers_the_motion_of_a_known_mixture(trained_run):
+    """fit_hull_to_motion, the benchmarks' bound on what TTO could reach, finds hull weights for a known motion."""
+    model = trained_run.model
+    codes = model.embeddings.detach()
+    mixtures = torch.zeros(2, len(codes))
+    mixtures[0, [0, 1]] = torch.tensor([0.6, 0.4])
+    mixtures[1, [2, 5, 7]] = torch.tensor([0.5, 0.3, 0.2])
+    target = best_trajectories(decode_motion(model, mixtures @ codes, 100)[0])
+    fitted = fit_hull_to_motion(model, target)
+    error = joint_error(best_trajectories(decode_motion(model, fitted, 100)[0]), target) * DEG
+    nearest = min(joint_error(best_trajectories(decode_motion(model, codes[i : i + 1].expand(2, -1), 100)[0]), target).min() for i in range(len(codes))) * DEG
+    assert (error < 1.0).all(), error  # degrees; measured 0.07 and 0.38 (AMD EPYC)
+    assert nearest > 5 * error.max(), (nearest, error)  # the closest training demo's motion: measured 6.2 degrees off
