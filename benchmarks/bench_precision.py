@@ -112,9 +112,10 @@ def score_unit(bench: Path, out: Path, task: str, variant: Variant, seed: int, s
 def table(records: list[dict], variants: list[str], tasks: list[str], sets: tuple[str, ...]) -> str:
     """Markdown: per variant and task, each set's joint error and success (mean over seeds, lowest seed), then over
     the unseen sets (all but the first): the oracle hull's error and success, the share of scenes whose scene loss
-    prefers the TTO's weights to the oracle's, the median tip offset (peg-in-hole), and the time costs."""
+    prefers the TTO's weights to the oracle's, per unseen set the median final tip offset from the slot centre of
+    the TTO's and the oracle's motions (peg-in-hole; mean over seeds), and the time costs."""
     lines = [
-        "| variant | task | " + " | ".join(sets) + " | oracle hull, unseen | scene loss prefers TTO | tip offset TTO / oracle (mm) | train (s) | TTO (s/scene) |",
+        "| variant | task | " + " | ".join(sets) + " | oracle hull, unseen | scene loss prefers TTO | tip offset (TTO, oracle) per unseen set (mm) | train (s) | TTO (s/scene) |",
         "|---|---|" + "---|" * (len(sets) + 5),
     ]
     for variant in variants:
@@ -133,7 +134,10 @@ def table(records: list[dict], variants: list[str], tasks: list[str], sets: tupl
                 values = [r[key] for r in rows if r.get(key) is not None]
                 return float(np.mean(values)) if values else float("nan")
 
-            tip = f"{mean('tto_tip_offset_mm'):.1f} / {mean('oracle_tip_offset_mm'):.1f}" if unseen and unseen[0].get("tto_tip_offset_mm") is not None else ""
+            per_set = [[r for r in unseen if r["set"] == name] for name in sets[1:]]
+            tip = " / ".join(
+                f"{mean('tto_tip_offset_mm', rows):.0f}, {mean('oracle_tip_offset_mm', rows):.0f}" for rows in per_set if rows
+            ) if unseen and unseen[0].get("tto_tip_offset_mm") is not None else ""
             trained = [r["train_s"] for r in mine if r["train_s"] is not None and r["set"] == sets[0]]
             lines.append(
                 f"| {variant} | {task} | " + " | ".join(cells)
