@@ -84,15 +84,18 @@ def score_unit(bench: Path, out: Path, task: str, variant: Variant, seed: int, s
         for name in sets:
             dataset = load_dataset(bench / "data" / task / name)
             truth = dataset.trajectories(100)
+            scenes = dataset.scenes()
             started = time.perf_counter()
-            embeddings = test_time_optimise(run.model, run.modality, dataset.scenes(), tto).embeddings
+            result = test_time_optimise(run.model, run.modality, scenes, tto)
             tto_seconds = (time.perf_counter() - started) / len(dataset)
             record = {"task": task, "variant": variant.name, "seed": seed, "set": name, "tto_s_per_scene": tto_seconds,
                       "train_s": train_seconds}
-            bank = run.modality.bank(dataset.scenes())
-            scene_errors = {}
-            for kind, z in (("tto", embeddings), ("oracle", fit_hull_to_motion(run.model, truth))):
-                scene_errors[kind] = scene_reconstruction_error(run.model, run.modality, bank, z)
+            oracle = fit_hull_to_motion(run.model, truth)
+            scene_errors = {
+                "tto": result.reconstruction_error,
+                "oracle": scene_reconstruction_error(run.model, run.modality, run.modality.bank(scenes), oracle),
+            }
+            for kind, z in (("tto", result.embeddings), ("oracle", oracle)):
                 record[f"{kind}_scene_error"] = float(np.median(scene_errors[kind]))
                 predicted = best_trajectories(decode_motion(run.model, z, 100)[0])
                 record[f"{kind}_error_deg"] = float(np.degrees(joint_error(predicted, truth)).mean())
