@@ -15,7 +15,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_FLAGS) "$(TORCH_SPEC)"
-	$(PY) -m pip install $(PIP_FLAGS) -e ".[sim,surface,dev]"
+	$(PY) -m pip install $(PIP_FLAGS) -e ".[sim,surface,dev,cluster]"
 	touch $(STAMP)
 
 demo: $(STAMP)

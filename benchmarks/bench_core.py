@@ -4,16 +4,20 @@ scene, as fused depth gives them), with peak memory.
 
 Each configuration runs in its own process (so peak RSS is its own); the step times are medians. Run:
 
-    .venv/bin/python benchmarks/bench_core.py [--repeats 10] [--only paper] [--modality rgb|sdf]
+    .venv/bin/python benchmarks/bench_core.py [--repeats 10] [--only paper] [--modality rgb|sdf] \
+        [--precision fp32,bf16] [--device cpu|cuda]
 
-and it prints a Markdown table for BENCHMARKS.md. Nothing else should run on the machine meanwhile: two torch
-processes on 2 cores slow each other down many times over.
+(``--precision fp32,bf16`` times every configuration in both precisions, one after the other in the same run; bf16
+is skipped, with the reason, where the hardware lacks it: :func:`nfmp.device.bf16_problem`) and it prints a
+Markdown table for BENCHMARKS.md. Nothing else should run on the machine meanwhile: two torch processes on 2
+cores slow each other down many times over.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import platform
 import resource
@@ -34,7 +38,7 @@ VARIANTS = [
 SURFACE_SAMPLES = 50000
 
 
-def measure(preset_name: str, form: str, modality: str, repeats: int, pixels: int | None, tto_steps: int) -> dict:
+def measure(preset_name: str, form: str, modality: str, precision: str, device: str, repeats: int, pixels: int | None, tto_steps: int) -> dict:
     """Runs in the child process: returns the timings of one configuration."""
     import numpy as np
     import torch
@@ -45,7 +49,7 @@ def measure(preset_name: str, form: str, modality: str, repeats: int, pixels: in
     from nfmp.scenes import SurfaceSamples
     from nfmp.train import Trainer
 
-    overrides = [f"model.hyper.form={form}", "train.demos_per_step=0"]
+    overrides = [f"model.hyper.form={form}", "train.demos_per_step=0", f"train.precision={precision}", f"tto.precision={precision}"]
     if pixels:
         overrides += [f"train.pixels_per_scene={pixels}", f"tto.pixels_per_scene={pixels}"]
     config = with_overrides(preset(preset_name), overrides)
@@ -64,11 +68,13 @@ def measure(preset_name: str, form: str, modality: str, repeats: int, pixels: in
 
     dataset = DemonstrationSet("bench", modality, [f"j{i}" for i in range(6)], "rad", demos(9, "d"))
     with tempfile.TemporaryDirectory() as folder:
-        trainer = Trainer(dataset, config, folder)
+        trainer = Trainer(dataset, config, folder, device=device)
         step_times = []
         for index in range(repeats + 3):
             started = time.perf_counter()
             trainer.train_step()
+            if device == "cuda":
+                torch.cuda.synchronize()
             if index >= 3:
                 step_times.append(time.perf_counter() - started)
     scenes = [d.scene for d in demos(16, "t")]
@@ -91,6 +97,8 @@ def measure(preset_name: str, form: str, modality: str, repeats: int, pixels: in
         "preset": preset_name,
         "form": form,
         "modality": modality,
+        "precision": precision,
+        "device": device,
         "parameters": sum(p.numel() for p in trainer.model.parameters()),
         "pixels": config.train.pixels_per_scene,
         "train_step_ms": 1000 * float(np.median(step_times)),
@@ -112,16 +120,28 @@ def main() -> None:
     parser.add_argument("--only", help="only this preset")
     parser.add_argument("--modality", choices=["rgb", "sdf"], help="only this scene modality")
     parser.add_argument("--pixels", type=int, help="pixels (samples) per scene for every preset (default: each preset's own)")
-    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument("--precision", default="fp32", help="comma-separated: fp32, bf16 (default fp32)")
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    parser.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         print(json.dumps(measure(*args.child, args.repeats, args.pixels, args.tto_steps)))
         return
+    import torch
+
+    from nfmp.device import bf16_problem
+
+    precisions = args.precision.split(",")
+    problem = bf16_problem(torch.device(args.device)) if "bf16" in precisions else None
+    if problem:
+        print(f"bf16 skipped: {problem}", file=sys.stderr)
+        precisions.remove("bf16")
     rows = []
-    for preset_name, form, modality in VARIANTS:
+    for (preset_name, form, modality), precision in itertools.product(VARIANTS, precisions):
         if (args.only and preset_name != args.only) or (args.modality and modality != args.modality):
             continue
-        command = [sys.executable, __file__, "--child", preset_name, form, modality, "--repeats", str(args.repeats), "--tto-steps", str(args.tto_steps)]
+        command = [sys.executable, __file__, "--child", preset_name, form, modality, precision, args.device]
+        command += ["--repeats", str(args.repeats), "--tto-steps", str(args.tto_steps)]
         if args.pixels:
             command += ["--pixels", str(args.pixels)]
         output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
@@ -129,12 +149,12 @@ def main() -> None:
         print(json.dumps(rows[-1]), file=sys.stderr)
     from nfmp.eval.benchmark import machine
 
-    print(f"\nmachine: {machine('cpu')}, Python {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
-    print("| preset | hypernet | scenes | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | TTO step, 16 scenes (ms) | TTO fixed, 16 scenes (s) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print(f"\nmachine: {machine(args.device)}, Python {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
+    print("| preset | hypernet | scenes | precision | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | TTO step, 16 scenes (ms) | TTO fixed, 16 scenes (s) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['preset']} | {r['form']} | {r['modality']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
+            f"| {r['preset']} | {r['form']} | {r['modality']} | {r['precision']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
             f"{r['tto_pixels']} | {r['tto_step_ms_16_scenes']:.0f} | {r['tto_fixed_s_16_scenes']:.1f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | {r['peak_rss_mb']:.0f} |"
         )
 

@@ -72,3 +72,27 @@ def trained_run_dir(tmp_path_factory, synthetic_train) -> Path:
 @pytest.fixture(scope="session")
 def trained_run(trained_run_dir):
     return load_run(trained_run_dir)
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    """A local Ray instance of 2 CPUs for the tests of one module (skipped without the cluster extra), shut down
+    after them. So that a stuck Ray cannot hang CI, starting it may take at most 120 s and the module's tests
+    together at most 900 s (then a TimeoutError fails the test that is running)."""
+    import signal
+
+    ray = pytest.importorskip("ray")
+
+    def too_slow(signum, frame):
+        raise TimeoutError("Ray did not answer in time")
+
+    previous = signal.signal(signal.SIGALRM, too_slow)
+    signal.alarm(120)
+    try:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        signal.alarm(900)
+        yield ray
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+        ray.shutdown()

@@ -14,6 +14,7 @@ from nfmp.config import preset, with_overrides
 from nfmp.data import write_dataset
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import ConfigError
+from nfmp.eval.backends import Backend
 from nfmp.eval.benchmark import METRICS, BenchmarkConfig, run_benchmark
 from nfmp.infer import load_run
 from nfmp.methods import METHODS, TPCNMP, NFMPMethod, load_method
@@ -112,6 +113,15 @@ def test_benchmark_config_refuses_unknown_names(changes, message):
 def test_benchmark_command_reports_config_errors(tmp_path, capsys):
     assert main(["benchmark", "generalisation", "--out", str(tmp_path), "--tasks", "juggling"]) == 2
     assert "unknown or no task(s) ['juggling']" in capsys.readouterr().err
+    assert main(["benchmark", "generalisation", "--out", str(tmp_path), "--set", "train.colour=red"]) == 2
+    assert "unknown option 'train.colour'" in capsys.readouterr().err
+
+
+def test_a_precision_the_machine_lacks_is_refused_before_anything_is_generated(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("nfmp.device._cpu_flags_and_model", lambda: ({"avx2"}, "Test CPU"))
+    assert main(["benchmark", "generalisation", "--out", str(tmp_path / "b"), "--quick", "--set", "tto.precision=bf16"]) == 2
+    assert "tto.precision=bf16 was asked for, but the CPU (Test CPU) has neither" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
 
 
 def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
@@ -144,9 +154,9 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
     model = tmp_path / "runs" / "peg-in-hole" / "nfmp" / "seed_0" / "model.safetensors"
     written = model.stat().st_mtime_ns
     more_seeds = dataclasses.replace(config, seeds=3, methods=("nfmp", "tp-cnmp", "nearest"))
-    again = run_benchmark(tmp_path, more_seeds, progress=False, jobs=2)
+    again = run_benchmark(tmp_path, more_seeds, progress=False, backend=Backend(jobs=2))
     table = (tmp_path / "table.md").read_text()
-    assert model.stat().st_mtime_ns == written and again["jobs"] == 2 and "2 parallel worker processes" in table
+    assert model.stat().st_mtime_ns == written and again["backend"]["jobs"] == 2 and "2 parallel worker processes" in table
     assert again["results"]["peg-in-hole"]["nearest"]["test_3"].keys() == {"seed_0"}
     assert not (tmp_path / "runs" / "peg-in-hole" / "nearest" / "seed_1").exists()
     assert "fitted and scored once, as their fit ignores the seed: nearest demo" in table
@@ -156,7 +166,7 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
     worker_scores = again["results"]["peg-in-hole"]["tp-cnmp"]["test_3"]["seed_1"]
     assert alone["results"]["peg-in-hole"]["tp-cnmp"]["test_3"]["seed_1"]["joint_error_deg"] == pytest.approx(worker_scores["joint_error_deg"], rel=1e-4)
     with pytest.raises(ConfigError, match="jobs must be >= 1"):
-        run_benchmark(tmp_path, config, progress=False, jobs=0)
+        run_benchmark(tmp_path, config, progress=False, backend=Backend(jobs=0))
     # A run fitted with another config (here: a preset changed since) is refused, not silently reused.
     monkeypatch.setattr(TPCNMP, "presets", {**TPCNMP.presets, "demo": dataclasses.replace(TPCNMP.presets["demo"], lr=5e-4)})
     with pytest.raises(ConfigError, match="fitted with another tp-cnmp config"):

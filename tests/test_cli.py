@@ -101,7 +101,7 @@ def test_train_resume_and_errors(folders, capsys):
 
 
 def test_every_command_has_help(capsys):
-    for command in ["validate", "train", "predict", "evaluate", "calibrate", "reconstruct", "fuse", "generate", "execute", "demo", "benchmark"]:
+    for command in ["validate", "train", "predict", "evaluate", "calibrate", "reconstruct", "fuse", "generate", "execute", "demo", "benchmark", "sweep", "replan"]:
         with pytest.raises(SystemExit) as info:
             main([command, "--help"])
         assert info.value.code == 0

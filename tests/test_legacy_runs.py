@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
-from nfmp.config import ImplicitConfig
+from nfmp.config import Config, ImplicitConfig, preset
 from nfmp.data import load_dataset
 from nfmp.errors import CheckpointError
 from nfmp.methods import load_method
+from nfmp.runs import RUN_VERSION, upgrade_meta
 
 LEGACY = Path(__file__).parent / "data" / "legacy-v1"
 # nearest and tp-cnmp predict by fixed arithmetic; NFMP runs a test-time optimisation whose float rounding
@@ -70,3 +71,18 @@ def test_an_unknown_motion_modality_is_refused_by_name(tmp_path):
 def test_a_newer_run_format_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="newer nfmp"):
         load_method(_rewritten(tmp_path, lambda meta: meta.update(run_version=99)))
+
+
+def test_a_format_5_run_that_drew_some_demos_a_step_keeps_its_optimiser_steps():
+    """Format 5 counted optimiser steps; format 6 counts passes over the demos, and both precisions are fp32."""
+    old = json.loads(json.dumps(preset("official").to_dict()))
+    for section in ("train", "tto"):
+        del old[section]["precision"]
+    old["train"]["steps"] = 4500  # the authors' 4500 steps of 3 demos
+    meta = {"run_version": 5, "method": "nfmp", "config": old, "dataset": {"demo_names": [f"d{i}" for i in range(9)]}}
+    upgraded = upgrade_meta(meta, "old-run")
+    config = Config.from_dict(upgraded["config"])
+    assert upgraded["run_version"] == RUN_VERSION and config.train.precision == config.tto.precision == "fp32"
+    assert config.train.steps == 1500 and config.train.optimiser_steps(9) == 4500
+    meta["config"]["train"]["demos_per_step"] = 0  # every demo in every step: passes and steps are the same count
+    assert Config.from_dict(upgrade_meta(meta, "old-run")["config"]).train.steps == 4500

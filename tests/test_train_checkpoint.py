@@ -58,14 +58,27 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step,
     assert full.keys() == resumed.keys()
     assert all(torch.equal(full[k], resumed[k]) for k in full)
     log = [json.loads(line)["step"] for line in (tmp_path / "cut" / "log.jsonl").read_text().splitlines()]
-    assert log == list(range(1, 9))
+    assert log == list(range(1, 8 * len(tiny_data) // (demos_per_step or len(tiny_data)) + 1))  # 4 a step: 8 passes take 2.25x the steps
+
+
+def test_a_step_draws_demos_from_shuffled_passes_so_every_demo_trains_equally_often(tiny_data, tiny_config):
+    trainer = Trainer(tiny_data, tiny_config(steps=4, demos_per_step=4), "unused")
+    assert trainer.total_steps == -(-4 * len(tiny_data) // 4)
+    drawn = []
+    for step in range(trainer.total_steps):
+        trainer.step = step
+        drawn.append(trainer._demo_batch())
+    counts = torch.bincount(torch.cat(drawn), minlength=len(tiny_data))
+    assert counts.min() >= 4 and counts.max() <= 5  # 4 passes, the last step reaching into a fifth
+    assert all(len(set(batch.tolist())) == 4 for batch in drawn[: len(tiny_data) // 4])  # no repeats inside a pass
+    assert not all(torch.equal(a, b) for a, b in zip(drawn, drawn[1:]))
 
 
 def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data, tiny_config):
     Trainer(tiny_data, tiny_config(steps=8), tmp_path / "r").run(show_progress=False, stop_after=3)
     with pytest.raises(CheckpointError, match=r"another configuration \(train.steps: 8 -> 9, train.seed: 0 -> 1\)"):
         Trainer(tiny_data, tiny_config(steps=9, seed=1), tmp_path / "r").run(resume=True, show_progress=False)
-    with pytest.raises(CheckpointError, match="has already trained 3 steps; to continue it, train.steps must be at least 3"):
+    with pytest.raises(CheckpointError, match=r"has already trained 3 optimiser steps; to continue it, train.steps must give at least 3 \(now 2\)"):
         Trainer(tiny_data, tiny_config(steps=2), tmp_path / "r").run(resume=True, show_progress=False)
     with pytest.raises(CheckpointError, match="no checkpoint"):
         Trainer(tiny_data, tiny_config(), tmp_path / "empty").run(resume=True, show_progress=False)

@@ -1,4 +1,4 @@
-"""The ``nfmp`` command line: validate, train, predict, evaluate, calibrate, reconstruct, fuse, demo, benchmark (+ generate,
+"""The ``nfmp`` command line: validate, train, predict, evaluate, replan, calibrate, reconstruct, fuse, demo, benchmark, sweep (+ generate,
 execute, view with ``sim``)."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import torch
 
 from nfmp import __version__
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, NfmpError, OutOfDistributionError
+from nfmp.infer import ReplanConfig
 from nfmp.ood import DEFAULT_MARGIN
 from nfmp.scenes.fusion import FusionConfig
 
@@ -53,8 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("data", type=Path, metavar="DATA_DIR", help="training dataset folder")
     train.add_argument("--out", type=Path, required=True, metavar="RUN_DIR", help="run folder to write (weights, config, logs)")
     train.add_argument("--method", default="nfmp", help="nfmp (default) or a baseline: tp-cnmp, tp-cnmp-encoder, c-cnmp, c-cnmp-dcgan, nearest, tp-interp (see docs/baselines.md)")
-    train.add_argument("--preset", default="demo", help="demo (fast on a CPU), paper (the paper's sizes) or official (the authors' sizes, nfmp only); default demo")
-    train.add_argument("--steps", type=int, help="training steps (default: the preset's); for tp-cnmp and c-cnmp their step budget")
+    train.add_argument("--preset", help="demo (fast on a CPU), paper (the paper's sizes) or official (the authors' sizes, nfmp only); default demo")
+    train.add_argument("--config", type=Path, metavar="FILE", help="a JSON file holding a full nfmp config (as run.json's config, or a sweep's best_config.json); instead of --preset, --set applies on top (nfmp only)")
+    train.add_argument("--steps", type=int, help="nfmp: how often each demo is trained on (train.steps; more demos than train.demos_per_step take proportionally more optimiser steps; default: the preset's); tp-cnmp and c-cnmp: their step budget")
     train.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
     train.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint, or extend a run with a larger --steps (its coarse-to-fine schedule keeps its length; nfmp only)")
@@ -88,6 +90,27 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     evaluate.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     evaluate.set_defaults(func=_evaluate)
+
+    replan = commands.add_parser(
+        "replan",
+        help="re-plan an nfmp run's motion frame by frame along a moving scene",
+        description=(
+            "Replay the frames of a moving scene through nfmp.infer.Replanner: the first frame gets the run's test-time "
+            "optimisation, every later one starts from the previous frame's hull weights (--recheck: or from a training "
+            "demo that explains it better) and takes a few steps. Prints each "
+            "frame's latency (and median, p95) and, when the frames are a dataset folder with trajectories (nfmp generate "
+            "--sequence), the joint error to them."
+        ),
+    )
+    replan.add_argument("run", type=Path, metavar="RUN_DIR", help="an nfmp run folder")
+    replan.add_argument("--frames", type=Path, required=True, metavar="DIR", help="a dataset folder (its demos in order) or a folder of PNG images (in name order)")
+    replan.add_argument("--out", type=Path, metavar="FILE", help="write every frame's trajectory: .csv, .json or .npy")
+    replan.add_argument("--steps", type=int, default=ReplanConfig.steps, help=f"TTO steps of a warm-started frame (default {ReplanConfig.steps})")
+    replan.add_argument("--pixels", type=int, default=ReplanConfig.pixels_per_scene, help=f"pixels sampled per warm step (default {ReplanConfig.pixels_per_scene})")
+    replan.add_argument("--lr", type=float, default=ReplanConfig.lr, help=f"Adam's learning rate on a warm-started frame (default {ReplanConfig.lr:g})")
+    replan.add_argument("--recheck", action="store_true", help="restart a frame from the training demo that explains it best where that demo explains it better than the previous frame's weights (for scenes that jump)")
+    replan.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
+    replan.set_defaults(func=_replan)
 
     calibrate = commands.add_parser(
         "calibrate",
@@ -164,11 +187,34 @@ def build_parser() -> argparse.ArgumentParser:
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")
     benchmark.add_argument("--quick", action="store_true", help="small (peg-in-hole, 1 seed, NFMP demo budget, CNMP 1000 steps, test grid 4 and 5 random scenes): about 5 minutes")
     benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    benchmark.add_argument(
-        "--jobs", type=int, default=1, help="fit and score the runs in this many worker processes (default 1; 2 on 2 cores: each gets one torch thread)"
-    )
+    benchmark.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an nfmp config option for every NFMP run, e.g. train.precision=bf16 (repeatable; a benchmark folder keeps the options it was made with)")
+    _add_backend_options(benchmark)
     benchmark.add_argument("--quiet", action="store_true", help="no progress output")
     benchmark.set_defaults(func=_benchmark)
+
+    sweep = commands.add_parser(
+        "sweep",
+        help="train and score nfmp with every combination of option values",
+        description=(
+            "Train nfmp on DATA with every combination of the --grid values (any --set option) and every seed, score each run "
+            "on TEST (joint error and MAE, as nfmp evaluate; with --execute the simulated success too), and write "
+            "DIR/results.json, DIR/table.md (sorted by mean test joint error, mean ± std over seeds), DIR/best_config.json "
+            "(for nfmp train --config) and DIR/sweep.png (error against each swept option). Finished runs in DIR are reused, "
+            "so an interrupted sweep continues; more seeds or values can be added to a finished one."
+        ),
+    )
+    sweep.add_argument("data", type=Path, metavar="DATA", help="training dataset folder")
+    sweep.add_argument("--test", type=Path, required=True, metavar="TEST", help="test dataset folder (unseen scenes of the same task)")
+    sweep.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2", help="an option and its values, e.g. model.embedding_dim=16,32 (repeatable: every combination is trained; a tuple option's values separated by /)")
+    sweep.add_argument("--seeds", type=int, default=3, help="seeds per combination (default 3)")
+    sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder; reused when run again")
+    sweep.add_argument("--preset", default="demo", help="nfmp preset: demo (default), paper or official")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fixed option of every run, e.g. train.steps=500 (repeatable)")
+    sweep.add_argument("--execute", action="store_true", help="also replay every test prediction in simulation (a simulated task's data and the sim extra)")
+    sweep.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    _add_backend_options(sweep)
+    sweep.add_argument("--quiet", action="store_true", help="no progress output")
+    sweep.set_defaults(func=_sweep)
 
     from nfmp.sim import commands as sim_commands
 
@@ -193,12 +239,43 @@ def _train(args: argparse.Namespace) -> int:
     if args.method != "nfmp":
         return _train_baseline(args)
     options = [f"train.{k}={v}" for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None]
-    config = with_overrides(preset(args.preset), options + args.set)
+    config = with_overrides(preset(args.preset or "demo") if args.config is None else _config_file(args.config, args.preset), options + args.set)
     dataset = load_dataset(args.data)
     result = train(dataset, config, args.out, device=args.device, resume=args.resume, show_progress=not args.quiet)
     losses = ", ".join(f"{k} {v:.4g}" for k, v in result.final_losses.items())
     print(f"trained {result.steps} steps in {result.seconds:.1f} s -> {args.out}  ({losses})")
     return 0
+
+
+def _config_file(path: Path, given_preset: str | None):
+    """The full config in the JSON file ``path`` (:meth:`nfmp.config.Config.to_dict` output), strictly checked."""
+    from nfmp.config import Config
+    from nfmp.errors import ConfigError
+
+    if given_preset is not None:
+        raise ConfigError("--config holds a full config; give --preset or --config, not both")
+    try:
+        config = Config.from_dict(json.loads(path.read_text()))
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{path}: not valid JSON ({err})") from None
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+    _check_types(config, Config(), path, "config")
+    return config
+
+
+def _check_types(node: object, reference: object, path: Path, where: str) -> None:
+    """Refuse an option of ``node`` whose value is not of the type of ``reference``'s (a whole number is a float)."""
+    import dataclasses
+
+    from nfmp.errors import ConfigError
+
+    for field in dataclasses.fields(node):
+        value, expected = getattr(node, field.name), getattr(reference, field.name)
+        if dataclasses.is_dataclass(expected):
+            _check_types(value, expected, path, f"{where}.{field.name}")
+        elif not (isinstance(value, type(expected)) or (type(expected) is float and type(value) is int)) or (type(expected) is not bool and type(value) is bool):
+            raise ConfigError(f"{path}: {where}.{field.name} must be a {type(expected).__name__}, got {value!r}")
 
 
 def _train_baseline(args: argparse.Namespace) -> int:
@@ -210,10 +287,10 @@ def _train_baseline(args: argparse.Namespace) -> int:
 
     if args.method not in METHODS:
         raise ConfigError(f"unknown method {args.method!r}; choose one of {', '.join(METHODS)}")
-    for given, option in ((args.set, "--set"), (args.resume, "--resume")):
+    for given, option in ((args.set, "--set"), (args.resume, "--resume"), (args.config, "--config")):
         if given:
             raise ConfigError(f"{option} is for nfmp only, not {args.method}")
-    method = METHODS[args.method].from_preset(args.preset)
+    method = METHODS[args.method].from_preset(args.preset or "demo")
     if args.steps is not None:
         if "steps" not in {f.name for f in dataclasses.fields(method.config)}:
             raise ConfigError(f"{args.method} trains nothing, so it takes no --steps")
@@ -369,6 +446,69 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replan(args: argparse.Namespace) -> int:
+    from nfmp.eval.metrics import joint_error
+    from nfmp.infer import Replanner, load_run
+    from nfmp.ood import Verdict
+    from nfmp.predictions import check_output_path, write_predictions
+    from nfmp.safety import MotionLimits
+
+    config = ReplanConfig(steps=args.steps, pixels_per_scene=args.pixels, lr=args.lr, recheck=args.recheck)
+    if args.out is not None:
+        check_output_path(args.out)
+    run = load_run(args.run)
+    info = run.dataset
+    names, scenes, experts = _frames(args.frames, info)
+    planner = Replanner(run, config)
+    frames = [planner.plan(scene) for scene in scenes]
+    trajectories = np.stack([f.trajectory for f in frames])
+    errors = None if experts is None else np.degrees(joint_error(trajectories, experts))
+    for i, (name, frame) in enumerate(zip(names, frames)):
+        error = "" if errors is None else f", joint error {errors[i]:.2f} deg"
+        print(f"{name}: {frame.start} {1000 * frame.seconds:.1f} ms{error}")
+    warm = [1000 * f.seconds for f in frames if f.start != "cold"]
+    restarts = sum(f.start == "demo" for f in frames)
+    summary = f"{len(frames)} frames, {len(frames) - len(warm)} cold, {restarts} restarted from a training demo"
+    if warm:
+        summary += f"; after the first: latency median {np.median(warm):.1f} ms, p95 {np.percentile(warm, 95):.1f} ms"
+    print(summary + ("" if errors is None else f"; joint error mean {errors.mean():.2f} deg"))
+    if args.out is not None:
+        for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
+            print(f"warning (--force): {warning}", file=sys.stderr)
+        tto = [f.prediction.tto for f in frames]
+        verdicts = [f.prediction.verdict for f in frames]
+        verdict = None
+        if verdicts[0] is not None:
+            novelty = None if verdicts[0].novelty is None else np.concatenate([v.novelty for v in verdicts])
+            verdict = Verdict(np.concatenate([v.error for v in verdicts]), verdicts[0].error_bound, novelty, verdicts[0].novelty_limit)
+        written = write_predictions(
+            args.out, trajectories, frames[0].prediction.times, names, info["joint_names"], info["units"],
+            np.concatenate([t.reconstruction_error for t in tto]), np.concatenate([t.weights for t in tto]), verdict=verdict,
+        )
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _frames(folder: Path, info: dict) -> tuple[list[str], list, np.ndarray | None]:
+    """The frames of ``folder`` for a run trained on ``info``: names, scenes and the expert trajectories ``(F, T, n)``
+    at the run's time steps (``None`` for a folder of images)."""
+    from nfmp.data import load_dataset, read_scene_file
+
+    if not folder.is_dir():
+        raise NfmpError(f"{folder}: no such folder of frames")
+    if (folder / "manifest.json").exists():
+        dataset = load_dataset(folder)
+        if dataset.joint_names != list(info["joint_names"]):
+            raise NfmpError(f"{folder}: its joints {dataset.joint_names} are not the run's {info['joint_names']}")
+        return [d.name for d in dataset.demos], dataset.scene_list(), dataset.trajectories(info["trajectory_steps"])
+    if info["scene_modality"] != "rgb":
+        raise NfmpError(f"{folder}: a run on {info['scene_modality']} scenes replays a dataset folder, not images")
+    images = sorted(folder.glob("*.png"))
+    if not images:
+        raise NfmpError(f"{folder}: neither a dataset folder (manifest.json) nor a folder of .png frames")
+    return [p.name for p in images], [read_scene_file(p, "rgb") for p in images], None
+
+
 def _reconstruct(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
     from nfmp.eval.figures import image_grid, save_png
@@ -441,10 +581,36 @@ def _benchmark(args: argparse.Namespace) -> int:
 
     given = {"tasks": args.tasks, "methods": args.methods, "seeds": args.seeds, "method_preset": args.preset}
     changes = {k: tuple(name.strip() for name in v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
+    if args.set:
+        changes["nfmp_overrides"] = tuple(args.set)
     config = dataclasses.replace(BENCHMARK_PRESETS["quick" if args.quick else "default"], **changes)
-    report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet, jobs=args.jobs)
+    report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet, backend=_backend(args))
     print((args.out / "table.md").read_text())
     print(f"{report['wall_seconds']:.0f} s; wrote {args.out / 'results.json'}, {args.out / 'table.md'} and {args.out / 'figures'}")
+    return 0
+
+
+def _add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """``--backend``, ``--jobs``, ``--address``, ``--threads`` (:class:`nfmp.eval.backends.Backend`)."""
+    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="local: worker processes on this machine (default); ray: Ray tasks (pip install 'nfmp[cluster]'), on a local Ray instance or the cluster --address names")
+    parser.add_argument("--jobs", type=int, help="runs at once (default: 1 locally; every CPU for a local Ray instance; as many as a Ray cluster schedules); 2 on 2 cores: each gets one torch thread")
+    parser.add_argument("--address", metavar="ADDR", help="an existing Ray cluster (ray://HEAD:10001, HEAD:6379 or auto); default: start a local Ray instance (--backend ray)")
+    parser.add_argument("--threads", type=int, help="torch threads per run (default: cores / jobs locally, 1 on Ray); the same on both backends gives the same numbers")
+
+
+def _backend(args: argparse.Namespace):
+    from nfmp.eval.backends import Backend
+
+    return Backend(args.backend, args.jobs, args.address, args.threads)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from nfmp.eval.sweep import SweepConfig, run_sweep
+
+    sweep = SweepConfig(args.data, args.test, tuple(args.grid), args.seeds, args.preset, tuple(args.set), args.execute)
+    report = run_sweep(args.out, sweep, device=args.device, progress=not args.quiet, backend=_backend(args))
+    print((args.out / "table.md").read_text())
+    print(f"{report['wall_seconds']:.0f} s; best {report['best']}; wrote {args.out / 'results.json'}, {args.out / 'table.md'}, {args.out / 'best_config.json'} and {args.out / 'sweep.png'}")
     return 0
 
 

@@ -154,12 +154,22 @@ class LossWeights:
     embedding: float = 1e-2
 
 
+PRECISIONS = ("fp32", "bf16")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    """Training schedule. ``demos_per_step = 0`` uses every demo in every step."""
+    """Training schedule.
+
+    ``steps`` counts how often each demo is trained on. A step trains ``demos_per_step`` demos drawn at random (0:
+    every demo), so a dataset of N > ``demos_per_step`` demos takes ``ceil(steps * N / demos_per_step)`` optimiser
+    steps (:meth:`optimiser_steps`): training time grows with N, the memory of a step does not. ``precision``
+    ``bf16`` runs the fields and hypernetworks under bfloat16 autocast (CPUs with AMX or AVX-512 BF16, CUDA GPUs
+    with bf16; refused elsewhere, :func:`nfmp.device.check_precision`).
+    """
 
     steps: int = 3000
-    demos_per_step: int = 0
+    demos_per_step: int = 9
     pixels_per_scene: int = 4096
     trajectory_steps: int = 100
     lr_networks: float = 1e-3
@@ -167,6 +177,14 @@ class TrainConfig:
     weights: LossWeights = LossWeights()
     checkpoint_every: int = 500
     seed: int = 0
+    precision: str = "fp32"
+
+    def optimiser_steps(self, demos: int) -> int:
+        """Optimiser steps for a dataset of ``demos`` demos: ``steps``, scaled by ``demos / demos_per_step`` when a
+        step draws fewer demos than there are, so that each demo is trained on about ``steps`` times."""
+        if self.demos_per_step == 0 or self.demos_per_step >= demos:
+            return self.steps
+        return -(-self.steps * demos // self.demos_per_step)
 
 
 TTO_INITS = ("uniform", "best-demo")
@@ -180,7 +198,7 @@ class TTOConfig:
     score every training embedding on the scene and start from the ``starts`` best ones (logit ``init_logit``
     on that demo, 0 elsewhere), keeping the start with the lowest final reconstruction error.
     ``anneal_until`` replays the coarse-to-fine schedule during the first fraction of the steps (0: all bands
-    open from the start).
+    open from the start). ``precision`` as :class:`TrainConfig`'s, for the scene field during TTO.
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -193,6 +211,7 @@ class TTOConfig:
     starts: int = 1
     init_logit: float = 2.0
     seed: int = 0
+    precision: str = "fp32"
 
 
 @dataclass(frozen=True)
@@ -236,6 +255,7 @@ class Config:
             (0.0 <= o.anneal_until <= 1.0, "tto.anneal_until must be in [0, 1]"),
             (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
             (o.starts >= 1, "tto.starts must be >= 1"),
+            (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
         for section in (m.template, m.deformation, m.motion, m.implicit.deformation):
             checks.append((section.hidden_width >= 1 and section.hidden_layers >= 1 and section.bands >= 0, f"invalid field {section}"))
@@ -291,7 +311,7 @@ PRESETS: dict[str, Config] = {
             motion=FieldConfig(256, 4, 8),
             hyper=HyperConfig("per-tensor", 64, 3),
         ),
-        train=TrainConfig(steps=4500, demos_per_step=3, pixels_per_scene=8192),
+        train=TrainConfig(steps=1500, demos_per_step=3, pixels_per_scene=8192),  # 4500 optimiser steps on 9 demos
         tto=TTOConfig(steps=200, lr=0.1, pixels_per_scene=8192),
     ),
 }

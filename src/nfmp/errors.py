@@ -15,6 +15,11 @@ class LocatedError(NfmpError, ValueError):
         self.problem = problem
         super().__init__(f"{self.where}: {problem}")
 
+    def __reduce__(self):
+        """Pickle by ``(where, problem)``, so that the error crosses into the process that started a worker or a Ray
+        task."""
+        return type(self), (self.where, self.problem)
+
 
 class DatasetError(LocatedError):
     """A dataset folder, manifest, scene or trajectory is missing or malformed."""

@@ -10,8 +10,10 @@ its own generator seeded from its content, so that its result does not depend on
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +25,7 @@ from tqdm.auto import tqdm
 
 from nfmp.checkpoint import load_module_state
 from nfmp.config import Config, TTOConfig
-from nfmp.device import resolve_device
+from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP, ModelSpec
@@ -32,6 +34,9 @@ from nfmp.ood import Calibration, Verdict
 from nfmp.runs import read_run
 from nfmp.scenes import SceneBank, SceneModality
 
+WARM_START_FLOOR = 1e-6
+"""Smallest weight a warm start (:func:`test_time_optimise` ``start_weights``) keeps: its logit is log(1e-6) =
+-13.8, where a zero weight would be -inf and could never grow back."""
 
 @dataclass
 class TrainedRun:
@@ -91,12 +96,16 @@ class TTOResult:
         embeddings: ``(M, k)`` the embeddings they give.
         reconstruction_error: ``(M,)`` final scene MSE over every sample of each scene, all bands open.
         loss_history: ``(steps, M)`` per-scene loss at each step.
+        warm: ``(M,)`` bool, for a warm-started TTO (``start_weights``): whether each scene started from its given
+            weights (``False``: ``recheck`` found a training demo that explains it better and started there);
+            ``None`` otherwise.
     """
 
     weights: np.ndarray
     embeddings: torch.Tensor
     reconstruction_error: np.ndarray
     loss_history: np.ndarray
+    warm: np.ndarray | None = None
 
 
 @dataclass
@@ -140,6 +149,8 @@ def test_time_optimise(
     batch_size: int = 32,
     show_progress: bool = False,
     leave_out: Sequence[int] | None = None,
+    start_weights: np.ndarray | torch.Tensor | None = None,
+    recheck: bool = False,
 ) -> TTOResult:
     """Find convex-hull embeddings for M ``scenes`` (observations of ``modality``) by minimising the scene loss alone.
 
@@ -147,7 +158,16 @@ def test_time_optimise(
     from ``config.seed`` and the scene's content, so its result does not depend on the other scenes of the call.
     ``leave_out (M,)`` removes one training embedding from each scene's hull (leave-one-out fits of the training
     scenes, :func:`nfmp.ood.calibrate`); its weight is then exactly 0.
+    ``start_weights (M, N_train)``, convex rows (a previous frame's :attr:`TTOResult.weights`), warm-start each
+    scene there instead of at its best training demo (no ranking; ``config.starts`` must be 1): the logits are
+    ``log(max(weights, WARM_START_FLOOR))``, whose softmax gives the weights back. ``recheck`` scores the warm
+    start and every training demo on ``config.pixels_per_scene`` pixels of each scene (the samples of the ranking)
+    and starts a scene from its best demo instead (logit ``config.init_logit``) where that demo's loss is lower:
+    after a jump of the scene, the few steps of a warm start would not get there.
     """
+    if recheck and start_weights is None:
+        raise ConfigError("recheck compares a warm start with the training demos; give start_weights too")
+    start_logits = None if start_weights is None else _warm_start_logits(start_weights, len(scenes), len(model.embeddings), config)
     if config.starts > len(model.embeddings) - (leave_out is not None):
         raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
     if leave_out is not None and len(leave_out) != len(scenes):
@@ -156,6 +176,8 @@ def test_time_optimise(
         _optimise_batch(
             model, modality, scenes[start : start + batch_size], config, show_progress,
             None if leave_out is None else leave_out[start : start + batch_size],
+            None if start_logits is None else start_logits[start : start + batch_size],
+            recheck,
         )
         for start in range(0, len(scenes), batch_size)
     ]
@@ -164,11 +186,34 @@ def test_time_optimise(
         embeddings=torch.cat([r.embeddings for r in results]),
         reconstruction_error=np.concatenate([r.reconstruction_error for r in results]),
         loss_history=np.concatenate([r.loss_history for r in results], axis=1),
+        warm=None if start_logits is None else np.concatenate([r.warm for r in results]),
     )
 
 
+def _warm_start_logits(weights: np.ndarray | torch.Tensor, count: int, train_count: int, config: TTOConfig) -> torch.Tensor:
+    """Logits ``(count, train_count)`` whose softmax is ``weights`` (floored at :data:`WARM_START_FLOOR`), or a
+    :class:`ConfigError` naming what is wrong with them."""
+    weights = torch.as_tensor(weights).detach().cpu().double()
+    if config.starts != 1:
+        raise ConfigError(f"a warm start is a single starting point per scene; set tto.starts to 1, not {config.starts}")
+    if tuple(weights.shape) != (count, train_count):
+        raise ConfigError(f"start_weights must have shape ({count}, {train_count}) (scenes, training scenes), got {tuple(weights.shape)}")
+    if not torch.isfinite(weights).all() or (weights < 0).any():
+        raise ConfigError("start_weights must be finite and non-negative")
+    if not torch.allclose(weights.sum(dim=1), torch.ones(count, dtype=weights.dtype), atol=1e-3):
+        raise ConfigError(f"every row of start_weights must sum to 1 (convex weights), got sums {weights.sum(dim=1).tolist()}")
+    return weights.clamp_min(WARM_START_FLOOR).log().float()
+
+
 def _optimise_batch(
-    model: NFMP, modality: SceneModality, scenes: Sequence[Any], config: TTOConfig, show_progress: bool, leave_out: Sequence[int] | None
+    model: NFMP,
+    modality: SceneModality,
+    scenes: Sequence[Any],
+    config: TTOConfig,
+    show_progress: bool,
+    leave_out: Sequence[int] | None,
+    start_logits: torch.Tensor | None = None,
+    recheck: bool = False,
 ) -> TTOResult:
     device = model.embeddings.device
     bank = modality.bank(scenes).to(device)
@@ -177,10 +222,17 @@ def _optimise_batch(
     hull = torch.zeros(len(scenes), len(train_codes), device=device)  # (M, N_train): 0 inside a scene's hull, -inf outside
     if leave_out is not None:
         hull[torch.arange(len(scenes)), torch.as_tensor(list(leave_out), dtype=torch.long)] = -torch.inf
+    autocast = precision_context(device, config.precision, "tto.precision")
     frozen = [p.requires_grad for p in model.parameters()]
     model.requires_grad_(False)
     try:
-        scene_index, logits = _initial_logits(model, modality, bank, config, [_generator(config.seed, "rank", d) for d in digests], hull)
+        if start_logits is None:
+            scene_index, logits = _initial_logits(model, modality, bank, config, [_generator(config.seed, "rank", d) for d in digests], hull)
+        else:
+            scene_index, logits = torch.arange(len(scenes), device=device), start_logits.to(device)
+            warm = np.ones(len(scenes), bool)
+            if recheck:
+                warm = _recheck(model, modality, bank, config, [_generator(config.seed, "rank", d) for d in digests], hull, logits)
         generators = [_generator(config.seed, f"start {s}", d) for s in range(config.starts) for d in digests]
         rows = [row.clone().requires_grad_(True) for row in logits.split(1)]  # one optimised tensor per start
         hull_rows = hull.repeat(config.starts, 1).split(1)
@@ -189,7 +241,8 @@ def _optimise_batch(
         for step in tqdm(range(config.steps), desc="test-time optimisation", disable=not show_progress, unit="step"):
             mask = _tto_mask(step, config, model)
             coords, targets = bank.sample_each(scene_index, config.pixels_per_scene, generators)
-            per_scene = _scene_losses(model, modality, coords, targets, _hull_embeddings(rows, hull_rows, train_codes)[1], mask)
+            with autocast():
+                per_scene = _scene_losses(model, modality, coords, targets, _hull_embeddings(rows, hull_rows, train_codes)[1], mask).float()
             optimizer.zero_grad(set_to_none=True)
             per_scene.sum().backward()
             optimizer.step()
@@ -201,7 +254,7 @@ def _optimise_batch(
         weights, embeddings = _hull_embeddings(rows, hull_rows, train_codes)
         errors = scene_reconstruction_error(model, modality, bank, embeddings, scene_index)
     best = errors.reshape(config.starts, len(scenes)).argmin(axis=0) * len(scenes) + np.arange(len(scenes))
-    return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best])
+    return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best], None if start_logits is None else warm)
 
 
 def _hull_embeddings(rows: list[torch.Tensor], hull: Sequence[torch.Tensor], codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -242,14 +295,35 @@ def _initial_logits(
         if config.starts != 1:
             raise ConfigError("tto.init 'uniform' has a single starting point; set tto.starts to 1")
         return scene_index, logits
-    coords, targets = bank.sample_each(torch.arange(count, device=codes.device), config.pixels_per_scene, generators)
-    with torch.no_grad():
-        losses = torch.stack(
-            [_scene_losses(model, modality, coords, targets, code.expand(count, -1), ALL_BANDS) for code in codes], dim=1
-        )  # (M, N_train)
+    losses = _sample_losses(model, modality, bank, config, generators, [code.expand(count, -1) for code in codes])  # (M, N_train)
     ranked = (losses - hull).argsort(dim=1)[:, : config.starts]  # (M, starts); a left-out embedding ranks last
     logits[torch.arange(len(logits)), ranked.T.reshape(-1)] = config.init_logit
     return scene_index, logits
+
+
+def _sample_losses(
+    model: NFMP, modality: SceneModality, bank: SceneBank, config: TTOConfig, generators: list[torch.Generator], codes: list[torch.Tensor]
+) -> torch.Tensor:
+    """The scene loss ``(M, C)`` of each of the M scenes of ``bank`` under each of ``codes`` (C of ``(M, k)``, one
+    embedding per scene), all bands open, on ``config.pixels_per_scene`` samples drawn with each scene's generator."""
+    coords, targets = bank.sample_each(torch.arange(len(bank), device=codes[0].device), config.pixels_per_scene, generators)
+    with torch.no_grad():
+        return torch.stack([_scene_losses(model, modality, coords, targets, code, ALL_BANDS) for code in codes], dim=1)
+
+
+def _recheck(
+    model: NFMP, modality: SceneModality, bank: SceneBank, config: TTOConfig, generators: list[torch.Generator], hull: torch.Tensor, logits: torch.Tensor
+) -> np.ndarray:
+    """Move each warm start ``logits (M, N_train)`` (in place) to its best training demo inside ``hull`` where that
+    demo explains the scene better on samples of ``generators``; returns ``(M,)`` bool, the starts left warm."""
+    codes = model.embeddings.detach()
+    warm_codes = torch.softmax(logits + hull, dim=1) @ codes
+    losses = _sample_losses(model, modality, bank, config, generators, [warm_codes, *[code.expand(len(bank), -1) for code in codes]])
+    demo_losses, demos = (losses[:, 1:] - hull).min(dim=1)  # a left-out embedding is never the best
+    moved = demo_losses < losses[:, 0]
+    logits[moved] = 0.0
+    logits[moved, demos[moved]] = config.init_logit
+    return (~moved).cpu().numpy()
 
 
 def _tto_mask(step: int, config: TTOConfig, model: NFMP) -> BandMask:
@@ -332,7 +406,98 @@ def predict(
         raise ConfigError(f"need at least 2 time steps, got {steps}")
     run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
     result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
+    return _decoded(run, scenes, result, steps, init)
+
+
+def _decoded(run: TrainedRun, scenes: Sequence[Any], result: TTOResult, steps: int, init: np.ndarray | None = None) -> Prediction:
+    """The motions of M ``scenes`` at ``steps`` time steps from their TTO ``result``, with the out-of-distribution verdict."""
     solutions, times = decode_motion(run.model, result.embeddings, steps, init)
     calibration = run.calibration
     verdict = None if calibration is None else calibration.judge(run.modality, scenes, result.reconstruction_error)
     return Prediction(best_trajectories(solutions), times, result, solutions, verdict)
+
+
+@dataclass(frozen=True)
+class ReplanConfig:
+    """How a :class:`Replanner` follows a scene that moves between frames (defaults measured in BENCHMARKS.md,
+    "Re-planning at camera rate").
+
+    Attributes:
+        steps: TTO steps of a warm frame: Adam from the previous frame's hull weights, all bands open.
+        pixels_per_scene: pixels sampled per warm step.
+        lr: Adam's learning rate on a warm frame (each frame's Adam starts afresh, so its first steps move every
+            logit by about ``lr``): 0.03 followed the measured sequence better than a cold TTO's 0.1 and than 0.01.
+        recheck: before each warm frame, score the previous weights and every training demo on the frame
+            (``pixels_per_scene`` pixels, :func:`test_time_optimise` ``recheck``) and start from the best demo where
+            it explains the frame better, with the same few steps, for scenes that jump: the previous weights would
+            take many frames to follow. Off by default: on a smoothly moving box it restarted 5-8 % of the frames
+            from a demo, which the few steps do not refine as well as the previous weights.
+    """
+
+    steps: int = 5
+    pixels_per_scene: int = 256
+    lr: float = 0.03
+    recheck: bool = False
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.pixels_per_scene < 1 or not self.lr > 0:
+            raise ConfigError(f"replan steps and pixels_per_scene must be >= 1 and lr > 0, got {self.steps}, {self.pixels_per_scene} and {self.lr}")
+
+
+@dataclass
+class ReplanFrame:
+    """One frame planned by a :class:`Replanner`.
+
+    Attributes:
+        prediction: the frame's :class:`Prediction` (M = 1).
+        seconds: wall time of :meth:`Replanner.plan` for it: TTO, decoding and the out-of-distribution verdict.
+        start: ``cold`` (the first frame after a reset: the run's TTO), ``warm`` (from the previous frame's
+            weights) or ``demo`` (the recheck found a training demo that explains it better and started there).
+    """
+
+    prediction: Prediction
+    seconds: float
+    start: str
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """``(T, n)`` the frame's best trajectory."""
+        return self.prediction.trajectories[0]
+
+
+class Replanner:
+    """Plans the motion of every frame of a moving scene at camera rate.
+
+    The first frame (and the first after :meth:`reset`) gets a cold TTO, the run's ``tto`` config; each later frame
+    starts from the previous frame's hull weights (:func:`test_time_optimise` ``start_weights``), or from a better
+    training demo (``config.recheck``), and takes ``config.steps`` steps of ``config.pixels_per_scene`` pixels. The
+    motion is decoded as :func:`predict` does.
+    """
+
+    def __init__(self, run: TrainedRun, config: ReplanConfig | None = None, time_steps: int | None = None) -> None:
+        self.run, self.config = run, config or ReplanConfig()
+        self.time_steps = run.dataset["trajectory_steps"] if time_steps is None else time_steps
+        if self.time_steps < 2:
+            raise ConfigError(f"need at least 2 time steps, got {self.time_steps}")
+        self.warm_tto = dataclasses.replace(
+            run.config.tto, steps=self.config.steps, pixels_per_scene=self.config.pixels_per_scene, lr=self.config.lr, anneal_until=0.0, starts=1
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame: the next one is planned cold."""
+        self._weights: np.ndarray | None = None  # (1, N_train) the previous frame's hull weights
+
+    def plan(self, scene: Any) -> ReplanFrame:
+        """Plan one frame ``scene`` (an observation of the run's scene modality, e.g. an ``(H, W, 3)`` image)."""
+        started = time.perf_counter()
+        run, scenes = self.run, [scene]
+        run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
+        if self._weights is None:
+            result = test_time_optimise(run.model, run.modality, scenes, run.config.tto)
+        else:
+            result = test_time_optimise(run.model, run.modality, scenes, self.warm_tto, start_weights=self._weights, recheck=self.config.recheck)
+        self._weights = result.weights
+        prediction = _decoded(run, scenes, result, self.time_steps)
+        start = "cold" if result.warm is None else "warm" if result.warm[0] else "demo"
+        return ReplanFrame(prediction, time.perf_counter() - started, start)

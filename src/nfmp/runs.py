@@ -8,9 +8,9 @@ A run folder holds::
     checkpoint.safetensors    NFMP only: the full training state every N steps (exact resume)
     log.jsonl                 NFMP only: one JSON line of losses per step
 
-Run folders of earlier formats (1: before the modality plug-ins, 2: before the implicit motion field) are
-upgraded on reading; a folder of a newer format, or one whose modality this installation does not know, is
-refused with a message that names it.
+Run folders of earlier formats (1: before the modality plug-ins, 2: before the implicit motion field, and so on,
+see :data:`RUN_VERSION`) are upgraded on reading; a folder of a newer format, or one whose modality this
+installation does not know, is refused with a message that names it.
 """
 
 from __future__ import annotations
@@ -30,9 +30,10 @@ MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 5
-"""3: ``model.implicit`` in the config (2: modalities named in the config, ``scene_signature`` in the dataset
-summary; 1: RGB and explicit only)."""
+RUN_VERSION = 6
+"""6: ``train.steps`` counts passes over the demos, ``train.precision`` and ``tto.precision``; 5: ``model.surface``;
+4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config (2: modalities named in the config,
+``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
 
 
 def dataset_summary(dataset, trajectory_steps: int) -> dict:
@@ -117,6 +118,8 @@ def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
         meta = _upgrade_from_v3(meta)
     if version <= 4:
         meta = _upgrade_from_v4(meta)
+    if version <= 5:
+        meta = _upgrade_from_v5(meta)
     return meta
 
 
@@ -155,7 +158,26 @@ def _upgrade_from_v3(meta: dict) -> dict:
 def _upgrade_from_v4(meta: dict) -> dict:
     """v4: no surface scene modality, so an NFMP config has no ``model.surface`` options; the defaults stand in
     (an RGB run never reads them)."""
-    return _with_model_defaults(meta, "surface", SurfaceConfig(), RUN_VERSION)
+    return _with_model_defaults(meta, "surface", SurfaceConfig(), 5)
+
+
+def _upgrade_from_v5(meta: dict) -> dict:
+    """v5: ``train.steps`` counted optimiser steps and everything ran in fp32. A run that drew fewer demos per step
+    than it had gets the pass count that gives its optimiser steps (rounded up where they do not divide; such a
+    run's batches were drawn another way, so a resumed one does not repeat them); both precisions are ``fp32``."""
+    meta = json.loads(json.dumps(meta))
+    config = meta.get("config")
+    if meta.get("method", "nfmp") == "nfmp" and isinstance(config, dict):
+        train, tto, dataset = config.get("train"), config.get("tto"), meta.get("dataset")
+        for section in (train, tto):
+            if isinstance(section, dict):
+                section.setdefault("precision", "fp32")
+        demos = len(dataset.get("demo_names", ())) if isinstance(dataset, dict) else 0
+        if isinstance(train, dict) and isinstance(train.get("steps"), int) and isinstance(train.get("demos_per_step"), int):
+            if 0 < train["demos_per_step"] < demos:
+                train["steps"] = -(-train["steps"] * train["demos_per_step"] // demos)
+    meta["run_version"] = RUN_VERSION
+    return meta
 
 
 def _with_model_defaults(meta: dict, section: str, defaults: object, version: int) -> dict:

@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DemonstrationSet
-from nfmp.device import resolve_device
+from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
 from nfmp.ood import calibrate, calibration_state
@@ -89,10 +89,13 @@ class Trainer:
             ]
         )
         self.generator = torch.Generator().manual_seed(config.train.seed)
+        self.autocast = precision_context(self.device, config.train.precision, "train.precision")
         self.step = 0
-        self.schedule_steps = config.train.steps
-        """The run length the coarse-to-fine schedule is laid out for: ``train.steps``, or the original length of a
-        run resumed with a larger ``train.steps`` (its schedule keeps its course; the extra steps train with every
+        self.total_steps = config.train.optimiser_steps(len(dataset))
+        """Optimiser steps of the whole run (:meth:`nfmp.config.TrainConfig.optimiser_steps`)."""
+        self.schedule_steps = self.total_steps
+        """The run length the coarse-to-fine schedule is laid out for: :attr:`total_steps`, or the original length of
+        a run resumed with a larger ``train.steps`` (its schedule keeps its course; the extra steps train with every
         band open)."""
         self.meta = {
             "method": "nfmp",
@@ -107,11 +110,13 @@ class Trainer:
         mask = self.model.schedule.at(progress)
         coords, targets = self.bank.sample(demo_index, train.pixels_per_scene, self.generator)
         z = self.model.embeddings[demo_index]
-        values, offsets = self.model.scene(coords, z, mask)
+        with self.autocast():
+            values, offsets = self.model.scene(coords, z, mask)
+            motion = self.model.motion_field.loss(z, self.motion_targets, demo_index, mask, self.generator)
         terms = {
-            "motion": self.model.motion_field.loss(z, self.motion_targets, demo_index, mask, self.generator),
-            "scene": self.model.scene_modality.loss(values, targets).mean(),
-            "deformation": (offsets**2).sum(-1).mean(),
+            "motion": motion.float(),
+            "scene": self.model.scene_modality.loss(values.float(), targets).mean(),
+            "deformation": (offsets.float() ** 2).sum(-1).mean(),
             "embedding": (z**2).sum(-1).mean(),
         }
         weights = train.weights
@@ -124,11 +129,18 @@ class Trainer:
         return terms
 
     def _demo_batch(self) -> torch.Tensor:
+        """The demos of this step ``(B,)``: all of them, or the next ``demos_per_step`` of a stream of shuffled
+        passes over the dataset (pass ``p`` shuffled by a generator seeded with ``(train.seed, p)``, so that every
+        demo is trained on equally often and a resumed run draws what the uninterrupted one would)."""
         count = len(self.dataset)
         per_step = self.config.train.demos_per_step
         if per_step == 0 or per_step >= count:
             return torch.arange(count, device=self.device)
-        return torch.randperm(count, generator=self.generator)[:per_step].to(self.device)
+        start = self.step * per_step
+        passes = range(start // count, (start + per_step - 1) // count + 1)
+        stream = torch.cat([torch.randperm(count, generator=torch.Generator().manual_seed(self.config.train.seed * 1_000_003 + p)) for p in passes])
+        offset = start - passes[0] * count
+        return stream[offset : offset + per_step].to(self.device)
 
     def train_step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms as floats."""
@@ -141,9 +153,9 @@ class Trainer:
         return {k: float(v.detach()) for k, v in terms.items()}
 
     def run(self, resume: bool = False, show_progress: bool = True, stop_after: int | None = None) -> TrainResult:
-        """Train to ``config.train.steps`` (or stop early after ``stop_after`` steps, for tests of resume)."""
+        """Train to :attr:`total_steps` (or stop early after ``stop_after`` steps, for tests of resume)."""
         self._prepare_folder(resume)
-        total = self.config.train.steps
+        total = self.total_steps
         last = total if stop_after is None else min(total, stop_after)
         writer = _TensorBoard(self.run_dir)
         started = time.perf_counter()
@@ -213,8 +225,10 @@ class Trainer:
             raise CheckpointError(
                 path, f"was written with another configuration ({', '.join(changes)}); resume with the same options (only train.steps may grow)"
             )
-        if extended and self.config.train.steps < step:
-            raise CheckpointError(path, f"has already trained {step} steps; to continue it, train.steps must be at least {step}")
+        if extended and self.total_steps < step:
+            raise CheckpointError(
+                path, f"has already trained {step} optimiser steps; to continue it, train.steps must give at least {step} (now {self.total_steps})"
+            )
         if meta.get("dataset") != self.meta["dataset"]:
             raise CheckpointError(path, "was trained on a different dataset")
         load_module_state(self.model, tensors, "model.", str(path))

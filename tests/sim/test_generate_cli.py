@@ -138,3 +138,25 @@ def test_execute_refuses_motions_outside_the_ur10_limits_unless_forced(peg_dir, 
         assert fragment in err and "demo_000" in err
     assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "jump.npy", "--force") == 0
     assert "warning (--force)" in capsys.readouterr().err
+
+
+def test_a_sequence_moves_the_box_its_step_per_frame_inside_the_bounds(tmp_path, capsys):
+    out = tmp_path / "seq"
+    assert _cli("generate", "peg-in-hole", "--sequence", 4, "--step-mm", 2, "--seed", 3, "--out", out, "--image-size", 16) == 0
+    dataset = load_dataset(out)
+    boxes = dataset.task_parameter_matrix()
+    assert [d.name for d in dataset.demos] == ["demo_000", "demo_001", "demo_002", "demo_003"]
+    np.testing.assert_allclose(np.linalg.norm(np.diff(boxes, axis=0), axis=1), 0.002, atol=1e-12)
+    assert dataset.metadata["sequence"] == 4 and dataset.metadata["step_mm"] == 2.0 and dataset.trajectories(100).shape == (4, 100, 6)
+    assert get_task("peg-in-hole").sequence(4, 0.002, 3) == [d.task_parameters for d in dataset.demos]  # seeded
+    walls = np.array([list(p.values()) for p in get_task("wall-avoidance").sequence(400, 0.01, 0)])  # a long walk stays inside
+    assert (walls >= [0.05, -0.15, 0.05]).all() and (walls <= [0.26, 0.15, 0.26]).all()
+    for argv, message in (
+        (["--sequence", 1], "at least 2 frames, got 1"),
+        (["--sequence", 3, "--step-mm", -2], "must be > 0"),
+        (["--step-mm", 2], "give --sequence N too"),
+    ):
+        assert _cli("generate", "peg-in-hole", *argv, "--out", tmp_path / "never") == 2
+        assert message in capsys.readouterr().err
+    assert _cli("generate", "tilted-box", "--sequence", 3, "--out", tmp_path / "never") == 2
+    assert "are not lengths in m" in capsys.readouterr().err

@@ -34,7 +34,9 @@ import torch
 
 from nfmp.config import Config, with_overrides
 from nfmp.data import DemonstrationSet, load_dataset
+from nfmp.device import precision_context, resolve_device
 from nfmp.errors import ConfigError
+from nfmp.eval.backends import Backend, Unit, run_units
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
 from nfmp.infer import render_scenes
@@ -152,22 +154,21 @@ def build_method(name: str, config: BenchmarkConfig) -> Method:
     return method
 
 
-def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str = "cpu", progress: bool = True, jobs: int = 1) -> dict:
+def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str = "cpu", progress: bool = True, backend: Backend = Backend()) -> dict:
     """Run (or continue) the benchmark in ``out``; write ``results.json``, ``table.md`` and ``figures/``.
 
-    ``jobs > 1`` fits and scores the runs (one per task, method and seed) in that many worker processes, each
-    with ``cpu_count // jobs`` torch threads (at least one), before the results are gathered here.
-    Returns the content of ``results.json``.
+    The ``backend`` (this process, local worker processes or Ray tasks: :mod:`nfmp.eval.backends`) fits and scores
+    the runs of the generalisation tasks (one per task, method and seed) before the results are gathered here; the
+    multi-valued and surface tasks run in this process. Returns the content of ``results.json``.
     """
     started = time.perf_counter()
     config.validate()
-    if jobs < 1:
-        raise ConfigError(f"jobs must be >= 1, got {jobs}")
+    backend.validate()
+    _check_precision(config, device)
     out = Path(out)
-    _claim_folder(out, config)
-    all_datasets = {task: _datasets(out, task, config, progress) for task in config.tasks if task not in (MULTI_VALUED_TASK, SURFACE_TASK)}
-    if jobs > 1 and all_datasets:
-        _run_in_workers(out, config, device, progress, jobs, {task: len(next(iter(d.values()))) for task, d in all_datasets.items()})
+    claim_folder(out, SETTINGS_FILE, config.settings(), "benchmark")
+    all_datasets = {task: _datasets(out / "data" / task, task, config, progress) for task in config.tasks if task not in (MULTI_VALUED_TASK, SURFACE_TASK)}
+    run_units(_units(out, config, device, progress and backend.in_process, progress, all_datasets), backend, progress)
     results: dict = {}
     sets: dict = {}
     for task, datasets in all_datasets.items():
@@ -180,7 +181,7 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         try:
             for name in config.methods:
                 for seed in _seeds(name, config):
-                    method, scores = _run(out, config, task, name, seed, datasets, world, device, progress, bars=progress)
+                    method, scores = _run(_run_dir(out, task, name, seed), config, task, name, seed, datasets, world, device, progress, bars=progress)
                     for set_name, score in scores.items():
                         results[task][name].setdefault(set_name, {})[f"seed_{seed}"] = {
                             **score,
@@ -206,8 +207,7 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
         "config": dataclasses.asdict(config),
         "budgets": {name: dataclasses.asdict(build_method(name, config).config) for name in config.methods},
         "machine": machine(device),
-        "jobs": jobs,
-        "threads_per_job": _threads_per_job(jobs),
+        "backend": backend.to_dict(),
         "wall_seconds": time.perf_counter() - started,
         "sets": sets,
         "results": results,
@@ -223,15 +223,16 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
     return report
 
 
-def _claim_folder(out: Path, config: BenchmarkConfig) -> None:
-    """Write ``benchmark.json``, or refuse a folder whose data and runs were made with other settings."""
-    path = out / SETTINGS_FILE
-    settings = json.loads(json.dumps(config.settings()))
+def claim_folder(out: Path, file: str, settings: dict, what: str) -> None:
+    """Write ``settings`` to ``out/file``, or refuse a folder whose data and runs were made with other settings
+    (naming them; ``what``: ``benchmark``, ``sweep``)."""
+    path = out / file
+    settings = json.loads(json.dumps(settings))
     if path.exists():
         stored = json.loads(path.read_text())
         if stored != settings:
             changed = sorted(k for k in settings.keys() | stored.keys() if settings.get(k) != stored.get(k))
-            raise ConfigError(f"{out} holds a benchmark made with other settings ({', '.join(changed)}); choose another --out")
+            raise ConfigError(f"{out} holds a {what} made with other settings ({', '.join(changed)}); choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(settings, indent=2) + "\n")
 
@@ -250,6 +251,15 @@ def _dataset(folder: Path, task: str, options: dict, image_size: int, progress: 
     return generate(task, folder, image_size=image_size, progress=progress, **options)
 
 
+def _check_precision(config: BenchmarkConfig, device: str) -> None:
+    """Refuse NFMP overrides asking for a precision this machine's ``device`` lacks before anything is generated
+    or trained (:func:`nfmp.device.precision_context`)."""
+    if "nfmp" in config.methods:
+        nfmp = build_method("nfmp", config).config
+        for section in ("train", "tto"):
+            precision_context(resolve_device(device), getattr(nfmp, section).precision, f"{section}.precision")
+
+
 def _world(task: str):
     """One simulator world for all replays of ``task``."""
     from nfmp.sim.tasks import get_task
@@ -258,13 +268,18 @@ def _world(task: str):
     return World(get_task(task).robot_config())
 
 
-def _datasets(out: Path, task: str, config: BenchmarkConfig, progress: bool) -> dict[str, DemonstrationSet]:
-    """Every set of ``task`` (the training grid first), loaded from or generated into ``out/data/<task>``."""
-    return {name: _dataset(out / "data" / task / name, task, options, config.image_size, progress) for name, options in config.datasets().items()}
+def _datasets(folder: Path, task: str, config: BenchmarkConfig, progress: bool) -> dict[str, DemonstrationSet]:
+    """Every set of ``task`` (the training grid first), loaded from or generated into ``folder`` (``out/data/<task>``)."""
+    return {name: _dataset(folder / name, task, options, config.image_size, progress) for name, options in config.datasets().items()}
+
+
+def _run_dir(out: Path, task: str, name: str, seed: int) -> Path:
+    """The run folder of ``name`` fitted on ``task`` with ``seed``."""
+    return out / "runs" / task / name / f"seed_{seed}"
 
 
 def _run(
-    out: Path,
+    run_dir: Path,
     config: BenchmarkConfig,
     task: str,
     name: str,
@@ -275,9 +290,8 @@ def _run(
     progress: bool,
     bars: bool,
 ) -> tuple[Method, dict[str, dict]]:
-    """Fit (or reuse) method ``name`` with ``seed`` on the training grid and score it on every set; ``progress``
-    prints the scores of a newly scored run, ``bars`` shows the training progress bar."""
-    run_dir = out / "runs" / task / name / f"seed_{seed}"
+    """Fit (or reuse) method ``name`` with ``seed`` on the training grid in ``run_dir`` and score it on every set;
+    ``progress`` prints the scores of a newly scored run, ``bars`` shows the training progress bar."""
     already_scored = (run_dir / EVALUATION_FILE).exists()
     method = _fitted(build_method(name, config), next(iter(datasets.values())), run_dir, seed, device, bars)
     scores = _scored(method, datasets, task, world, run_dir)
@@ -291,35 +305,30 @@ def _seeds(name: str, config: BenchmarkConfig) -> range:
     return range(1 if METHODS[name].deterministic else config.seeds)
 
 
-def _threads_per_job(jobs: int) -> int:
-    return max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else torch.get_num_threads()
+def _units(out: Path, config: BenchmarkConfig, device: str, bars: bool, progress: bool, all_datasets: dict[str, dict[str, DemonstrationSet]]) -> list[Unit]:
+    """Every (task, method, seed) whose run is not fitted and scored yet, as a :class:`Unit` of :func:`_worker_run`
+    (``bars``: training progress bars; ``progress``: print the scores).
 
-
-def _run_in_workers(out: Path, config: BenchmarkConfig, device: str, progress: bool, jobs: int, train_sizes: dict[str, int]) -> None:
-    """Fit and score every (task, method, seed) in ``jobs`` worker processes; the results land in the run folders.
-
-    The costliest runs (NFMP, then C-CNMP, on the task with the most training demos) are started first so the
-    workers finish close together.
+    The costliest runs (NFMP, then C-CNMP, on the task with the most training demos) come first so the workers
+    finish close together.
     """
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
     cost = {"nfmp": 0, "c-cnmp": 1, "tp-cnmp": 2, "tp-cnmp-encoder": 2}
-    units = [(task, name, seed) for task in train_sizes for name in config.methods for seed in _seeds(name, config)]
-    units.sort(key=lambda unit: (cost.get(unit[1], 3), -train_sizes[unit[0]]))
-    threads = _threads_per_job(jobs)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=torch.set_num_threads, initargs=(threads,)) as pool:
-        futures = [pool.submit(_worker_run, out, config, task, name, seed, device, progress) for task, name, seed in units]
-        for future in futures:
-            future.result()
+    keys = [(task, name, seed) for task in all_datasets for name in config.methods for seed in _seeds(name, config)]
+    keys.sort(key=lambda key: (cost.get(key[1], 3), -len(next(iter(all_datasets[key[0]].values())))))
+    return [
+        Unit(_worker_run, (config, task, name, seed, device, bars, progress), {"data": out / "data" / task}, _run_dir(out, task, name, seed), f"{task} {name} seed {seed}")
+        for task, name, seed in keys
+        if not is_scored(_run_dir(out, task, name, seed), all_datasets[task])
+    ]
 
 
-def _worker_run(out: Path, config: BenchmarkConfig, task: str, name: str, seed: int, device: str, progress: bool) -> None:
-    """One unit of :func:`_run_in_workers`, in a worker process (with its own simulator world)."""
-    datasets = _datasets(out, task, config, progress=False)
+def _worker_run(inputs: dict[str, Path], run_dir: Path, config: BenchmarkConfig, task: str, name: str, seed: int, device: str, bars: bool, progress: bool) -> None:
+    """One unit of :func:`_units` (with its own simulator world): fit and score in ``run_dir`` on the datasets of
+    ``task`` in ``inputs["data"]``; ``bars`` shows the training progress bar, ``progress`` prints the scores."""
+    datasets = _datasets(inputs["data"], task, config, progress=False)
     world = _world(task)
     try:
-        _run(out, config, task, name, seed, datasets, world, device, progress=progress, bars=False)
+        _run(run_dir, config, task, name, seed, datasets, world, device, progress=progress, bars=bars)
     finally:
         world.close()
 
@@ -344,15 +353,24 @@ def _fitted(fresh: Method, train_set: DemonstrationSet, run_dir: Path, seed: int
 
 
 def _config_key(method: Method, train_set: DemonstrationSet) -> dict:
-    """The method's config as plain data, NFMP's resolved for the training set and without its training seed
-    (the benchmark sets it per run)."""
+    """The method's config as plain data, NFMP's resolved for the training set, without its training seed (the
+    benchmark sets it per run) and with the demos a step actually trains (0 and anything above the training set's
+    size both mean all of them)."""
     config = resolved_config(method.config, train_set) if isinstance(method.config, Config) else method.config
     key = json.loads(json.dumps(dataclasses.asdict(config)))
     key.get("train", {}).pop("seed", None)
+    if isinstance(config, Config):
+        key["train"]["demos_per_step"] = min(config.train.demos_per_step or len(train_set), len(train_set))
     return key
 
 
-def _scored(method: Method, datasets: dict[str, DemonstrationSet], task: str, world, run_dir: Path) -> dict[str, dict]:
+def is_scored(run_dir: Path, datasets: dict[str, DemonstrationSet]) -> bool:
+    """Whether ``run_dir`` holds a finished run scored on every set of ``datasets``."""
+    path = run_dir / EVALUATION_FILE
+    return (run_dir / MODEL_FILE).exists() and path.exists() and set(datasets) <= set(json.loads(path.read_text()))
+
+
+def _scored(method: Method, datasets: dict[str, DemonstrationSet], task: str | None, world, run_dir: Path) -> dict[str, dict]:
     """:func:`score` on every set, reusing (and extending) ``run_dir/evaluation.json``."""
     path = run_dir / EVALUATION_FILE
     done = json.loads(path.read_text()) if path.exists() else {}
@@ -363,27 +381,27 @@ def _scored(method: Method, datasets: dict[str, DemonstrationSet], task: str, wo
     return {name: done[name] for name in datasets}
 
 
-def score(method: Method, dataset: DemonstrationSet, task: str, world=None) -> dict:
-    """Predict every scene of ``dataset`` at the training resolution, score it against the expert and replay it.
+def score(method: Method, dataset: DemonstrationSet, task: str | None, world=None) -> dict:
+    """Predict every scene of ``dataset`` at the training resolution, score it against the expert and replay it in
+    the simulated ``task`` (``None``: no replay).
 
     Returns ``joint_error_deg`` and ``joint_mae_deg`` (means over scenes, and joints for the MAE; against the nearest
-    demonstrated trajectory of a scene that has several), ``success_rate``
-    (fraction of scenes the replayed prediction solves) and ``predict_seconds`` (the whole set, TTO included).
+    demonstrated trajectory of a scene that has several; degrees for angles, the dataset's units otherwise),
+    ``success_rate`` (fraction of scenes the replayed prediction solves; only with a ``task``) and
+    ``predict_seconds`` (the whole set, TTO included).
     """
-    from nfmp.sim.execute import execute_trajectories
-
     steps = method.dataset["trajectory_steps"]
     started = time.perf_counter()
     predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps)  # (S, T, n)
     seconds = time.perf_counter() - started
     expected = nearest_trajectories(predicted, dataset.trajectory_groups(steps))
     factor, _ = unit_factor(dataset.units)
-    return {
-        "joint_error_deg": float(joint_error(predicted, expected).mean() * factor),
-        "joint_mae_deg": float(joint_mae(predicted, expected).mean() * factor),
-        "success_rate": execute_trajectories(task, dataset, predicted, world=world).success_rate,
-        "predict_seconds": seconds,
-    }
+    scores = {"joint_error_deg": float(joint_error(predicted, expected).mean() * factor), "joint_mae_deg": float(joint_mae(predicted, expected).mean() * factor)}
+    if task is not None:
+        from nfmp.sim.execute import execute_trajectories
+
+        scores["success_rate"] = execute_trajectories(task, dataset, predicted, world=world).success_rate
+    return {**scores, "predict_seconds": seconds}
 
 
 def summarise(results: dict) -> dict:
@@ -394,14 +412,16 @@ def summarise(results: dict) -> dict:
 def seed_statistics(results: dict, metrics: tuple[str, ...]) -> dict:
     """``method -> set -> seed -> scores`` to ``method -> set -> metric -> {mean, std, n}`` over the seeds (sample
     std, ddof 1; 0 for one seed)."""
-    summary: dict = {}
-    for name, sets in results.items():
-        for set_name, seeds in sets.items():
-            entry = summary.setdefault(name, {}).setdefault(set_name, {})
-            for metric in metrics:
-                values = np.array([seed[metric] for seed in seeds.values()])
-                std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
-                entry[metric] = {"mean": float(values.mean()), "std": std, "n": len(values)}
+    return {name: {set_name: metric_statistics(seeds, metrics) for set_name, seeds in sets.items()} for name, sets in results.items()}
+
+
+def metric_statistics(seeds: dict, metrics: tuple[str, ...]) -> dict:
+    """``seed -> scores`` to ``metric -> {mean, std, n}`` over the seeds (sample std, ddof 1; 0 for one seed)."""
+    summary = {}
+    for metric in metrics:
+        values = np.array([seed[metric] for seed in seeds.values()])
+        std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+        summary[metric] = {"mean": float(values.mean()), "std": std, "n": len(values)}
     return summary
 
 
@@ -483,7 +503,7 @@ def _caption(report: dict, seeds: int) -> str:
         "predicted trajectory replayed in PyBullet (docs/benchmark.md). Both TP-CNMP variants and TP-interp see the true task "
         f"parameters, which NFMP never does. Scenes {config['image_size']}×{config['image_size']} px. Budgets: "
         + "; ".join(budgets)
-        + f". Machine: {report['machine']}; {_jobs_words(report)}. Wall time of this invocation: {report['wall_seconds']:.0f} s "
+        + f". Machine: {report['machine']}; {report['backend']['words']}. Wall time of this invocation: {report['wall_seconds']:.0f} s "
         f"(training time summed over all runs, earlier invocations included: {train_s:.0f} s)."
     )
 
@@ -505,13 +525,6 @@ def _cnmp_budget_words(report: dict, name: str, budget: dict) -> str:
         f"at most {budget['steps']} steps at lr {budget['lr']:g}, validated every {min(budget['validate_every'], budget['steps'])} "
         f"steps on held-out demo(s){stop}, {refit} (mean steps chosen: {chosen}), {conditioning}"
     )
-
-
-def _jobs_words(report: dict) -> str:
-    jobs = report.get("jobs", 1)
-    if jobs == 1:
-        return "runs one after another in one process"
-    return f"runs in {jobs} parallel worker processes of {report['threads_per_job']} torch thread(s) each"
 
 
 def error_bars(report: dict, path: Path) -> Path:

@@ -92,7 +92,7 @@ class NFMPMethod(Method):
             **super()._meta(),
             "spec": self.run.model.spec.to_dict(),
             "kind": "model",
-            "step": self.run.config.train.steps,
+            "step": self.run.config.train.optimiser_steps(len(self.run.dataset["demo_names"])),
             **calibration_state(self.run.calibration)[1],
         }
 

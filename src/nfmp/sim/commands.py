@@ -28,7 +28,8 @@ def register(subparsers) -> None:
         help="generate a simulated dataset of expert demonstrations",
         description=(
             "Build scenes of a simulated task on a grid (each task parameter at G evenly spaced values between its "
-            "bounds; G=3 is the training grid, 4 and 5 test grids), at random or from a set the task names, observe "
+            "bounds; G=3 is the training grid, 4 and 5 test grids), at random, from a set the task names or as the "
+            "consecutive frames of a moving scene (--sequence, for nfmp replan), observe "
             "them (the scene camera's image; tilted-box: eight depth images fused into a mesh and signed-distance "
             "samples), plan the scripted expert (every mode of a task with several right motions) and check "
             "it succeeds, and write an nfmp dataset folder."
@@ -38,6 +39,8 @@ def register(subparsers) -> None:
     generate.add_argument("--grid", type=int, default=3, help="values per task parameter (default 3)")
     generate.add_argument("--random", type=int, metavar="N", help="instead of a grid, N scenes drawn uniformly in the bounds")
     generate.add_argument("--set", dest="named", metavar="NAME", help="instead of a grid, a scene set the task names (pick-place-wall: test, the 12 unseen scenes; tilted-box: train, the 9 training poses, and test, the 12 unseen ones)")
+    generate.add_argument("--sequence", type=int, metavar="N", help="instead of a grid, N consecutive frames (demos in frame order) of a scene whose task parameters walk --step-mm per frame inside the bounds (peg-in-hole: the box moves; wall-avoidance: the walls), seeded by --seed")
+    generate.add_argument("--step-mm", type=float, metavar="S", help="the step of a --sequence, mm per frame (default 2)")
     generate.add_argument("--distractors", type=int, default=0, metavar="N", help="add N objects the task does not involve to every scene, where no expert path touches them (pick-place-wall)")
     generate.add_argument("--out", required=True, type=Path, help="dataset folder to write")
     generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
@@ -74,7 +77,9 @@ def _run_generate(args: argparse.Namespace) -> int:
     def run() -> int:
         from nfmp.sim.generate import generate
 
-        grid = None if args.random is not None or args.named is not None else args.grid
+        if args.step_mm is not None and args.sequence is None:
+            raise NfmpError("--step-mm is the step of a --sequence; give --sequence N too")
+        grid = None if args.random is not None or args.named is not None or args.sequence is not None else args.grid
         dataset = generate(
             args.task,
             args.out,
@@ -82,6 +87,8 @@ def _run_generate(args: argparse.Namespace) -> int:
             grid=grid,
             random=args.random,
             named=args.named,
+            sequence=args.sequence,
+            step_mm=None if args.sequence is None else (2.0 if args.step_mm is None else args.step_mm),
             distractors=args.distractors,
             seed=args.seed,
             image_size=args.image_size,

@@ -1,4 +1,5 @@
-"""Generating nfmp datasets from the simulator: scenes on a grid, drawn at random or a set the task names.
+"""Generating nfmp datasets from the simulator: scenes on a grid, drawn at random, a set the task names, or the
+consecutive frames of a scene that moves (a sequence, for re-planning).
 
 For every scene: build it (with distractor objects if asked), observe it with the robot in the task's image pose
 (an ``rgb`` task: the scene camera's image; an ``sdf`` task: depth images from the task's depth cameras, fused into
@@ -38,12 +39,23 @@ POSITION_NAMES = ("tcp_x", "tcp_y", "tcp_z")
 
 
 def scene_parameters(
-    task: Task, grid: int | None = None, random: int | None = None, seed: int = 0, named: str | None = None
+    task: Task,
+    grid: int | None = None,
+    random: int | None = None,
+    seed: int = 0,
+    named: str | None = None,
+    sequence: int | None = None,
+    step_mm: float | None = None,
 ) -> list[dict[str, float]]:
-    """The scenes to generate: a ``grid`` (``grid**m`` scenes), ``random`` uniform draws or the task's ``named``
-    set (:meth:`~nfmp.sim.tasks.Task.named_sets`), exactly one of them."""
-    if sum(option is not None for option in (grid, random, named)) != 1:
-        raise ConfigError("give exactly one of a grid size, a number of random scenes or a named scene set")
+    """The scenes to generate: a ``grid`` (``grid**m`` scenes), ``random`` uniform draws, the task's ``named``
+    set (:meth:`~nfmp.sim.tasks.Task.named_sets`) or a ``sequence`` of frames whose parameters move ``step_mm``
+    per frame (:meth:`~nfmp.sim.tasks.Task.sequence`), exactly one of them."""
+    if sum(option is not None for option in (grid, random, named, sequence)) != 1:
+        raise ConfigError("give exactly one of a grid size, a number of random scenes, a named scene set or a sequence length")
+    if (sequence is None) != (step_mm is None):
+        raise ConfigError("a sequence needs both its number of frames and its step in mm, and only a sequence takes a step")
+    if sequence is not None:
+        return task.sequence(sequence, step_mm / 1000.0, seed)
     if named is not None:
         sets = task.named_sets()
         if named not in sets:
@@ -60,6 +72,8 @@ def generate_dataset(
     image_size: int = DEFAULT_IMAGE_SIZE,
     *,
     named: str | None = None,
+    sequence: int | None = None,
+    step_mm: float | None = None,
     distractors: int = 0,
     depth_noise_mm: float = 0.0,
     depth_dropout: float = 0.0,
@@ -75,6 +89,9 @@ def generate_dataset(
         seed: seed of the random draws and of the distractors (recorded in the metadata).
         image_size: side of the square RGB scene images in pixels (``rgb`` tasks).
         named: instead of a grid, a scene set the task names (``test`` of ``pick-place-wall``; pass ``grid=None``).
+        sequence: instead of a grid, this many consecutive frames (demos in frame order) of a scene whose task
+            parameters walk ``step_mm`` per frame inside the bounds, drawn from ``seed`` (pass ``grid=None``).
+        step_mm: the step of a ``sequence``, mm per frame over all task parameters (peg-in-hole: the box moves).
         distractors: objects the task does not involve added to every scene (placed by the task where no expert
             path touches them; recorded in ``metadata["distractor_objects"]`` so that a replay rebuilds them).
         depth_noise_mm: Gaussian noise (standard deviation, mm) on every depth pixel of an ``sdf`` task, and
@@ -100,7 +117,7 @@ def generate_dataset(
         raise ConfigError(f"the number of distractors must be a whole number >= 0, got {distractors!r}")
     if not (np.isfinite(depth_noise_mm) and depth_noise_mm >= 0 and 0 <= depth_dropout < 1):
         raise ConfigError(f"depth noise must be >= 0 mm and depth dropout in [0, 1), got {depth_noise_mm} and {depth_dropout}")
-    scenes = [task.validate(p) for p in scene_parameters(task, grid, random, seed, named)]
+    scenes = [task.validate(p) for p in scene_parameters(task, grid, random, seed, named, sequence, step_mm)]
     rng = np.random.default_rng(seed)
     extras = [task.distractors(p, distractors, rng) if distractors else [] for p in scenes]
     camera = task.camera(int(image_size))
@@ -124,6 +141,8 @@ def generate_dataset(
         "grid": grid,
         "random": random,
         "named": named,
+        "sequence": sequence,
+        "step_mm": step_mm,
         "seed": seed,
         "distractors": int(distractors),
         "modes": list(task.modes),

@@ -284,3 +284,30 @@ class Task(ABC):
                 draws[:, column] = np.floor(p.low + (draws[:, column] - p.low) / (p.high - p.low) * (p.high - p.low + 1))
                 draws[:, column] = np.minimum(draws[:, column], p.high)
         return [dict(zip(self.parameter_names, map(float, row))) for row in draws]
+
+    def sequence(self, count: int, step: float, seed: int, turn: float = 0.3) -> list[dict[str, float]]:
+        """``count`` consecutive frames of a scene that moves: the task parameters (every one a length in m) walk
+        ``step`` m per frame (Euclidean, over all parameters) from a uniform draw inside the bounds, in a direction
+        that turns a little each frame (Gaussian noise of scale ``turn`` on the unit direction) and is mirrored off
+        the bounds, so every frame stays inside them. Deterministic by ``seed``.
+        """
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 2:
+            raise ConfigError(f"a sequence needs at least 2 frames, got {count!r}")
+        odd = [f"{p.name} ({'whole numbers' if p.integer else p.unit})" for p in self.parameters if p.integer or p.unit != "m"]
+        if odd:
+            raise ConfigError(f"task {self.name!r} cannot move in a sequence: its parameters {', '.join(odd)} are not lengths in m")
+        lows, highs = np.array([p.low for p in self.parameters]), np.array([p.high for p in self.parameters])
+        if not (np.isfinite(step) and 0 < step <= (highs - lows).min() / 2):
+            raise ConfigError(f"the sequence step must be > 0 and at most half the smallest parameter range ({(highs - lows).min() / 2 * 1000:g} mm), got {step * 1000:g} mm")
+        rng = np.random.default_rng(seed)
+        position = rng.uniform(lows, highs)
+        direction = rng.normal(size=len(lows))
+        frames = [position]
+        for _ in range(int(count) - 1):
+            direction = direction / np.linalg.norm(direction) + turn * rng.normal(size=len(lows))
+            direction /= np.linalg.norm(direction)
+            ahead = position + step * direction
+            direction[(ahead < lows) | (ahead > highs)] *= -1.0  # mirrored: inside again, as the step is <= half a range
+            position = position + step * direction
+            frames.append(position)
+        return [dict(zip(self.parameter_names, map(float, row))) for row in frames]
