@@ -38,6 +38,7 @@ WARM_START_FLOOR = 1e-6
 """Smallest weight a warm start (:func:`test_time_optimise` ``start_weights``) keeps: its logit is log(1e-6) =
 -13.8, where a zero weight would be -inf and could never grow back."""
 
+
 @dataclass
 class TrainedRun:
     """A trained model with what it was trained on.
