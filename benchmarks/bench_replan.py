@@ -36,7 +36,7 @@ HEADER = (
     "| planning | latency median (ms) | p95 (ms) | CPU time median (ms) | speed-up | joint error mean (deg) | error / cold | restarts from a demo |\n"
     "|---|---|---|---|---|---|---|---|"
 )
-SETTINGS = ((5, 256, 0.1), (3, 256, 0.03), (5, 256, 0.01), (5, 256, 0.03), (5, 512, 0.03), (10, 256, 0.03))
+SETTINGS = ((5, 256, 0.03), (5, 1024, 0.03), (10, 256, 0.03), (10, 1024, 0.03), (8, 1024, 0.05), (10, 512, 0.05), (20, 1024, 0.03), (75, 1024, 0.1))
 """Warm-start settings measured: (TTO steps, pixels per step, lr)."""
 
 
@@ -105,9 +105,8 @@ def main() -> None:
     print(HEADER)
     print(row(f"cold TTO, {run.config.tto.steps} steps x {run.config.tto.pixels_per_scene} px", cold, None), flush=True)
     for steps, pixels, lr in SETTINGS:
-        for recheck in (True, False):
-            result = replay(Replanner(run, ReplanConfig(steps, pixels, lr, recheck)), scenes, experts, cold=False)
-            print(row(f"warm, {steps} steps x {pixels} px, lr {lr:g}, recheck {'on' if recheck else 'off'}", result, cold), flush=True)
+        result = replay(Replanner(run, ReplanConfig(steps, pixels, lr)), scenes, experts, cold=False)
+        print(row(f"warm, {steps} steps x {pixels} px, lr {lr:g}", result, cold), flush=True)
 
     default = ReplanConfig()
     half = len(scenes) // 2

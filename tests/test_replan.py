@@ -34,6 +34,11 @@ def test_a_warm_start_gives_its_weights_back_and_stays_on_a_training_scene(train
     stayed = optimise_scenes(model, modality, scenes, dataclasses.replace(config, steps=10), start_weights=own)
     assert (stayed.weights.argmax(axis=1) == [0, 1, 2]).all() and (stayed.weights[np.arange(3), [0, 1, 2]] > 0.99).all()
     assert stayed.loss_history.shape == (10, 3)
+    sampled = optimise_scenes(model, modality, scenes, dataclasses.replace(config, steps=10), start_weights=own, error_samples=4096)
+    np.testing.assert_array_equal(sampled.weights, stayed.weights)  # only the final error is estimated
+    np.testing.assert_allclose(sampled.reconstruction_error, stayed.reconstruction_error, rtol=0.25)
+    with pytest.raises(ConfigError, match="error_samples must be >= 0"):
+        optimise_scenes(model, modality, scenes, config, error_samples=-1)
 
 
 @pytest.mark.parametrize(
@@ -79,7 +84,7 @@ def test_after_a_jump_the_recheck_restarts_from_the_best_demo_and_bad_options_ar
         planner.plan(moving.scene_list()[0])
         frame = planner.plan(far)
         assert frame.start == start and (frame.prediction.tto.weights.argmax() == 8) == recheck
-    for bad in ({"steps": 0}, {"pixels_per_scene": 0}, {"lr": 0.0}):
+    for bad in ({"steps": 0}, {"pixels_per_scene": 0}, {"lr": 0.0}, {"error_pixels": -1}):
         with pytest.raises(ConfigError, match="replan steps"):
             ReplanConfig(**bad)
     with pytest.raises(ConfigError, match="at least 2 time steps"):

@@ -108,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     replan.add_argument("--steps", type=int, default=ReplanConfig.steps, help=f"TTO steps of a warm-started frame (default {ReplanConfig.steps})")
     replan.add_argument("--pixels", type=int, default=ReplanConfig.pixels_per_scene, help=f"pixels sampled per warm step (default {ReplanConfig.pixels_per_scene})")
     replan.add_argument("--lr", type=float, default=ReplanConfig.lr, help=f"Adam's learning rate on a warm-started frame (default {ReplanConfig.lr:g})")
+    replan.add_argument("--error-pixels", type=int, default=ReplanConfig.error_pixels, help=f"pixels a warm frame's reconstruction error (the out-of-distribution check) is estimated on; 0: every pixel (default {ReplanConfig.error_pixels})")
     replan.add_argument("--recheck", action="store_true", help="restart a frame from the training demo that explains it best where that demo explains it better than the previous frame's weights (for scenes that jump)")
     replan.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
     replan.set_defaults(func=_replan)
@@ -453,7 +454,7 @@ def _replan(args: argparse.Namespace) -> int:
     from nfmp.predictions import check_output_path, write_predictions
     from nfmp.safety import MotionLimits
 
-    config = ReplanConfig(steps=args.steps, pixels_per_scene=args.pixels, lr=args.lr, recheck=args.recheck)
+    config = ReplanConfig(steps=args.steps, pixels_per_scene=args.pixels, lr=args.lr, recheck=args.recheck, error_pixels=args.error_pixels)
     if args.out is not None:
         check_output_path(args.out)
     run = load_run(args.run)
