@@ -1,7 +1,8 @@
 """Re-planning at camera rate (issue 14): a demo-preset NFMP run on the peg-in-hole 3x3 training grid follows a
 simulated sequence in which the box moves --step-mm per frame. Every frame is planned cold (the run's TTO config,
 from its best training demo) and by :class:`nfmp.infer.Replanner` warm-started from the previous frame with a few
-settings of steps x pixels x learning rate; per setting the latency (median and p95 over the frames after the first, ms; the
+settings of steps x pixels x learning rate, and with the blend objective (``tto.objective=blend``, which solves
+every frame exactly on a basis rendered at the first frame); per setting the latency (median and p95 over the frames after the first, ms; the
 process CPU time of every thread too: with --threads 1, a measure of the work that other load on a shared
 machine hardly inflates) and the joint error
 to the expert (mean over every frame, degrees) against cold, and how many frames the recheck restarted from a
@@ -107,6 +108,9 @@ def main() -> None:
     for steps, pixels, lr in SETTINGS:
         result = replay(Replanner(run, ReplanConfig(steps, pixels, lr)), scenes, experts, cold=False)
         print(row(f"warm, {steps} steps x {pixels} px, lr {lr:g}", result, cold), flush=True)
+    blend = dataclasses.replace(run, config=run.config.replace(tto=dataclasses.replace(run.config.tto, objective="blend")))
+    result = replay(Replanner(blend), scenes, experts, cold=False)  # the first frame renders the basis, kept after
+    print(row(f"tto.objective blend (every frame solved exactly, blur {blend.config.tto.blur:g})", result, cold), flush=True)
 
     default = ReplanConfig()
     half = len(scenes) // 2

@@ -16,10 +16,12 @@ from nfmp.train import train
 torch.set_num_threads(2)
 
 # The demo preset, shortened for tests: 32x32 scenes have 1024 pixels; in 1000 steps the embeddings need the
-# larger learning rate to separate.
+# larger learning rate to separate. Its TTO is the paper's (objective field), whose steps, samples and warm starts
+# most TTO tests exercise; the blend objective (the default) has tests of its own (test_tto.py).
 SMALL_CONFIG = with_overrides(
     preset("demo"),
-    ["train.steps=1000", "train.pixels_per_scene=1024", "train.lr_embeddings=1e-3", "tto.steps=120", "tto.pixels_per_scene=1024"],
+    ["train.steps=1000", "train.pixels_per_scene=1024", "train.lr_embeddings=1e-3", "tto.steps=120", "tto.pixels_per_scene=1024",
+     "tto.objective=field"],
 )
 
 

@@ -181,6 +181,10 @@ def test_presets_and_overrides():
         with_overrides(preset("demo"), ["train.steps=many"])
     with pytest.raises(ConfigError, match="hyper.form"):
         with_overrides(preset("demo"), ["model.hyper.form=giant"])
+    with pytest.raises(ConfigError, match="tto.objective must be one of"):
+        with_overrides(preset("demo"), ["tto.objective=magic"])
+    with pytest.raises(ConfigError, match=r"tto.blur must be in \(0, 1\]"):
+        with_overrides(preset("demo"), ["tto.blur=0"])
     with pytest.raises(ConfigError, match="unknown option"):
         Config.from_dict({**preset("demo").to_dict(), "extra": 1})
 

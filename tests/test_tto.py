@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from nfmp.errors import DatasetError
+from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import joint_error
 from nfmp.infer import decode_motion, fit_hull_to_motion, predict, render_scenes
 from nfmp.infer import test_time_optimise as optimise_scenes
 from nfmp.methods import NFMPMethod
 from nfmp.motions import best_trajectories
+from nfmp.scenes.sdf import SignedDistanceModality
 
 DEG = 180.0 / np.pi
 
@@ -114,3 +115,58 @@ def test_the_oracle_hull_recovers_the_motion_of_a_known_mixture(trained_run):
     nearest = min(joint_error(best_trajectories(decode_motion(model, codes[i : i + 1].expand(2, -1), 100)[0]), target).min() for i in range(len(codes))) * DEG
     assert (error < 1.0).all(), error  # degrees; measured 0.07 and 0.38 (AMD EPYC)
     assert nearest > 5 * error.max(), (nearest, error)  # the closest training demo's motion: measured 6.2 degrees off
+
+
+# The blend objective: convex weights whose blend of the training renders, blurred, matches the scene.
+
+
+def _blend(config):
+    return dataclasses.replace(config, objective="blend")
+
+
+def test_blend_recovers_a_known_blend_of_the_training_renders(trained_run):
+    model, modality = trained_run.model, trained_run.modality
+    renders = np.stack(render_scenes(trained_run, model.embeddings.detach())).astype(np.float64)
+    mixtures = np.zeros((3, len(renders)))
+    mixtures[0, [0, 1]] = [0.6, 0.4]
+    mixtures[1, [4, 5, 7]] = [0.5, 0.3, 0.2]
+    mixtures[2, 8] = 1.0
+    scenes = np.tensordot(mixtures, renders, 1).round().astype(np.uint8)
+    result = optimise_scenes(model, modality, scenes, _blend(trained_run.config.tto))
+    assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-6) and (result.weights >= 0).all()
+    assert np.abs(result.weights - mixtures).max() < 0.03, result.weights.round(3)  # uint8 rounding only
+    assert result.loss_history.shape == (1, 3) and (result.loss_history < 1e-5).all()
+
+
+def test_blend_finds_each_training_scenes_own_demo_and_leave_one_out_keeps_off_it(trained_run, synthetic_train):
+    model, modality, config = trained_run.model, trained_run.modality, _blend(trained_run.config.tto)
+    result = optimise_scenes(model, modality, synthetic_train.scenes(), config)
+    assert (result.weights.argmax(axis=1) == np.arange(len(synthetic_train))).all()
+    assert result.weights.max(axis=1).min() > 0.9, result.weights.max(axis=1)  # measured 0.957-0.978
+    left_out = optimise_scenes(model, modality, synthetic_train.scene_list()[:3], config, leave_out=[0, 1, 2])
+    assert (left_out.weights[np.arange(3), [0, 1, 2]] == 0.0).all() and np.allclose(left_out.weights.sum(axis=1), 1.0)
+    assert (left_out.reconstruction_error > result.reconstruction_error[:3]).all()
+
+
+def test_blend_generalises_to_unseen_scenes_better_than_the_field_objective(trained_run, synthetic_test):
+    """Between training boxes no hull embedding draws the box, but a blend of blurred renders moves its blur."""
+    model, modality = trained_run.model, trained_run.modality
+    truth = synthetic_test.trajectories(100)
+    errors = {}
+    for objective in ("field", "blend"):
+        config = dataclasses.replace(trained_run.config.tto, objective=objective)
+        found = optimise_scenes(model, modality, synthetic_test.scenes(), config).embeddings
+        errors[objective] = (joint_error(best_trajectories(decode_motion(model, found, 100)[0]), truth) * DEG).mean()
+    assert errors["blend"] < 0.5 * errors["field"], errors  # measured 0.25-0.29x (0.76-0.92 against 2.6-3.7 deg; training seeds 0-2, 1-2 threads)
+
+
+def test_blend_results_do_not_depend_on_the_batch_and_other_modalities_are_refused(trained_run, synthetic_test):
+    model, modality, config = trained_run.model, trained_run.modality, _blend(trained_run.config.tto)
+    scenes = synthetic_test.scene_list()[:5]
+    together = optimise_scenes(model, modality, scenes, config)
+    for other, order in ((optimise_scenes(model, modality, scenes[2:3], config), [2]), (optimise_scenes(model, modality, scenes[::-1], config), [4, 3, 2, 1, 0])):
+        assert np.array_equal(together.weights[order], other.weights)
+        assert torch.equal(together.embeddings[order], other.embeddings)
+        assert np.array_equal(together.reconstruction_error[order], other.reconstruction_error)
+    with pytest.raises(ConfigError, match="'sdf' scene modality has none: use 'field'"):
+        optimise_scenes(model, SignedDistanceModality(), scenes, config)

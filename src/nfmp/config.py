@@ -188,6 +188,7 @@ class TrainConfig:
 
 
 TTO_INITS = ("uniform", "best-demo")
+TTO_OBJECTIVES = ("field", "blend")
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,15 @@ class TTOConfig:
     on that demo, 0 elsewhere), keeping the start with the lowest final reconstruction error.
     ``anneal_until`` replays the coarse-to-fine schedule during the first fraction of the steps (0: all bands
     open from the start). ``precision`` as :class:`TrainConfig`'s, for the scene field during TTO.
+
+    ``objective`` is what the weights minimise. ``field`` (the paper's): the scene loss of the scene field rendered
+    at the hull embedding, by ``steps`` Adam steps on softmax logits (``lr``, ``pixels_per_scene``, ``init``,
+    ``starts``, ``init_logit``, ``anneal_until`` and ``seed`` apply to it alone). ``blend``: the convex weights
+    whose blend of the training embeddings' own renders best matches the scene, both blurred by a Gaussian of
+    standard deviation ``blur`` (in the scene's normalised coordinates: a share of the image side), solved exactly
+    (non-negative least squares); the motion is then decoded at those weights' embedding as with ``field``. A
+    box between two training positions is not drawn by any hull embedding, nor by a blend of sharp renders, but
+    a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole").
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -212,6 +222,8 @@ class TTOConfig:
     init_logit: float = 2.0
     seed: int = 0
     precision: str = "fp32"
+    objective: str = "blend"
+    blur: float = 0.08
 
 
 @dataclass(frozen=True)
@@ -255,6 +267,8 @@ class Config:
             (0.0 <= o.anneal_until <= 1.0, "tto.anneal_until must be in [0, 1]"),
             (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
             (o.starts >= 1, "tto.starts must be >= 1"),
+            (o.objective in TTO_OBJECTIVES, f"tto.objective must be one of {TTO_OBJECTIVES}, got {o.objective!r}"),
+            (0.0 < o.blur <= 1.0, f"tto.blur must be in (0, 1] (a share of the scene's size), got {o.blur}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
         for section in (m.template, m.deformation, m.motion, m.implicit.deformation):

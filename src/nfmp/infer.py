@@ -153,6 +153,7 @@ def test_time_optimise(
     start_weights: np.ndarray | torch.Tensor | None = None,
     recheck: bool = False,
     error_samples: int = 0,
+    basis: torch.Tensor | None = None,
 ) -> TTOResult:
     """Find convex-hull embeddings for M ``scenes`` (observations of ``modality``) by minimising the scene loss alone.
 
@@ -169,6 +170,11 @@ def test_time_optimise(
     each scene's final :attr:`TTOResult.reconstruction_error` on that many samples (drawn with the scene's own
     generator) instead of computing it over every sample: the full-image error of a 128 x 128 scene costs more
     than a few re-planning steps.
+
+    With ``config.objective`` ``blend`` the weights are the exact solution of the blend objective
+    (:func:`blend_weights`) on ``basis`` (:func:`blend_basis`; computed here when ``None``): no steps, no samples,
+    so ``start_weights`` and ``recheck`` do not change them (every scene counts as warm) and ``loss_history`` has
+    one row, the blend objective at the solution.
     """
     if error_samples < 0:
         raise ConfigError(f"error_samples must be >= 0 (0: every sample), got {error_samples}")
@@ -179,6 +185,11 @@ def test_time_optimise(
         raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
     if leave_out is not None and len(leave_out) != len(scenes):
         raise ValueError(f"leave_out needs one training index per scene, got {len(leave_out)} for {len(scenes)} scenes")
+    if config.objective == "blend":
+        _check_blendable(modality)
+        if basis is None:
+            basis = blend_basis(model, modality, scenes[0], config)
+        return _blend_optimise(model, modality, scenes, config, basis, leave_out, start_logits is not None, error_samples)
     results = [
         _optimise_batch(
             model, modality, scenes[start : start + batch_size], config, show_progress,
@@ -268,6 +279,92 @@ def _optimise_batch(
             errors = scene_reconstruction_error(model, modality, bank, embeddings, scene_index)
     best = errors.reshape(config.starts, len(scenes)).argmin(axis=0) * len(scenes) + np.arange(len(scenes))
     return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best], None if start_logits is None else warm)
+
+
+BLEND_SUM_WEIGHT = 10.0
+"""Weight of the sum-to-one row of the blend's non-negative least squares, relative to the mean norm of the
+basis' columns: a weight sum off by 1 % costs as much as a tenth of a whole scene left unexplained, so the
+solution sums to 1 within about 1e-4 before it is normalised."""
+
+
+def blend_basis(model: NFMP, modality: SceneModality, scene: Any, config: TTOConfig) -> torch.Tensor:
+    """The ``blend`` objective's basis ``(N_train, F)`` float64: each training embedding's scene, rendered on the
+    whole sample grid of ``scene`` (any scene the model takes) and turned into features by
+    ``modality.blend_features`` (blur ``config.blur``). Computed once per model and scene size, and reused for
+    every scene (:class:`Replanner` keeps it)."""
+    _check_blendable(modality)
+    codes = model.embeddings.detach()
+    coords, _ = modality.bank([scene]).everything(0)
+    with torch.no_grad(), precision_context(codes.device, config.precision, "tto.precision")():
+        values = torch.cat([_render(model, coords.to(codes.device), code[None]) for code in codes])
+    return modality.blend_features(values.float(), modality.signature(scene), config.blur).double().cpu()
+
+
+def _check_blendable(modality: SceneModality) -> None:
+    if not modality.blendable:
+        raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {modality.name!r} scene modality has none: use 'field'")
+
+
+def _render(model: NFMP, coords: torch.Tensor, embedding: torch.Tensor, chunk: int = 16384) -> torch.Tensor:
+    """The scene field at ``coords (1, P, d)`` for one ``embedding (1, k)``: ``(1, P, c)``, ``chunk`` samples at a time."""
+    return torch.cat([model.scene(coords[:, start : start + chunk], embedding)[0] for start in range(0, coords.shape[1], chunk)], dim=1)
+
+
+def blend_weights(basis: np.ndarray, target: np.ndarray, allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Convex weights ``(N,)`` whose blend of ``basis (N, F)`` rows is closest to ``target (F,)`` in least
+    squares, only the ``allowed (N,)`` rows taking weight (default all), and the mean squared error of that blend.
+
+    Non-negative least squares (Lawson-Hanson, exact) with the sum-to-one constraint as an extra row of weight
+    :data:`BLEND_SUM_WEIGHT`, then normalised.
+    """
+    from scipy.optimize import nnls
+
+    allowed = np.ones(len(basis), bool) if allowed is None else np.asarray(allowed, bool)
+    columns = basis[allowed].T
+    row = BLEND_SUM_WEIGHT * float(np.linalg.norm(columns, axis=0).mean())
+    solution, _ = nnls(np.vstack([columns, np.full((1, columns.shape[1]), row)]), np.append(target, row), maxiter=50 * columns.shape[1])
+    weights = np.zeros(len(basis))
+    weights[allowed] = solution / solution.sum() if solution.sum() > 0 else 1.0 / allowed.sum()
+    return weights, float(((weights @ basis - target) ** 2).mean())
+
+
+def _blend_optimise(
+    model: NFMP,
+    modality: SceneModality,
+    scenes: Sequence[Any],
+    config: TTOConfig,
+    basis: torch.Tensor,
+    leave_out: Sequence[int] | None,
+    warm_started: bool,
+    error_samples: int,
+) -> TTOResult:
+    """:func:`test_time_optimise` with the ``blend`` objective, one scene at a time (each result is its own)."""
+    if basis.shape[0] != len(model.embeddings):
+        raise ConfigError(f"the blend basis has {basis.shape[0]} rows but the model has {len(model.embeddings)} training embeddings")
+    device = model.embeddings.device
+    signature = modality.signature(scenes[0])
+    bank = modality.bank(scenes)
+    rows, losses = [], []
+    for index in range(len(scenes)):
+        target = modality.blend_features(bank.everything(index)[1], signature, config.blur).double()[0].numpy()
+        allowed = np.ones(len(basis), bool)
+        if leave_out is not None:
+            allowed[leave_out[index]] = False
+        weights, loss = blend_weights(basis.numpy(), target, allowed)
+        rows.append(weights)
+        losses.append(loss)
+    weights = torch.from_numpy(np.stack(rows)).float().to(device)
+    codes = model.embeddings.detach()
+    embeddings = torch.cat([row[None] @ codes for row in weights])  # one row at a time, as _hull_embeddings
+    bank = bank.to(device)
+    with torch.no_grad():
+        if error_samples:
+            digests = [modality.content_digest(scene) for scene in scenes]
+            coords, targets = bank.sample_each(torch.arange(len(scenes), device=device), error_samples, [_generator(config.seed, "error 0", d) for d in digests])
+            errors = _scene_losses(model, modality, coords, targets, embeddings, ALL_BANDS).cpu().numpy()
+        else:
+            errors = scene_reconstruction_error(model, modality, bank, embeddings)
+    return TTOResult(weights.cpu().numpy(), embeddings, errors, np.array([losses]), np.ones(len(scenes), bool) if warm_started else None)
 
 
 def _hull_embeddings(rows: list[torch.Tensor], hull: Sequence[torch.Tensor], codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -493,7 +590,9 @@ class Replanner:
     The first frame (and the first after :meth:`reset`) gets a cold TTO, the run's ``tto`` config; each later frame
     starts from the previous frame's hull weights (:func:`test_time_optimise` ``start_weights``), or from a better
     training demo (``config.recheck``), and takes ``config.steps`` steps of ``config.pixels_per_scene`` pixels. The
-    motion is decoded as :func:`predict` does.
+    motion is decoded as :func:`predict` does. With the ``blend`` objective every frame is solved exactly, on a
+    basis rendered once at the first frame, so warm and cold frames give the same weights (each frame's
+    reconstruction error is still estimated on ``config.error_pixels``).
     """
 
     def __init__(self, run: TrainedRun, config: ReplanConfig | None = None, time_steps: int | None = None) -> None:
@@ -504,6 +603,7 @@ class Replanner:
         self.warm_tto = dataclasses.replace(
             run.config.tto, steps=self.config.steps, pixels_per_scene=self.config.pixels_per_scene, lr=self.config.lr, anneal_until=0.0, starts=1
         )
+        self._basis: torch.Tensor | None = None  # (N_train, F) the blend objective's basis, from the first frame
         self.reset()
 
     def reset(self) -> None:
@@ -515,11 +615,14 @@ class Replanner:
         started = time.perf_counter()
         run, scenes = self.run, [scene]
         run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
+        if run.config.tto.objective == "blend" and self._basis is None:
+            self._basis = blend_basis(run.model, run.modality, scene, run.config.tto)
         if self._weights is None:
-            result = test_time_optimise(run.model, run.modality, scenes, run.config.tto)
+            result = test_time_optimise(run.model, run.modality, scenes, run.config.tto, basis=self._basis)
         else:
             result = test_time_optimise(
-                run.model, run.modality, scenes, self.warm_tto, start_weights=self._weights, recheck=self.config.recheck, error_samples=self.config.error_pixels
+                run.model, run.modality, scenes, self.warm_tto, start_weights=self._weights, recheck=self.config.recheck,
+                error_samples=self.config.error_pixels, basis=self._basis,
             )
         self._weights = result.weights
         prediction = _decoded(run, scenes, result, self.time_steps)

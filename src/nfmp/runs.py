@@ -23,15 +23,15 @@ from pathlib import Path
 import torch
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
-from nfmp.config import ImplicitConfig, SurfaceConfig
+from nfmp.config import ImplicitConfig, SurfaceConfig, TTOConfig
 from nfmp.errors import CheckpointError
 
 MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 6
-"""6: ``train.steps`` counts passes over the demos, ``train.precision`` and ``tto.precision``; 5: ``model.surface``;
+RUN_VERSION = 7
+"""7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and ``tto.precision``; 5: ``model.surface``;
 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config (2: modalities named in the config,
 ``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
 
@@ -120,6 +120,8 @@ def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
         meta = _upgrade_from_v4(meta)
     if version <= 5:
         meta = _upgrade_from_v5(meta)
+    if version <= 6:
+        meta = _upgrade_from_v6(meta)
     return meta
 
 
@@ -176,6 +178,19 @@ def _upgrade_from_v5(meta: dict) -> dict:
         if isinstance(train, dict) and isinstance(train.get("steps"), int) and isinstance(train.get("demos_per_step"), int):
             if 0 < train["demos_per_step"] < demos:
                 train["steps"] = -(-train["steps"] * train["demos_per_step"] // demos)
+    meta["run_version"] = 6
+    return meta
+
+
+def _upgrade_from_v6(meta: dict) -> dict:
+    """v6: test-time optimisation minimised the scene field's loss alone; such a run keeps ``tto.objective``
+    ``field``, as it was calibrated and scored (``--set tto.objective=blend`` switches it)."""
+    meta = json.loads(json.dumps(meta))
+    config = meta.get("config")
+    tto = config.get("tto") if meta.get("method", "nfmp") == "nfmp" and isinstance(config, dict) else None
+    if isinstance(tto, dict):
+        tto.setdefault("objective", "field")
+        tto.setdefault("blur", TTOConfig.blur)
     meta["run_version"] = RUN_VERSION
     return meta
 

@@ -32,7 +32,8 @@ class SceneModality(ABC):
     Class attributes: ``name`` (registry key, written in manifests and checkpoints), ``coord_dim`` and
     ``value_dim`` (the field maps ``coord_dim`` coordinates to ``value_dim`` values) and ``file_name`` (what a
     scene file is called inside a demo's folder when a dataset is written). ``one_signature``: every
-    observation of a dataset must have the same :meth:`signature` (images of one size).
+    observation of a dataset must have the same :meth:`signature` (images of one size). ``blendable``: it has
+    :meth:`blend_features`, for the ``blend`` objective of test-time optimisation.
     """
 
     name: ClassVar[str]
@@ -40,6 +41,7 @@ class SceneModality(ABC):
     value_dim: ClassVar[int]
     file_name: ClassVar[str]
     one_signature: ClassVar[bool] = False
+    blendable: ClassVar[bool] = False
 
     @classmethod
     def from_config(cls, config: ModelConfig | None) -> SceneModality:
@@ -75,6 +77,13 @@ class SceneModality(ABC):
     @abstractmethod
     def export(self, field: FieldEvaluator, signature: list) -> list[Any]:
         """The observations a trained field describes for M embeddings (e.g. images of ``signature``'s size)."""
+
+    def blend_features(self, values: torch.Tensor, signature: list, blur: float) -> torch.Tensor:
+        """Features ``(M, F)`` of M whole scenes, ``values (M, P, value_dim)`` at every sample of their bank
+        (:meth:`SceneBank.everything`) of a model trained on ``signature``, blurred by a Gaussian of standard
+        deviation ``blur`` (normalised coordinates), whose convex blends the ``blend`` objective of test-time
+        optimisation fits (:class:`nfmp.config.TTOConfig`); only for modalities with :attr:`blendable`."""
+        raise NotImplementedError(f"the {self.name!r} scene modality has no blend features")
 
     def save_export(self, exported: Any, stem: Path) -> Path:
         """Write one :meth:`export` result as ``stem`` plus the file's suffix; returns the path. The default writes

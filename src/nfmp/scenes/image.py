@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from PIL import Image, UnidentifiedImageError
+from torch.nn import functional
 
 from nfmp.errors import DatasetError
 from nfmp.scenes.base import FieldEvaluator, GridBank, SceneModality
@@ -22,6 +23,20 @@ def pixel_grid(height: int, width: int) -> torch.Tensor:
     cols = (torch.arange(width, dtype=torch.float32) + 0.5) / width - 0.5
     grid = torch.stack(torch.meshgrid(rows, cols, indexing="ij"), dim=-1)
     return grid.reshape(-1, 2)
+
+
+def gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """``(M, C, H, W)`` images blurred by a separable Gaussian of standard deviation ``sigma`` pixels (edges
+    replicated, kernel cut at 3 sigma): same shape."""
+    radius = max(1, int(np.ceil(3.0 * sigma)))
+    offsets = torch.arange(-radius, radius + 1, dtype=images.dtype, device=images.device)
+    kernel = torch.exp(-0.5 * (offsets / sigma) ** 2)
+    kernel = kernel / kernel.sum()
+    channels = images.shape[1]
+    rows = functional.pad(images, (radius, radius, 0, 0), mode="replicate")
+    rows = functional.conv2d(rows, kernel.view(1, 1, 1, -1).expand(channels, 1, 1, -1), groups=channels)
+    columns = functional.pad(rows, (0, 0, radius, radius), mode="replicate")
+    return functional.conv2d(columns, kernel.view(1, 1, -1, 1).expand(channels, 1, -1, 1), groups=channels)
 
 
 def image_to_values(images: np.ndarray) -> torch.Tensor:
@@ -44,6 +59,7 @@ class RGBImageModality(SceneModality):
     value_dim = 3
     file_name = "scene.png"
     one_signature = True
+    blendable = True
 
     def read(self, path: Path) -> np.ndarray:
         """A PNG or JPEG file as ``(H, W, 3)`` uint8 (RGBA, grey and palette images are converted)."""
@@ -104,6 +120,16 @@ class RGBImageModality(SceneModality):
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Mean squared colour error per scene (colours in [-0.5, 0.5])."""
         return ((predicted - target) ** 2).mean(dim=(1, 2))
+
+    def blend_features(self, values: torch.Tensor, signature: list, blur: float) -> torch.Tensor:
+        """Colours ``(M, H * W, 3)`` blurred by ``blur`` times the image's larger side, then kept every
+        ``max(1, sigma // 2)`` pixels (the blurred image varies slowly; this keeps the least squares small):
+        ``(M, F)``."""
+        height, width = int(signature[0]), int(signature[1])
+        sigma = blur * max(height, width)
+        stride = max(1, int(sigma // 2))
+        images = values.reshape(len(values), height, width, 3).permute(0, 3, 1, 2)
+        return gaussian_blur(images, sigma)[:, :, ::stride, ::stride].reshape(len(values), -1)
 
     def export(self, field: FieldEvaluator, signature: list) -> list[np.ndarray]:
         """Images of ``signature``'s size ``[H, W, 3]`` rendered from the field, one per embedding."""
