@@ -2,9 +2,12 @@
 task parameters (the benchmark's ``train_3``), each unseen scene gets the **multilinear interpolation weights of its
 true task parameters** on that grid (bilinear on peg-in-hole's 3x3, trilinear on wall-avoidance's 3x3x3: the
 weights a perfect test-time optimisation would find if the motion were linear between neighbouring
-demonstrations), and is scored twice: the motion field decoded at those weights' embedding (what NFMP produces),
-and the demonstrated motions blended with those weights (no network at all). Joint error and simulated success per
-set, mean over seeds:
+demonstrations), and is scored three ways: the motion field decoded at those weights' embedding (what NFMP
+produces), the demonstrated joint trajectories blended with those weights (no network at all), and the
+demonstrations' **tool-centre paths** blended with them, then followed by inverse kinematics with the tool pointing
+down (a motion represented in the task's space). A fourth row blends the tool-centre paths with the weights of the
+``blend`` test-time optimisation (``tto.objective=blend``) instead of the ideal ones. Joint error and simulated
+success per set, mean over seeds:
 
     .venv/bin/python benchmarks/bench_hull_limit.py --bench BENCH --runs RUNS [--tasks peg-in-hole,wall-avoidance] \\
         [--seeds 0,1,2] [--jobs 2]
@@ -16,6 +19,7 @@ set, mean over seeds:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -38,20 +42,38 @@ def grid_weights(train: np.ndarray, queries: np.ndarray) -> np.ndarray:
     return weights
 
 
+KINDS = (
+    ("decoded", "grid interpolation, motion field decoded"),
+    ("blended", "grid interpolation, demos' joint angles blended"),
+    ("tcp", "grid interpolation, demos' tool paths blended, IK"),
+    ("tto_tcp", "blend TTO's weights, demos' tool paths blended, IK"),
+)
+"""Each scoring: (record key, table label)."""
+
+
 def score(bench: Path, runs: Path, task: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)
     from nfmp.data import load_dataset
     from nfmp.eval.metrics import joint_error
-    from nfmp.infer import decode_motion, load_run
+    from nfmp.infer import decode_motion, load_run, test_time_optimise
     from nfmp.motions import best_trajectories
     from nfmp.sim.execute import execute_trajectories
+    from nfmp.sim.experts import follow_path
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
 
     run = load_run(runs / task / f"seed_{seed}")
+    blend = dataclasses.replace(run.config.tto, objective="blend")
     train = load_dataset(bench / "data" / task / "train_3")
     demos = train.trajectories(100)
     world = World(get_task(task).robot_config())
+    tool_paths = np.stack([world.robot.tcp_positions(q) for q in demos])  # (N, T, 3) m
+
+    def followed(weights: np.ndarray) -> np.ndarray:
+        """Blended tool paths followed by IK, each seeded with the start of its heaviest demo."""
+        paths = np.tensordot(weights, tool_paths, 1)
+        return np.stack([follow_path(world.robot, path, demos[np.argmax(row), 0])[0] for path, row in zip(paths, weights)])
+
     records = []
     try:
         for name in SETS:
@@ -59,7 +81,13 @@ def score(bench: Path, runs: Path, task: str, seed: int) -> list[dict]:
             truth = dataset.trajectories(100)
             weights = grid_weights(train.task_parameter_matrix(), dataset.task_parameter_matrix())
             embeddings = torch.from_numpy(weights).float() @ run.model.embeddings.detach()
-            motions = {"decoded": best_trajectories(decode_motion(run.model, embeddings, 100)[0]), "blended": np.tensordot(weights, demos, 1)}
+            found = test_time_optimise(run.model, run.modality, dataset.scenes(), blend).weights
+            motions = {
+                "decoded": best_trajectories(decode_motion(run.model, embeddings, 100)[0]),
+                "blended": np.tensordot(weights, demos, 1),
+                "tcp": followed(weights),
+                "tto_tcp": followed(found),
+            }
             record = {"task": task, "seed": seed, "set": name}
             for kind, motion in motions.items():
                 record[f"{kind}_error_deg"] = float(np.degrees(joint_error(motion, truth)).mean())
@@ -83,7 +111,7 @@ def main() -> None:
         records = [r for future in [pool.submit(score, args.bench, args.runs, t, s) for t, s in units] for r in future.result()]
     print("| task | weights | " + " | ".join(SETS) + " |\n|---|---|" + "---|" * len(SETS))
     for task in args.tasks.split(","):
-        for kind, label in (("decoded", "grid interpolation, motion field decoded"), ("blended", "grid interpolation, demos blended")):
+        for kind, label in KINDS:
             cells = []
             for name in SETS:
                 rows = [r for r in records if r["task"] == task and r["set"] == name]

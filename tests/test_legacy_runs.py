@@ -89,11 +89,11 @@ def test_a_format_5_run_that_drew_some_demos_a_step_keeps_its_optimiser_steps():
 
 
 def test_a_format_6_run_keeps_the_field_objective_it_was_scored_with():
-    """Format 6 had one TTO objective, the scene field's loss; new runs default to the blend objective."""
+    """Format 6 had one TTO objective, the scene field's loss; new runs default to ``auto`` (blend for images)."""
     old = json.loads(json.dumps(preset("demo").to_dict()))
     for key in ("objective", "blur"):
         del old["tto"][key]
     upgraded = upgrade_meta({"run_version": 6, "method": "nfmp", "config": old, "dataset": {}}, "old-run")
     tto = Config.from_dict(upgraded["config"]).tto
     assert upgraded["run_version"] == RUN_VERSION and tto.objective == "field" and tto.blur == preset("demo").tto.blur
-    assert preset("demo").tto.objective == "blend"
+    assert preset("demo").tto.objective == "auto"

@@ -8,7 +8,7 @@ import torch
 
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, fit_hull_to_motion, predict, render_scenes
+from nfmp.infer import decode_motion, fit_hull_to_motion, predict, render_scenes, tto_objective
 from nfmp.infer import test_time_optimise as optimise_scenes
 from nfmp.methods import NFMPMethod
 from nfmp.motions import best_trajectories
@@ -168,5 +168,7 @@ def test_blend_results_do_not_depend_on_the_batch_and_other_modalities_are_refus
         assert np.array_equal(together.weights[order], other.weights)
         assert torch.equal(together.embeddings[order], other.embeddings)
         assert np.array_equal(together.reconstruction_error[order], other.reconstruction_error)
-    with pytest.raises(ConfigError, match="'sdf' scene modality has none: use 'field'"):
+    with pytest.raises(ConfigError, match="'sdf' scene modality has none: use 'field' or 'auto'"):
         optimise_scenes(model, SignedDistanceModality(), scenes, config)
+    assert tto_objective(dataclasses.replace(config, objective="auto"), SignedDistanceModality()) == "field"
+    assert tto_objective(dataclasses.replace(config, objective="auto"), modality) == "blend"

@@ -188,7 +188,7 @@ class TrainConfig:
 
 
 TTO_INITS = ("uniform", "best-demo")
-TTO_OBJECTIVES = ("field", "blend")
+TTO_OBJECTIVES = ("auto", "field", "blend")
 
 
 @dataclass(frozen=True)
@@ -208,7 +208,9 @@ class TTOConfig:
     standard deviation ``blur`` (in the scene's normalised coordinates: a share of the image side), solved exactly
     (non-negative least squares); the motion is then decoded at those weights' embedding as with ``field``. A
     box between two training positions is not drawn by any hull embedding, nor by a blend of sharp renders, but
-    a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole").
+    a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``blend``
+    needs scenes on one grid (RGB images); ``auto`` (the default) is ``blend`` for them and ``field`` otherwise
+    (:func:`nfmp.infer.tto_objective`).
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -222,7 +224,7 @@ class TTOConfig:
     init_logit: float = 2.0
     seed: int = 0
     precision: str = "fp32"
-    objective: str = "blend"
+    objective: str = "auto"
     blur: float = 0.08
 
 

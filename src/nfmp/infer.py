@@ -171,7 +171,8 @@ def test_time_optimise(
     generator) instead of computing it over every sample: the full-image error of a 128 x 128 scene costs more
     than a few re-planning steps.
 
-    With ``config.objective`` ``blend`` the weights are the exact solution of the blend objective
+    With ``config.objective`` ``blend`` (or ``auto`` on a :attr:`SceneModality.blendable` modality,
+:func:`tto_objective`) the weights are the exact solution of the blend objective
     (:func:`blend_weights`) on ``basis`` (:func:`blend_basis`; computed here when ``None``): no steps, no samples,
     so ``start_weights`` and ``recheck`` do not change them (every scene counts as warm) and ``loss_history`` has
     one row, the blend objective at the solution.
@@ -185,8 +186,7 @@ def test_time_optimise(
         raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
     if leave_out is not None and len(leave_out) != len(scenes):
         raise ValueError(f"leave_out needs one training index per scene, got {len(leave_out)} for {len(scenes)} scenes")
-    if config.objective == "blend":
-        _check_blendable(modality)
+    if tto_objective(config, modality) == "blend":
         if basis is None:
             basis = blend_basis(model, modality, scenes[0], config)
         return _blend_optimise(model, modality, scenes, config, basis, leave_out, start_logits is not None, error_samples)
@@ -300,9 +300,20 @@ def blend_basis(model: NFMP, modality: SceneModality, scene: Any, config: TTOCon
     return modality.blend_features(values.float(), modality.signature(scene), config.blur).double().cpu()
 
 
+def tto_objective(config: TTOConfig, modality: SceneModality) -> str:
+    """The objective ``config.objective`` names for scenes of ``modality``: ``auto`` is ``blend`` where the
+    modality is :attr:`SceneModality.blendable` (RGB images) and ``field`` elsewhere; ``blend`` on another
+    modality raises :class:`ConfigError`."""
+    if config.objective == "auto":
+        return "blend" if modality.blendable else "field"
+    if config.objective == "blend":
+        _check_blendable(modality)
+    return config.objective
+
+
 def _check_blendable(modality: SceneModality) -> None:
     if not modality.blendable:
-        raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {modality.name!r} scene modality has none: use 'field'")
+        raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {modality.name!r} scene modality has none: use 'field' or 'auto'")
 
 
 def _render(model: NFMP, coords: torch.Tensor, embedding: torch.Tensor, chunk: int = 16384) -> torch.Tensor:
@@ -615,7 +626,7 @@ class Replanner:
         started = time.perf_counter()
         run, scenes = self.run, [scene]
         run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
-        if run.config.tto.objective == "blend" and self._basis is None:
+        if tto_objective(run.config.tto, run.modality) == "blend" and self._basis is None:
             self._basis = blend_basis(run.model, run.modality, scene, run.config.tto)
         if self._weights is None:
             result = test_time_optimise(run.model, run.modality, scenes, run.config.tto, basis=self._basis)
