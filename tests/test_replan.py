@@ -77,6 +77,17 @@ def test_the_replanner_follows_a_moving_scene_as_well_as_cold_tto_and_faster(tra
     assert warm[3].prediction.trajectories.shape == (1, 100, 3) and warm[3].prediction.tto.weights.shape == (1, 9)
 
 
+def test_with_the_blend_objective_every_frame_is_solved_exactly_on_one_basis(trained_run, moving):
+    blend = dataclasses.replace(trained_run, config=trained_run.config.replace(tto=dataclasses.replace(trained_run.config.tto, objective="blend")))
+    scenes = moving.scene_list()[:4]
+    planner = Replanner(blend)
+    warm = [planner.plan(scene) for scene in scenes]
+    cold = optimise_scenes(blend.model, blend.modality, scenes, blend.config.tto)
+    assert [f.start for f in warm] == ["cold", "warm", "warm", "warm"]
+    assert np.array_equal(np.concatenate([f.prediction.tto.weights for f in warm]), cold.weights)  # warm or cold alike
+    assert planner._basis is not None and planner._basis.shape[0] == len(blend.model.embeddings)
+
+
 def test_after_a_jump_the_recheck_restarts_from_the_best_demo_and_bad_options_are_refused(trained_run, moving, synthetic_train):
     far = synthetic_train.scene_list()[8]  # the grid's far corner, (1, 1); the frames start at (0.15, 0.3)
     for recheck, start in ((True, "demo"), (False, "warm")):

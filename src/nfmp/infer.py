@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from scipy.optimize import nnls
 from tqdm.auto import tqdm
 
 from nfmp.checkpoint import load_module_state
@@ -172,10 +173,10 @@ def test_time_optimise(
     than a few re-planning steps.
 
     With ``config.objective`` ``blend`` (or ``auto`` on a :attr:`SceneModality.blendable` modality,
-:func:`tto_objective`) the weights are the exact solution of the blend objective
-    (:func:`blend_weights`) on ``basis`` (:func:`blend_basis`; computed here when ``None``): no steps, no samples,
-    so ``start_weights`` and ``recheck`` do not change them (every scene counts as warm) and ``loss_history`` has
-    one row, the blend objective at the solution.
+    :func:`tto_objective`) the weights are the exact solution of the blend objective (:func:`blend_weights`) on
+    ``basis`` (:func:`blend_basis`; computed here when ``None``): no steps, no samples, so ``start_weights`` and
+    ``recheck`` do not change them (every scene counts as warm) and ``loss_history`` has one row, the blend
+    objective at the solution.
     """
     if error_samples < 0:
         raise ConfigError(f"error_samples must be >= 0 (0: every sample), got {error_samples}")
@@ -328,8 +329,6 @@ def blend_weights(basis: np.ndarray, target: np.ndarray, allowed: np.ndarray | N
     Non-negative least squares (Lawson-Hanson, exact) with the sum-to-one constraint as an extra row of weight
     :data:`BLEND_SUM_WEIGHT`, then normalised.
     """
-    from scipy.optimize import nnls
-
     allowed = np.ones(len(basis), bool) if allowed is None else np.asarray(allowed, bool)
     columns = basis[allowed].T
     row = BLEND_SUM_WEIGHT * float(np.linalg.norm(columns, axis=0).mean())

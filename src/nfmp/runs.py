@@ -31,9 +31,9 @@ STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
 RUN_VERSION = 7
-"""7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and ``tto.precision``; 5: ``model.surface``;
-4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config (2: modalities named in the config,
-``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
+"""7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
+``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config
+(2: modalities named in the config, ``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
 
 
 def dataset_summary(dataset, trajectory_steps: int) -> dict:
