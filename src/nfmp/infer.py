@@ -273,11 +273,7 @@ def _optimise_batch(
             param.requires_grad_(flag)
     with torch.no_grad():
         weights, embeddings = _hull_embeddings(rows, hull_rows, train_codes)
-        if error_samples:
-            coords, targets = bank.sample_each(scene_index, error_samples, [_generator(config.seed, f"error {s}", d) for s in range(config.starts) for d in digests])
-            errors = _scene_losses(model, modality, coords, targets, embeddings, ALL_BANDS).cpu().numpy()
-        else:
-            errors = scene_reconstruction_error(model, modality, bank, embeddings, scene_index)
+    errors = _final_errors(model, modality, bank, scene_index, embeddings, config, digests, error_samples)
     best = errors.reshape(config.starts, len(scenes)).argmin(axis=0) * len(scenes) + np.arange(len(scenes))
     return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best], None if start_logits is None else warm)
 
@@ -366,15 +362,31 @@ def _blend_optimise(
     weights = torch.from_numpy(np.stack(rows)).float().to(device)
     codes = model.embeddings.detach()
     embeddings = torch.cat([row[None] @ codes for row in weights])  # one row at a time, as _hull_embeddings
-    bank = bank.to(device)
-    with torch.no_grad():
-        if error_samples:
-            digests = [modality.content_digest(scene) for scene in scenes]
-            coords, targets = bank.sample_each(torch.arange(len(scenes), device=device), error_samples, [_generator(config.seed, "error 0", d) for d in digests])
-            errors = _scene_losses(model, modality, coords, targets, embeddings, ALL_BANDS).cpu().numpy()
-        else:
-            errors = scene_reconstruction_error(model, modality, bank, embeddings)
+    digests = [modality.content_digest(scene) for scene in scenes]
+    errors = _final_errors(model, modality, bank.to(device), torch.arange(len(scenes), device=device), embeddings, config, digests, error_samples)
     return TTOResult(weights.cpu().numpy(), embeddings, errors, np.array([losses]), np.ones(len(scenes), bool) if warm_started else None)
+
+
+def _final_errors(
+    model: NFMP,
+    modality: SceneModality,
+    bank: SceneBank,
+    scene_index: torch.Tensor,
+    embeddings: torch.Tensor,
+    config: TTOConfig,
+    digests: list[bytes],
+    error_samples: int,
+) -> np.ndarray:
+    """:attr:`TTOResult.reconstruction_error` ``(B,)`` of ``embeddings (B, k)`` for scenes ``scene_index (B,)`` of
+    ``bank`` (start-major when there are several starts per scene): over every sample, or estimated on
+    ``error_samples`` samples drawn with each scene's own generator (one per start, from ``digests``)."""
+    with torch.no_grad():
+        if not error_samples:
+            return scene_reconstruction_error(model, modality, bank, embeddings, scene_index)
+        starts = len(scene_index) // len(digests)
+        generators = [_generator(config.seed, f"error {s}", d) for s in range(starts) for d in digests]
+        coords, targets = bank.sample_each(scene_index, error_samples, generators)
+        return _scene_losses(model, modality, coords, targets, embeddings, ALL_BANDS).cpu().numpy()
 
 
 def _hull_embeddings(rows: list[torch.Tensor], hull: Sequence[torch.Tensor], codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
