@@ -5,7 +5,8 @@ and a CNMP or NFMP fit can land far away from a tiny difference; a test limit mu
 This fits every case of ``tests/test_baselines.py`` (synthetic task, 3x3 grid, scored on it and on the 4x4 grid),
 the NFMP model of ``tests/test_end_to_end.py``, the out-of-distribution margins of ``tests/test_ood.py``
 (``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image; the same trained
-model as ``nfmp``), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
+model as ``nfmp``), test_tto's field TTO on the training scenes of that model (``own-demo``: how many of the 9
+find their own demo, and the mean joint error of their motions, deg), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
 ``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
 error to the first one, rad), the two-way implicit fit of ``tests/test_implicit.py`` (``implicit``: the worst
 mean error of a side's expert to its matched mode and the least to the other mode, rad) and the surface field of
@@ -13,7 +14,7 @@ mean error of a side's expert to its matched mode and the least to the other mod
 error, mm; ``surface-mixture``: the largest weight error and motion error, deg, of TTO on known mixtures) with
 every seed and thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood plugin grouped implicit surface-volume surface-mixture]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood own-demo plugin grouped implicit surface-volume surface-mixture]
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from test_implicit import train_two_way, two_way_errors  # noqa: E402
 from test_ood import odd_scenes  # noqa: E402
 from test_plugins import CENTRES, LineMotion, SignalScenes, train_toy  # noqa: E402
 from test_sdf import MIXTURES, mixture_errors, train_spheres, volume_errors  # noqa: E402
+from test_tto import own_demo_errors  # noqa: E402
 
 from nfmp.data.synthetic import grid_dataset, render_scene  # noqa: E402
 from nfmp.eval.benchmark import machine  # noqa: E402
@@ -89,6 +91,14 @@ def ood_ratios(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
     return float(ratio[: len(scenes)].max()), float(ratio[len(scenes) :].min())
 
 
+def own_demo_numbers(seed: int, train_set, folder: Path) -> tuple[float, float]:
+    """test_tto's field TTO on the training scenes of the small NFMP model: how many of the 9 find their own demo
+    (largest weight), and the mean joint error (deg) of their motions to their own demos."""
+    own, errors = own_demo_errors(load_run(small_nfmp_run(seed, train_set, folder)), train_set)
+    print(f"    per scene (deg): {np.array2string(errors, precision=2)}, own demo: {own.astype(int)}", file=sys.stderr)
+    return float(own.sum()), float(errors.mean())
+
+
 def plugin_errors(seed: int, folder: Path) -> tuple[float, float]:
     """test_plugins' worst end-point error over the unseen signals and its final motion loss."""
     config = _tiny_config(steps=400, seed=seed)
@@ -123,6 +133,7 @@ def surface_errors(case: str, seed: int, folder: Path) -> tuple[float, float]:
 LIMITS = {
     "nfmp": "NFMP deg / ratio to nearest < 0.75",
     "ood": "unseen error / bound <= 1 / blank or noise error / bound > 3",
+    "own-demo": "own demo found >= 8 of 9 / mean error < 1.5 deg",
     "plugin": "end-point error < 0.06 / motion loss < 1e-3",
     "grouped": "to the mean < 0.04 / to the first > 0.06",
     "implicit": "two modes in each scene; right mode < 0.32 / wrong mode > 0.45",
@@ -135,7 +146,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "own-demo", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture"])
     args = parser.parse_args()
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
@@ -153,6 +164,8 @@ def main() -> None:
                         values.append(nfmp_ratio(seed, train_set, test_set, Path(folder)))
                     elif case == "ood":
                         values.append(ood_ratios(seed, train_set, test_set, Path(folder)))
+                    elif case == "own-demo":
+                        values.append(own_demo_numbers(seed, train_set, Path(folder)))
                     elif case == "plugin":
                         values.append(plugin_errors(seed, Path(folder)))
                     elif case == "grouped":

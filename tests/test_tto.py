@@ -39,13 +39,22 @@ def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
     assert result.reconstruction_error.shape == (3,) and (result.reconstruction_error < 1e-3).all()
 
 
-def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_train):
-    result = optimise_scenes(trained_run.model, trained_run.modality, synthetic_train.scenes(), trained_run.config.tto)
-    assert (result.weights.argmax(axis=1) == np.arange(len(synthetic_train))).sum() >= 8
-    solutions, _ = decode_motion(trained_run.model, result.embeddings, 100)
+def own_demo_errors(run, train_set) -> tuple[np.ndarray, np.ndarray]:
+    """TTO (the run's own config) on the training scenes: ``(N,)`` whether each scene's largest weight is its own
+    demo, and ``(N,)`` the joint error (deg) of its decoded motion to its own demo."""
+    result = optimise_scenes(run.model, run.modality, train_set.scenes(), run.config.tto)
+    solutions, _ = decode_motion(run.model, result.embeddings, 100)
     assert all(s.trajectories.shape == (1, 100, 3) and s.costs.tolist() == [0.0] for s in solutions)
-    found = best_trajectories(solutions)
-    assert (joint_error(found, synthetic_train.trajectories(100)) * DEG).mean() < 1.5
+    errors = joint_error(best_trajectories(solutions), train_set.trajectories(100)) * DEG
+    return result.weights.argmax(axis=1) == np.arange(len(train_set)), errors
+
+
+def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_train):
+    own, errors = own_demo_errors(trained_run, synthetic_train)
+    assert own.sum() >= 8
+    # The paper's TTO can leave one training scene far off its demo (10-14 deg in 2 of 10 seed and thread runs,
+    # own demo found or not) while the others land within 0.05-1.36 deg (BENCHMARKS.md, "Test limits").
+    assert (errors < 2.0).sum() >= 8, errors
 
 
 def test_the_uniform_start_is_the_mean_embedding(trained_run, synthetic_train):
