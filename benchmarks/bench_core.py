@@ -1,4 +1,5 @@
-"""Time one training step (9 demos) and test-time optimisation per scene (16 scenes together) for each preset
+"""Time one training step (9 demos) and test-time optimisation per scene (16 scenes together; the step-based
+``field`` objective per step and, for images, the ``blend`` objective per call) for each preset
 and hypernetwork form, on 128x128 RGB scenes and on surface scenes (``sdf``: 50,000 signed-distance samples per
 scene, as fused depth gives them), with peak memory.
 
@@ -49,7 +50,9 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
     from nfmp.scenes import SurfaceSamples
     from nfmp.train import Trainer
 
-    overrides = [f"model.hyper.form={form}", "train.demos_per_step=0", f"train.precision={precision}", f"tto.precision={precision}"]
+    # The step-based TTO (``field``) is timed per step; the ``blend`` objective, the default for images, is timed
+    # on its own below (it takes no steps).
+    overrides = [f"model.hyper.form={form}", "train.demos_per_step=0", f"train.precision={precision}", f"tto.precision={precision}", "tto.objective=field"]
     if pixels:
         overrides += [f"train.pixels_per_scene={pixels}", f"tto.pixels_per_scene={pixels}"]
     config = with_overrides(preset(preset_name), overrides)
@@ -79,12 +82,13 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
                 step_times.append(time.perf_counter() - started)
     scenes = [d.scene for d in demos(16, "t")]
 
-    def tto_seconds(steps: int) -> float:
+    def tto_seconds(steps: int, objective: str = "field") -> float:
         """Median of 3 runs: one run of a few steps is too short to time on a shared machine."""
+        tto = dataclasses.replace(config.tto, steps=steps, objective=objective)
         seconds = []
         for _ in range(3):
             started = time.perf_counter()
-            test_time_optimise(trainer.model, trainer.model.scene_modality, scenes, dataclasses.replace(config.tto, steps=steps), batch_size=16)
+            test_time_optimise(trainer.model, trainer.model.scene_modality, scenes, tto, batch_size=16)
             seconds.append(time.perf_counter() - started)
         return float(np.median(seconds))
 
@@ -93,6 +97,7 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
     short = tto_seconds(2)
     per_step = (tto_seconds(2 + tto_steps) - short) / tto_steps
     fixed = max(short - 2 * per_step, 0.0)
+    blend = tto_seconds(config.tto.steps, "blend") / 16 if trainer.model.scene_modality.blendable else None
     return {
         "preset": preset_name,
         "form": form,
@@ -108,6 +113,7 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
         "tto_step_ms_16_scenes": 1000 * per_step,
         "tto_fixed_s_16_scenes": fixed,
         "tto_s_per_scene": (fixed + per_step * config.tto.steps) / 16,
+        "tto_blend_s_per_scene": blend,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "threads": torch.get_num_threads(),
     }
@@ -150,12 +156,13 @@ def main() -> None:
     from nfmp.eval.benchmark import machine
 
     print(f"\nmachine: {machine(args.device)}, Python {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
-    print("| preset | hypernet | scenes | precision | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | TTO step, 16 scenes (ms) | TTO fixed, 16 scenes (s) | TTO per scene (s, preset's steps) | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| preset | hypernet | scenes | precision | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | field TTO step, 16 scenes (ms) | field TTO fixed, 16 scenes (s) | field TTO per scene (s, preset's steps) | blend TTO per scene (s) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['preset']} | {r['form']} | {r['modality']} | {r['precision']} | {r['parameters'] / 1e6:.2f} M | {r['pixels']} | {r['train_step_ms']:.0f} | "
-            f"{r['tto_pixels']} | {r['tto_step_ms_16_scenes']:.0f} | {r['tto_fixed_s_16_scenes']:.1f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | {r['peak_rss_mb']:.0f} |"
+            f"{r['tto_pixels']} | {r['tto_step_ms_16_scenes']:.0f} | {r['tto_fixed_s_16_scenes']:.1f} | {r['tto_s_per_scene']:.2f} ({r['tto_steps']} steps) | "
+            f"{'n/a' if r['tto_blend_s_per_scene'] is None else format(r['tto_blend_s_per_scene'], '.3f')} | {r['peak_rss_mb']:.0f} |"
         )
 
 
