@@ -475,6 +475,16 @@ def format_table(report: dict) -> str:
     return "\n\n".join([f"# Generalisation benchmark ({report['config']['preset']} preset): the paper's Table II", *blocks, _caption(report, seeds)])
 
 
+def _tto_words(tto: dict) -> str:
+    """How NFMP's test-time optimisation ran, from its config section as the report stores it."""
+    steps = f"{tto['steps']} TTO steps per scene on the field's loss"
+    objective = tto.get("objective", "field")  # reports from before the objective existed: field
+    if objective == "field":
+        return steps
+    blend = f"TTO by the blend of the training embeddings' renders (blurred by {tto['blur']} of the image side)"
+    return f"{blend} on images, else {steps}" if objective == "auto" else blend
+
+
 def _caption(report: dict, seeds: int) -> str:
     config = report["config"]
     budgets = []
@@ -482,8 +492,8 @@ def _caption(report: dict, seeds: int) -> str:
         if name == "nfmp":
             overrides = f", overrides {', '.join(config['nfmp_overrides'])}" if config["nfmp_overrides"] else ""
             budgets.append(
-                f"NFMP `{budget['preset']}` preset{overrides}: {budget['train']['steps']} training steps, "
-                f"{budget['tto']['steps']} TTO steps per scene, final weights"
+                f"NFMP `{budget['preset']}` preset{overrides}: {budget['train']['steps']} training steps, final weights, "
+                + _tto_words(budget["tto"])
             )
         elif "selection" in budget:
             budgets.append(f"{_LABELS.get(name, name)} `{budget['preset']}` preset: " + _cnmp_budget_words(report, name, budget))
