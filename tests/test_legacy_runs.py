@@ -97,3 +97,10 @@ def test_a_format_6_run_keeps_the_field_objective_it_was_scored_with():
     tto = Config.from_dict(upgraded["config"]).tto
     assert upgraded["run_version"] == RUN_VERSION and tto.objective == "field" and tto.blur == preset("demo").tto.blur
     assert preset("demo").tto.objective == "auto"
+
+
+def test_a_format_7_run_kept_its_learning_rates_constant():
+    old = json.loads(json.dumps(preset("demo").to_dict()))
+    del old["train"]["final_lr_fraction"]
+    upgraded = upgrade_meta({"run_version": 7, "method": "nfmp", "config": old, "dataset": {}}, "old-run")
+    assert upgraded["run_version"] == RUN_VERSION and Config.from_dict(upgraded["config"]).train.final_lr_fraction == 1.0

@@ -1,5 +1,6 @@
 """Training mechanics: logs, atomic checkpoints, exact resume, safe loading of bad files, configs."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,7 +12,7 @@ from nfmp.config import PRESETS, Config, preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.infer import load_run
-from nfmp.train import Trainer, train
+from nfmp.train import AUTO_FINAL_LR_FRACTION, Trainer, resolved_config, train
 
 
 @pytest.fixture(scope="module")
@@ -45,9 +46,9 @@ def test_same_seed_same_result_and_other_seed_differs(tmp_path, tiny_data, tiny_
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 
-@pytest.mark.parametrize("demos_per_step", [0, 4])
-def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step, tiny_config):
-    config = tiny_config(steps=8, demos_per_step=demos_per_step)
+@pytest.mark.parametrize(("demos_per_step", "final_lr_fraction"), [(0, 1.0), (4, 1.0), (0, 0.1)])
+def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step, final_lr_fraction, tiny_config):
+    config = tiny_config(steps=8, demos_per_step=demos_per_step, final_lr_fraction=final_lr_fraction)
     train(tiny_data, config, tmp_path / "full", show_progress=False)
     Trainer(tiny_data, config, tmp_path / "cut").run(show_progress=False, stop_after=3)  # checkpoint at step 3
     assert not (tmp_path / "cut" / "model.safetensors").exists()
@@ -59,6 +60,35 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step,
     assert all(torch.equal(full[k], resumed[k]) for k in full)
     log = [json.loads(line)["step"] for line in (tmp_path / "cut" / "log.jsonl").read_text().splitlines()]
     assert log == list(range(1, 8 * len(tiny_data) // (demos_per_step or len(tiny_data)) + 1))  # 4 a step: 8 passes take 2.25x the steps
+
+
+def test_learning_rates_stay_until_every_band_is_open_then_fall_to_the_final_fraction(tiny_data, tiny_config):
+    config = tiny_config(steps=30, final_lr_fraction=0.1)
+    trainer = Trainer(tiny_data, config, "unused")
+    open_at = config.model.open_bands_at
+    assert [trainer.lr_scale(p) for p in (0.0, open_at / 2, open_at)] == [1.0, 1.0, 1.0]
+    assert trainer.lr_scale((1 + open_at) / 2) == pytest.approx(0.55)  # half way down the cosine
+    assert trainer.lr_scale(1.0) == pytest.approx(0.1) and trainer.lr_scale(1.5) == pytest.approx(0.1)
+    scales = [trainer.lr_scale(step / 30) for step in range(31)]
+    assert all(a >= b for a, b in zip(scales, scales[1:]))
+    for _ in range(30):
+        trainer.train_step()
+    networks, embeddings = trainer.optimizer.param_groups
+    assert networks["lr"] == pytest.approx(config.train.lr_networks * trainer.lr_scale(29 / 30))
+    assert embeddings["lr"] == pytest.approx(config.train.lr_embeddings * trainer.lr_scale(29 / 30))
+    constant = Trainer(tiny_data, tiny_config(steps=30, final_lr_fraction=1.0), "unused")
+    assert {constant.lr_scale(step / 30) for step in range(31)} == {1.0}
+
+
+def test_auto_learning_rate_decay_is_resolved_by_modality_and_stored(tmp_path, tiny_data, tiny_config):
+    assert tiny_data.scene_modality == "rgb"
+    assert resolved_config(tiny_config(), tiny_data).train.final_lr_fraction == AUTO_FINAL_LR_FRACTION
+    implicit = tiny_config().replace(model=dataclasses.replace(tiny_config().model, motion_modality="implicit"))
+    assert resolved_config(implicit, tiny_data).train.final_lr_fraction == 1.0
+    assert resolved_config(tiny_config(final_lr_fraction=0.5), tiny_data).train.final_lr_fraction == 0.5
+    train(tiny_data, tiny_config(), tmp_path / "r", show_progress=False)
+    assert load_run(tmp_path / "r").config.train.final_lr_fraction == AUTO_FINAL_LR_FRACTION
+    Trainer(tiny_data, tiny_config(steps=7), tmp_path / "r").run(resume=True, show_progress=False)  # auto resolves alike
 
 
 def test_a_step_draws_demos_from_shuffled_passes_so_every_demo_trains_equally_often(tiny_data, tiny_config):
@@ -171,6 +201,7 @@ def test_presets_and_overrides():
     assert preset("paper").model.hyper.hidden_layers == 2
     assert preset("official").model.template.hidden_width == 256
     assert preset("official").model.hyper.form == "per-tensor"
+    assert preset("official").train.final_lr_fraction == 1.0 and preset("demo").train.final_lr_fraction == preset("paper").train.final_lr_fraction == 0.0
     with pytest.raises(ConfigError, match="unknown preset 'fast'"):
         preset("fast")
     changed = with_overrides(preset("demo"), ["train.steps=7", "model.hyper.form=per-tensor", "tto.lr=0.2"])
@@ -185,6 +216,8 @@ def test_presets_and_overrides():
         with_overrides(preset("demo"), ["tto.objective=magic"])
     with pytest.raises(ConfigError, match=r"tto.blur must be in \(0, 1\]"):
         with_overrides(preset("demo"), ["tto.blur=0"])
+    with pytest.raises(ConfigError, match=r"train.final_lr_fraction must be in \[0, 1\]"):
+        with_overrides(preset("demo"), ["train.final_lr_fraction=1.5"])
     with pytest.raises(ConfigError, match="unknown option"):
         Config.from_dict({**preset("demo").to_dict(), "extra": 1})
 

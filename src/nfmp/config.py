@@ -165,7 +165,13 @@ class TrainConfig:
     every demo), so a dataset of N > ``demos_per_step`` demos takes ``ceil(steps * N / demos_per_step)`` optimiser
     steps (:meth:`optimiser_steps`): training time grows with N, the memory of a step does not. ``precision``
     ``bf16`` runs the fields and hypernetworks under bfloat16 autocast (CPUs with AMX or AVX-512 BF16, CUDA GPUs
-    with bf16; refused elsewhere, :func:`nfmp.device.check_precision`).
+    with bf16; refused elsewhere, :func:`nfmp.device.check_precision`). ``final_lr_fraction`` is the share of
+    both learning rates left at the last step: they stay constant until every band of the coarse-to-fine schedule
+    is open (``model.open_bands_at``) and then fall along a cosine to ``final_lr_fraction`` times their start. 1
+    keeps them constant throughout (the authors' choice and the ``official`` preset's); 0 (the default, ``auto``)
+    is resolved at training (:func:`nfmp.train.resolved_config`): 0.1 for explicit motion from RGB images, where
+    the decay was measured to win (it keeps a late loss spike from becoming the final weights; BENCHMARKS.md,
+    "Precision of peg-in-hole"), 1 for other modalities, where it was not.
     """
 
     steps: int = 3000
@@ -178,6 +184,7 @@ class TrainConfig:
     checkpoint_every: int = 500
     seed: int = 0
     precision: str = "fp32"
+    final_lr_fraction: float = 0.0
 
     def optimiser_steps(self, demos: int) -> int:
         """Optimiser steps for a dataset of ``demos`` demos: ``steps``, scaled by ``demos / demos_per_step`` when a
@@ -265,6 +272,7 @@ class Config:
             (t.trajectory_steps >= 2, "train.trajectory_steps must be >= 2"),
             (t.demos_per_step >= 0, "train.demos_per_step must be >= 0"),
             (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
+            (0.0 <= t.final_lr_fraction <= 1.0, f"train.final_lr_fraction must be in [0, 1] (the share of the learning rates left at the end; 0: auto), got {t.final_lr_fraction}"),
             (o.steps >= 1 and o.pixels_per_scene >= 1 and o.lr > 0, "tto.steps, tto.pixels_per_scene, tto.lr must be positive"),
             (0.0 <= o.anneal_until <= 1.0, "tto.anneal_until must be in [0, 1]"),
             (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
@@ -327,7 +335,7 @@ PRESETS: dict[str, Config] = {
             motion=FieldConfig(256, 4, 8),
             hyper=HyperConfig("per-tensor", 64, 3),
         ),
-        train=TrainConfig(steps=1500, demos_per_step=3, pixels_per_scene=8192),  # 4500 optimiser steps on 9 demos
+        train=TrainConfig(steps=1500, demos_per_step=3, pixels_per_scene=8192, final_lr_fraction=1.0),  # 4500 optimiser steps on 9 demos
         tto=TTOConfig(steps=200, lr=0.1, pixels_per_scene=8192),
     ),
 }

@@ -30,8 +30,8 @@ MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 7
-"""7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
+RUN_VERSION = 8
+"""8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
 ``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config
 (2: modalities named in the config, ``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
 
@@ -122,6 +122,8 @@ def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
         meta = _upgrade_from_v5(meta)
     if version <= 6:
         meta = _upgrade_from_v6(meta)
+    if version <= 7:
+        meta = _upgrade_from_v7(meta)
     return meta
 
 
@@ -191,6 +193,17 @@ def _upgrade_from_v6(meta: dict) -> dict:
     if isinstance(tto, dict):
         tto.setdefault("objective", "field")
         tto.setdefault("blur", TTOConfig.blur)
+    meta["run_version"] = 7
+    return meta
+
+
+def _upgrade_from_v7(meta: dict) -> dict:
+    """v7: the learning rates were constant through training: ``train.final_lr_fraction`` 1."""
+    meta = json.loads(json.dumps(meta))
+    config = meta.get("config")
+    train = config.get("train") if meta.get("method", "nfmp") == "nfmp" and isinstance(config, dict) else None
+    if isinstance(train, dict):
+        train.setdefault("final_lr_fraction", 1.0)
     meta["run_version"] = RUN_VERSION
     return meta
 

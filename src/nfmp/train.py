@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
 import warnings
@@ -48,14 +49,25 @@ class TrainResult:
     seconds: float
 
 
+AUTO_FINAL_LR_FRACTION = 0.1
+"""``train.final_lr_fraction`` where ``auto`` (0) chooses the decay: explicit motion from RGB images. Tasks A and B
+(3 seeds) scored better with it on every wall-avoidance seed and set and lost no peg-in-hole seed to a late loss
+spike; on the two-way implicit test it widened the spread (one of six runs 0.45 rad against at most 0.29 with
+constant rates), and the surface and implicit benchmarks were not measured with it, so those keep constant rates."""
+
+
 def resolved_config(config: Config, dataset: DemonstrationSet) -> Config:
-    """``config`` with ``model.scene_modality`` set to the dataset's (when ``auto``), or a :class:`ConfigError`
-    if it names another modality than the dataset's."""
+    """``config`` with ``model.scene_modality`` set to the dataset's (when ``auto``) and ``train.final_lr_fraction``
+    resolved (when 0, ``auto``: :data:`AUTO_FINAL_LR_FRACTION` for explicit motion from RGB images, 1 otherwise);
+    a :class:`ConfigError` if it names another scene modality than the dataset's."""
     named = config.model.scene_modality
     if named == "auto":
-        return config.replace(model=dataclasses.replace(config.model, scene_modality=dataset.scene_modality))
-    if named != dataset.scene_modality:
+        config = config.replace(model=dataclasses.replace(config.model, scene_modality=dataset.scene_modality))
+    elif named != dataset.scene_modality:
         raise ConfigError(f"model.scene_modality is {named!r} but the dataset's scenes are {dataset.scene_modality!r}")
+    if config.train.final_lr_fraction == 0.0:
+        measured = config.model.scene_modality == "rgb" and config.model.motion_modality == "explicit"
+        config = config.replace(train=dataclasses.replace(config.train, final_lr_fraction=AUTO_FINAL_LR_FRACTION if measured else 1.0))
     return config
 
 
@@ -142,12 +154,25 @@ class Trainer:
         offset = start - passes[0] * count
         return stream[offset : offset + per_step].to(self.device)
 
+    def lr_scale(self, progress: float) -> float:
+        """The factor on both learning rates at training ``progress`` (``train.final_lr_fraction``): 1 until every
+        band is open, then a cosine down to ``final_lr_fraction`` at the end of the schedule (and after it, for
+        extra steps)."""
+        decay, open_at = self.config.train.final_lr_fraction, self.config.model.open_bands_at
+        if decay == 1.0 or progress <= open_at:
+            return 1.0
+        phase = min((progress - open_at) / (1.0 - open_at), 1.0)
+        return decay + (1.0 - decay) * 0.5 * (1.0 + math.cos(math.pi * phase))
+
     def train_step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms as floats."""
         progress = self.step / self.schedule_steps
         terms = self.losses(self._demo_batch(), progress)
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
+        scale = self.lr_scale(progress)
+        for group, lr in zip(self.optimizer.param_groups, (self.config.train.lr_networks, self.config.train.lr_embeddings)):
+            group["lr"] = lr * scale
         self.optimizer.step()
         self.step += 1
         return {k: float(v.detach()) for k, v in terms.items()}
