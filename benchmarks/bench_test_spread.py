@@ -6,7 +6,7 @@ This fits every case of ``tests/test_baselines.py`` (synthetic task, 3x3 grid, s
 the NFMP model of ``tests/test_end_to_end.py``, the out-of-distribution margins of ``tests/test_ood.py``
 (``ood``: the largest error / bound of an unseen scene, the smallest of a blank or noise image; the same trained
 model as ``nfmp``), test_tto's field TTO on the training scenes of that model (``own-demo``: how many of the 9
-find their own demo, and the mean joint error of their motions, deg), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
+find their own demo, and the 8th smallest joint error of their motions, deg), the third-party toy modalities of ``tests/test_plugins.py`` (``plugin``: worst end-point error and final motion loss) and the grouped-demo fit of
 ``tests/test_grouped_demos.py`` (``grouped``: worst error to the mean of a scene's two trajectories and least
 error to the first one, rad), the two-way implicit fit of ``tests/test_implicit.py`` (``implicit``: the worst
 mean error of a side's expert to its matched mode and the least to the other mode, rad) and the surface field of
@@ -93,10 +93,11 @@ def ood_ratios(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
 
 def own_demo_numbers(seed: int, train_set, folder: Path) -> tuple[float, float]:
     """test_tto's field TTO on the training scenes of the small NFMP model: how many of the 9 find their own demo
-    (largest weight), and the mean joint error (deg) of their motions to their own demos."""
+    (largest weight), and the 8th smallest joint error (deg) of their motions to their own demos (the test lets
+    one scene miss)."""
     own, errors = own_demo_errors(load_run(small_nfmp_run(seed, train_set, folder)), train_set)
     print(f"    per scene (deg): {np.array2string(errors, precision=2)}, own demo: {own.astype(int)}", file=sys.stderr)
-    return float(own.sum()), float(errors.mean())
+    return float(own.sum()), float(np.sort(errors)[-2])
 
 
 def plugin_errors(seed: int, folder: Path) -> tuple[float, float]:
@@ -133,7 +134,7 @@ def surface_errors(case: str, seed: int, folder: Path) -> tuple[float, float]:
 LIMITS = {
     "nfmp": "NFMP deg / ratio to nearest < 0.75",
     "ood": "unseen error / bound <= 1 / blank or noise error / bound > 3",
-    "own-demo": "own demo found >= 8 of 9 / mean error < 1.5 deg",
+    "own-demo": "own demo found >= 8 of 9 / 8th smallest error < 2.0 deg",
     "plugin": "end-point error < 0.06 / motion loss < 1e-3",
     "grouped": "to the mean < 0.04 / to the first > 0.06",
     "implicit": "two modes in each scene; right mode < 0.32 / wrong mode > 0.45",

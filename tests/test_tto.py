@@ -52,8 +52,8 @@ def own_demo_errors(run, train_set) -> tuple[np.ndarray, np.ndarray]:
 def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_train):
     own, errors = own_demo_errors(trained_run, synthetic_train)
     assert own.sum() >= 8
-    # The paper's TTO can leave one training scene far off its demo (10-14 deg in 2 of 10 seed and thread runs,
-    # own demo found or not) while the others land within 0.05-1.36 deg (BENCHMARKS.md, "Test limits").
+    # The paper's TTO can leave one training scene far off its demo (10-33 deg in 2 of 10 seed and thread runs,
+    # own demo found or not); the 8th smallest error stays at 1.36 deg or less (BENCHMARKS.md, "Test limits").
     assert (errors < 2.0).sum() >= 8, errors
 
 
