@@ -47,7 +47,7 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
     from nfmp.config import preset, with_overrides
     from nfmp.data import Demonstration, DemonstrationSet, Trajectory
     from nfmp.infer import test_time_optimise
-    from nfmp.scenes import SurfaceSamples
+    from nfmp.codecs import SurfaceSamples
     from nfmp.train import Trainer
 
     # The step-based TTO (``field``) is timed per step; the ``blend`` objective, the default for images, is timed

@@ -25,7 +25,7 @@ def main() -> None:
 
     from nfmp.eval.benchmark import machine
     from nfmp.eval.surface import surface_errors
-    from nfmp.scenes.fusion import FusionConfig, extract_mesh, fuse_depth, mesh_signed_distance, signed_distance_samples
+    from nfmp.codecs.fusion import FusionConfig, extract_mesh, fuse_depth, mesh_signed_distance, signed_distance_samples
     from nfmp.sim.depth_render import render_depth_views
     from nfmp.sim.experts import home_joints
     from nfmp.sim.geometry import body_boxes

@@ -79,7 +79,7 @@ def main() -> None:
         for seed in args.seeds:
             for modality in ("implicit", "explicit"):
                 settings = list(TWO_WAY_IMPLICIT) if modality == "implicit" else []
-                config = with_overrides(preset("demo"), [f"model.motion_modality={modality}", f"train.steps={args.steps}", f"train.seed={seed}", *settings])
+                config = with_overrides(preset("demo"), [f"model.motion.name={modality}", f"train.steps={args.steps}", f"train.seed={seed}", *settings])
                 run_dir = Path(folder) / f"{modality}_{seed}"
                 started = time.perf_counter()
                 train(train_set, config, run_dir, show_progress=False)

@@ -26,13 +26,13 @@ from nfmp.eval.benchmark import _dataset, _world, machine
 from nfmp.eval.multi_valued import SETS, TASK, predicted_modes, score_modes
 from nfmp.methods import NFMPMethod, load_method
 
-OLD = "model.implicit.time_scale=0.5;model.implicit.clip=0.5;model.implicit.noise_scales=0.005,0.02,0.08;model.implicit.near_share=0.5"
-FINE = "model.implicit.clip=0.3;model.implicit.noise_scales=0.003,0.01,0.04;model.implicit.near_share=0.7"
+OLD = "model.motion.time_scale=0.5;model.motion.clip=0.5;model.motion.noise_scales=0.005,0.02,0.08;model.motion.near_share=0.5"
+FINE = "model.motion.clip=0.3;model.motion.noise_scales=0.003,0.01,0.04;model.motion.near_share=0.7"
 VARIANTS = (
     f"previous defaults={OLD}",
-    f"finer samples, time 0.5={FINE};model.implicit.time_scale=0.5",
-    f"finer samples, time 1={FINE};model.implicit.time_scale=1.0",
-    f"finer samples, time 2 (defaults)={FINE};model.implicit.time_scale=2.0",
+    f"finer samples, time 0.5={FINE};model.motion.time_scale=0.5",
+    f"finer samples, time 1={FINE};model.motion.time_scale=1.0",
+    f"finer samples, time 2 (defaults)={FINE};model.motion.time_scale=2.0",
 )
 
 
@@ -55,7 +55,7 @@ def main() -> None:
         name, _, overrides = spec.partition("=")
         run_dir = args.data / "runs" / f"{name.replace(' ', '_').replace(',', '').replace('(', '').replace(')', '')}_seed_{args.seed}"
         if not (run_dir / "model.safetensors").exists():
-            config = with_overrides(preset("demo"), ["model.motion_modality=implicit", *overrides.split(";")])
+            config = with_overrides(preset("demo"), ["model.motion.name=implicit", *overrides.split(";")])
             started = time.perf_counter()
             NFMPMethod(config).fit(train, run_dir, seed=args.seed, show_progress=False)
             seconds = time.perf_counter() - started

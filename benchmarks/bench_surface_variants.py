@@ -20,9 +20,9 @@ import numpy as np
 
 VARIANTS = {
     "squared": (),
-    "clamped-l1": ("model.surface.loss=clamped-l1",),
-    "truncation-2cm": ("model.surface.truncation=0.02",),
-    "truncation-10cm": ("model.surface.truncation=0.1",),
+    "clamped-l1": ("model.scene.name=sdf", "model.scene.loss=clamped-l1"),
+    "truncation-2cm": ("model.scene.name=sdf", "model.scene.truncation=0.02"),
+    "truncation-10cm": ("model.scene.name=sdf", "model.scene.truncation=0.1"),
 }
 
 
@@ -38,7 +38,7 @@ def main() -> None:
     from nfmp.eval.benchmark import machine, score
     from nfmp.infer import render_scenes
     from nfmp.methods import NFMPMethod
-    from nfmp.scenes.mesh import chamfer_distance
+    from nfmp.codecs.mesh import chamfer_distance
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
 

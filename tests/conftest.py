@@ -31,7 +31,7 @@ def _tiny_config(steps: int = 6, **train_changes) -> Config:
         embedding_dim=4,
         template=FieldConfig(16, 1, 2),
         deformation=FieldConfig(8, 1, 1),
-        motion=FieldConfig(16, 1, 2),
+        motion_field=FieldConfig(16, 1, 2),
         hyper=HyperConfig("fused", 8, 1),
     )
     return Config(

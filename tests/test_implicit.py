@@ -4,7 +4,6 @@ on scenes with two right motions, and a run that round-trips."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 
 import numpy as np
@@ -12,13 +11,13 @@ import pytest
 import torch
 
 from nfmp.cli import main
-from nfmp.config import ImplicitConfig, ModelConfig, with_overrides
+from nfmp.config import ModelConfig, with_overrides
 from nfmp.data import Trajectory
 from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, make_dataset
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import match_modes
 from nfmp.infer import load_run, predict
-from nfmp.motions import ImplicitMotion, motion_modality
+from nfmp.motions import ImplicitMotion, ImplicitOptions, motion_modality
 from nfmp.motions.implicit import distance_costs
 from nfmp.scenes import scene_modality
 from nfmp.train import train
@@ -51,7 +50,7 @@ class TwoValleys(ImplicitMotion):
 
 
 def _two_valleys(**settings) -> TwoValleys:
-    config = ModelConfig(implicit=dataclasses.replace(ImplicitConfig(), **settings))
+    config = ModelConfig(motion=ImplicitOptions(**settings))
     modality = TwoValleys(2, 4, config)
     times = torch.linspace(0, 1, 50)
     bent = [torch.stack([times, side * 0.15 * torch.sin(torch.pi * times)], -1) for side in (1.0, -1.0)]
@@ -109,12 +108,12 @@ def test_the_default_starts_are_the_trajectories_of_the_most_alike_scenes_withou
 
 
 def test_implicit_settings_are_checked_and_overridable(small_config):
-    config = with_overrides(small_config, ["model.motion_modality=implicit", "model.implicit.noise_scales=0.01,0.05"])
-    assert config.model.implicit.noise_scales == (0.01, 0.05) and motion_modality("implicit") is ImplicitMotion
+    config = with_overrides(small_config, ["model.motion.name=implicit", "model.motion.noise_scales=0.01,0.05"])
+    assert config.model.motion.noise_scales == (0.01, 0.05) and motion_modality("implicit") is ImplicitMotion
     with pytest.raises(ConfigError, match="noise_scales"):
-        with_overrides(small_config, ["model.implicit.noise_scales=-1"])
+        with_overrides(small_config, ["model.motion.name=implicit", "model.motion.noise_scales=-1"])
     with pytest.raises(ConfigError, match="clip"):
-        with_overrides(small_config, ["model.implicit.clip=0"])
+        with_overrides(small_config, ["model.motion.name=implicit", "model.motion.clip=0"])
 
 
 UNSEEN = [(0.3, 0.6), (0.7, 0.2)]
@@ -122,7 +121,7 @@ UNSEEN = [(0.3, 0.6), (0.7, 0.2)]
 
 def train_two_way(run_dir, config, seed: int = 0):
     """The small implicit model on the two-way 3x3 grid (600 steps), trained with ``seed`` into ``run_dir``."""
-    changes = ["model.motion_modality=implicit", "train.steps=600", "model.implicit.samples_per_scene=8000", f"train.seed={seed}", *TWO_WAY_IMPLICIT]
+    changes = ["model.motion.name=implicit", "train.steps=600", "model.motion.samples_per_scene=8000", f"train.seed={seed}", *TWO_WAY_IMPLICIT]
     train(grid_dataset(3, sides=(-1, 1)), with_overrides(config, changes), run_dir, show_progress=False)
     return load_run(run_dir)
 
@@ -197,7 +196,7 @@ def test_predict_writes_every_mode_with_its_cost_where_asked(two_way_dir, tmp_pa
 
 
 def test_a_scene_without_a_trajectory_or_with_trajectories_of_other_sizes_is_refused(tiny_config, tmp_path):
-    config = with_overrides(tiny_config(), ["model.motion_modality=implicit"])
+    config = with_overrides(tiny_config(), ["model.motion.name=implicit"])
     empty = grid_dataset(2, sides=(-1, 1))
     empty.demos[1].trajectories = []
     with pytest.raises(DatasetError, match="demo_001.*has no trajectory"):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
-from nfmp.config import Config, ImplicitConfig, preset
+from nfmp.config import Config, MotionOptions, preset
 from nfmp.data import load_dataset
 from nfmp.errors import CheckpointError
 from nfmp.methods import load_method
@@ -36,8 +36,8 @@ def test_a_format_1_run_predicts_what_it_predicted(name):
 
 def test_a_format_1_nfmp_run_names_its_modalities():
     method = load_method(LEGACY / "nfmp")
-    assert (method.config.model.scene_modality, method.config.model.motion_modality) == ("rgb", "explicit")
-    assert method.config.model.implicit == ImplicitConfig()  # format 2 had no implicit options: the defaults
+    assert (method.config.model.scene.name, method.config.model.motion.name) == ("rgb", "explicit")
+    assert method.config.model.motion == MotionOptions("explicit")  # format 9 keeps the options of the named modalities alone
 
 
 def _rewritten(tmp_path: Path, change) -> Path:

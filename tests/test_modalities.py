@@ -3,7 +3,6 @@ modality and the registries."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -13,6 +12,7 @@ from nfmp.config import ModelConfig, TrainConfig, preset, with_overrides
 from nfmp.data import Trajectory
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.fields import ALL_BANDS
+from nfmp.model import NFMP, ModelSpec
 from nfmp.motions import ExplicitMotion, motion_modality
 from nfmp.scenes import GridBank, PointBank, scene_modality
 
@@ -138,7 +138,8 @@ def test_unknown_modalities_are_refused_with_the_known_ones():
         scene_modality("lidar")
     with pytest.raises(ConfigError, match="known: explicit"):
         motion_modality("dmp")
-    with pytest.raises(ConfigError, match="motion_modality 'dmp'"):
-        with_overrides(preset("demo"), ["model.motion_modality=dmp"])
-    with pytest.raises(ConfigError, match="scene_modality 'lidar'"):
-        dataclasses.replace(preset("demo"), model=dataclasses.replace(preset("demo").model, scene_modality="lidar")).validate()
+    spec = ModelSpec(num_demos=9, coord_dim=2, value_dim=3, motion_dim=6)
+    with pytest.raises(ConfigError, match="motion modality 'dmp'; known: explicit"):
+        NFMP(with_overrides(preset("demo"), ["model.scene.name=rgb", "model.motion.name=dmp"]).model, spec)
+    with pytest.raises(ConfigError, match="scene modality 'lidar'; known: rgb"):
+        NFMP(with_overrides(preset("demo"), ["model.scene.name=lidar"]).model, spec)

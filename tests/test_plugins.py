@@ -1,9 +1,11 @@
 """A third-party scene modality and motion modality, defined and registered in this file alone, train and predict
-through the public API and the command line: adding a modality needs no change to nfmp."""
+through the public API and the command line: adding a modality needs no change to nfmp. The scene modality brings
+its own option section (``model.scene.export_samples``), which a run folder keeps and gives back."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,19 +14,31 @@ import torch
 from torch import nn
 
 from nfmp.cli import main
-from nfmp.config import with_overrides
+from nfmp.config import SceneOptions, with_overrides
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, load_dataset, write_dataset
 from nfmp.errors import CheckpointError, DatasetError
 from nfmp.methods import load_method
-from nfmp.motions import MOTION_MODALITIES, MotionModality, MotionSolutions, register_motion_modality
-from nfmp.scenes import SCENE_MODALITIES, PointBank, SceneModality, register_scene_modality
+from nfmp.motions import MotionModality, MotionSolutions, register_motion_modality, unregister_motion_modality
+from nfmp.scenes import PointBank, SceneModality, register_scene_modality, unregister_scene_modality
 from nfmp.train import train
+
+
+@dataclass(frozen=True)
+class SignalOptions(SceneOptions):
+    """``model.scene`` of the toy signal: a trained field is exported at ``export_samples`` positions."""
+
+    name: str = "toy-signal"
+    export_samples: int = 64
+
+    def problems(self) -> list[str]:
+        return [] if self.export_samples >= 2 else ["model.scene.export_samples must be at least 2"]
 
 
 class SignalScenes(SceneModality):
     """A scene is a 1-D signal sampled anywhere: an ``(P, 2)`` float array of (position, value), any P."""
 
     name, coord_dim, value_dim, file_name = "toy-signal", 1, 1, "signal.npy"
+    options = SignalOptions
 
     def read(self, path: Path) -> np.ndarray:
         if not Path(path).is_file():
@@ -49,8 +63,8 @@ class SignalScenes(SceneModality):
         return ((predicted - target) ** 2).mean(dim=(1, 2))
 
     def export(self, field, signature) -> list[np.ndarray]:
-        positions = torch.linspace(-0.5, 0.5, 64).unsqueeze(1)
-        values = field(positions)  # (M, 64, 1)
+        positions = torch.linspace(-0.5, 0.5, self.settings.export_samples).unsqueeze(1)
+        values = field(positions)  # (M, export_samples, 1)
         return [np.concatenate([positions.numpy(), v.numpy()], axis=1) for v in values]
 
 
@@ -95,8 +109,8 @@ def registered():
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
     yield
-    SCENE_MODALITIES.pop(SignalScenes.name)
-    MOTION_MODALITIES.pop(LineMotion.name)
+    unregister_scene_modality(SignalScenes.name)
+    unregister_motion_modality(LineMotion.name)
 
 
 CENTRES = (-0.3, -0.1, 0.1, 0.3)
@@ -110,7 +124,7 @@ def _dataset() -> DemonstrationSet:
     return DemonstrationSet("toy-reach", "toy-signal", ["q"], "m", demos)
 
 
-TOY_OPTIONS = ["model.motion_modality=toy-line", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "tto.steps=60", "tto.lr=0.2", "train.trajectory_steps=30"]
+TOY_OPTIONS = ["model.scene.name=toy-signal", "model.scene.export_samples=48", "model.motion.name=toy-line", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "tto.steps=60", "tto.lr=0.2", "train.trajectory_steps=30"]
 UNSEEN = [_signal(c, 97, 100 + i) for i, c in enumerate(CENTRES)]  # other samples of the training signals
 
 
@@ -125,7 +139,8 @@ def train_toy(folder: Path, config) -> tuple[float, np.ndarray]:
 def test_a_third_party_modality_trains_and_predicts_through_the_public_api(registered, tiny_config, tmp_path):
     motion_loss, predicted = train_toy(tmp_path, tiny_config(steps=400))
     assert (tmp_path / "data" / "s0" / "signal.npy").is_file() and len(load_dataset(tmp_path / "data").demos[3].scene) == 270
-    assert load_method(tmp_path / "run").config.model.scene_modality == "toy-signal"
+    assert load_method(tmp_path / "run").config.model.scene == SignalOptions(export_samples=48)  # the section round-trips
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["model"]["scene"] == {"name": "toy-signal", "export_samples": 48}
     assert motion_loss < 1e-3 and predicted.shape == (4, 30, 1)
     print("end points", predicted[:, -1, 0], "expected", CENTRES)
     np.testing.assert_allclose(predicted[:, -1, 0], CENTRES, atol=0.06)  # measured: at most 0.029 (BENCHMARKS.md)
@@ -135,13 +150,13 @@ def test_a_third_party_modality_trains_and_predicts_through_the_public_api(regis
     assert main(["predict", str(tmp_path / "run"), "--scene", str(tmp_path / "new.npy"), "--out", str(out)]) == 0
     assert abs(json.loads(out.read_text())["trajectories"][0][-1][0] - 0.3) < 0.05
     assert main(["reconstruct", str(tmp_path / "run"), "--out", str(tmp_path / "renders")]) == 0
-    assert np.load(tmp_path / "renders" / "s0.npy").shape == (64, 2)
+    assert np.load(tmp_path / "renders" / "s0.npy").shape == (48, 2)  # exported with the run's own option
 
 
 def test_a_run_of_an_unregistered_modality_is_refused_by_name(registered, tiny_config, tmp_path):
-    config = with_overrides(tiny_config(steps=2), ["model.motion_modality=toy-line", "train.trajectory_steps=30"])
+    config = with_overrides(tiny_config(steps=2), ["model.motion.name=toy-line", "train.trajectory_steps=30"])
     train(_dataset(), config, tmp_path / "run", show_progress=False)
-    SCENE_MODALITIES.pop(SignalScenes.name)
+    unregister_scene_modality(SignalScenes.name)
     try:
         with pytest.raises(CheckpointError, match="toy-signal"):
             load_method(tmp_path / "run")

@@ -19,15 +19,16 @@ from nfmp.eval.metrics import joint_error
 from nfmp.infer import decode_motion, load_run, render_scenes
 from nfmp.infer import test_time_optimise as optimise_scenes
 from nfmp.motions import best_trajectories
-from nfmp.scenes import SurfaceSamples, scene_modality
-from nfmp.scenes.depth import DepthView, PinholeCamera, read_cameras, read_depth, write_cameras, write_depth
-from nfmp.scenes.fusion import FusionConfig, fuse_scene, signed_distance_samples
-from nfmp.scenes.mesh import SurfaceMesh, chamfer_distance, read_mesh
+from nfmp.codecs import SurfaceSamples
+from nfmp.scenes import scene_modality
+from nfmp.codecs.depth import DepthView, PinholeCamera, read_cameras, read_depth, write_cameras, write_depth
+from nfmp.codecs.fusion import FusionConfig, fuse_scene, signed_distance_samples
+from nfmp.codecs.mesh import SurfaceMesh, chamfer_distance, read_mesh
 from nfmp.scenes.sdf import BoxFrame
 from nfmp.train import train
 
 DEG = 180.0 / np.pi
-SURFACE_CONFIG = with_overrides(preset("demo"), ["train.steps=600", "train.pixels_per_scene=1024", "model.scene_modality=sdf"])
+SURFACE_CONFIG = with_overrides(preset("demo"), ["train.steps=600", "train.pixels_per_scene=1024", "model.scene.name=sdf"])
 SPHERES = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]
 """Three training spheres (task parameters x, y): a triangle, so that every mixture of them is a different sphere."""
 
@@ -170,17 +171,17 @@ def test_sdf_validation_says_which_file_and_what_is_wrong(tmp_path):
 
 
 def test_the_bank_normalises_the_box_and_truncates_distances():
-    modality = scene_modality("sdf", with_overrides(SURFACE_CONFIG, ["model.surface.truncation=0.02"]).model)
+    modality = scene_modality("sdf", with_overrides(SURFACE_CONFIG, ["model.scene.truncation=0.02"]).model.scene)
     scene = surface_scene(0.0, 0.0, near=400, uniform=400)
     coords, values = modality.bank([scene]).everything(0)
     assert coords.shape == (1, 800, 3) and values.shape == (1, 800, 1)
     np.testing.assert_allclose(coords[0].numpy(), scene.points / 0.3, atol=1e-6)  # the box is 0.3 m wide, centred at 0
     np.testing.assert_allclose(values[0, :, 0].numpy(), np.clip(scene.distances, -0.02, 0.02) / 0.02, atol=1e-6)
-    clamped = scene_modality("sdf", with_overrides(SURFACE_CONFIG, ["model.surface.loss=clamped-l1"]).model)
+    clamped = scene_modality("sdf", with_overrides(SURFACE_CONFIG, ["model.scene.loss=clamped-l1"]).model.scene)
     predicted, target = torch.tensor([[[3.0], [-0.5]]]), torch.tensor([[[1.0], [0.0]]])
     assert float(clamped.loss(predicted, target)[0]) == pytest.approx(0.25)  # |1 - 1| and |-0.5 - 0|, averaged
-    with pytest.raises(ConfigError, match="model.surface: loss must be one of"):
-        with_overrides(SURFACE_CONFIG, ["model.surface.loss=huber"])
+    with pytest.raises(ConfigError, match="model.scene: loss must be one of"):
+        with_overrides(SURFACE_CONFIG, ["model.scene.loss=huber"])
 
 
 def test_fused_depth_of_a_known_box_gives_its_exact_signed_distance(views):

@@ -16,7 +16,7 @@ from nfmp.errors import ConfigError
 from nfmp.eval.sweep import SweepConfig, run_sweep
 from nfmp.infer import load_run
 from nfmp.methods import NFMPMethod
-from nfmp.train import resolved_config
+from nfmp.auto import resolved_config
 
 TINY_SWEEP = (
     "train.steps=4", "train.pixels_per_scene=64", "train.trajectory_steps=20", "train.checkpoint_every=4",
@@ -58,7 +58,7 @@ def test_sweep_writes_sorted_results_and_a_trainable_best_config(sweep_data, tmp
     assert best.model.embedding_dim == int(rows[0]["values"]["model.embedding_dim"]) and best.train.steps == 4
     run_dir = tmp_path / "best_run"
     assert main(["train", str(sweep_data[0]), "--config", str(out / "best_config.json"), "--set", "train.steps=2", "--out", str(run_dir), "--quiet"]) == 0
-    assert load_run(run_dir).config == resolved_config(best.replace(train=dataclasses.replace(best.train, steps=2)), grid_dataset(3))
+    assert load_run(run_dir).config == resolved_config(best.replace(train=dataclasses.replace(best.train, steps=2)), "rgb")
     capsys.readouterr()
 
     # Running it again reuses every run: nothing is trained.

@@ -1,6 +1,5 @@
 """Training mechanics: logs, atomic checkpoints, exact resume, safe loading of bad files, configs."""
 
-import dataclasses
 import json
 
 import numpy as np
@@ -12,7 +11,8 @@ from nfmp.config import PRESETS, Config, preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.infer import load_run
-from nfmp.train import AUTO_FINAL_LR_FRACTION, Trainer, resolved_config, train
+from nfmp.auto import AUTO_FINAL_LR_FRACTION, resolved_config
+from nfmp.train import Trainer, train
 
 
 @pytest.fixture(scope="module")
@@ -81,11 +81,12 @@ def test_learning_rates_stay_until_every_band_is_open_then_fall_to_the_final_fra
 
 
 def test_auto_learning_rate_decay_is_resolved_by_modality_and_stored(tmp_path, tiny_data, tiny_config):
-    assert tiny_data.scene_modality == "rgb"
-    assert resolved_config(tiny_config(), tiny_data).train.final_lr_fraction == AUTO_FINAL_LR_FRACTION
-    implicit = tiny_config().replace(model=dataclasses.replace(tiny_config().model, motion_modality="implicit"))
-    assert resolved_config(implicit, tiny_data).train.final_lr_fraction == 1.0
-    assert resolved_config(tiny_config(final_lr_fraction=0.5), tiny_data).train.final_lr_fraction == 0.5
+    assert tiny_data.scene_modality == "rgb" and tiny_config().train.final_lr_fraction == "auto"
+    assert resolved_config(tiny_config(), "rgb").train.final_lr_fraction == AUTO_FINAL_LR_FRACTION
+    implicit = with_overrides(tiny_config(), ["model.motion.name=implicit"])
+    assert resolved_config(implicit, "rgb").train.final_lr_fraction == 1.0
+    assert resolved_config(tiny_config(), "sdf").train.final_lr_fraction == 1.0
+    assert resolved_config(tiny_config(final_lr_fraction=0.5), "rgb").train.final_lr_fraction == 0.5
     train(tiny_data, tiny_config(), tmp_path / "r", show_progress=False)
     assert load_run(tmp_path / "r").config.train.final_lr_fraction == AUTO_FINAL_LR_FRACTION
     Trainer(tiny_data, tiny_config(steps=7), tmp_path / "r").run(resume=True, show_progress=False)  # auto resolves alike
@@ -201,7 +202,7 @@ def test_presets_and_overrides():
     assert preset("paper").model.hyper.hidden_layers == 2
     assert preset("official").model.template.hidden_width == 256
     assert preset("official").model.hyper.form == "per-tensor"
-    assert preset("official").train.final_lr_fraction == 1.0 and preset("demo").train.final_lr_fraction == preset("paper").train.final_lr_fraction == 0.0
+    assert preset("official").train.final_lr_fraction == 1.0 and preset("demo").train.final_lr_fraction == preset("paper").train.final_lr_fraction == "auto"
     with pytest.raises(ConfigError, match="unknown preset 'fast'"):
         preset("fast")
     changed = with_overrides(preset("demo"), ["train.steps=7", "model.hyper.form=per-tensor", "tto.lr=0.2"])
@@ -216,8 +217,10 @@ def test_presets_and_overrides():
         with_overrides(preset("demo"), ["tto.objective=magic"])
     with pytest.raises(ConfigError, match=r"tto.blur must be in \(0, 1\]"):
         with_overrides(preset("demo"), ["tto.blur=0"])
-    with pytest.raises(ConfigError, match=r"train.final_lr_fraction must be in \[0, 1\]"):
-        with_overrides(preset("demo"), ["train.final_lr_fraction=1.5"])
+    for bad in ("1.5", "0"):  # 0 meant auto before format 9: refused rather than read as a decay to nothing
+        with pytest.raises(ConfigError, match=r"train.final_lr_fraction must be 'auto' or in \(0, 1\]"):
+            with_overrides(preset("demo"), [f"train.final_lr_fraction={bad}"])
+    assert with_overrides(preset("official"), ["train.final_lr_fraction=auto"]).train.final_lr_fraction == "auto"
     with pytest.raises(ConfigError, match="unknown option"):
         Config.from_dict({**preset("demo").to_dict(), "extra": 1})
 

@@ -15,7 +15,7 @@ from nfmp import __version__
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, NfmpError, OutOfDistributionError
 from nfmp.infer import ReplanConfig
 from nfmp.ood import DEFAULT_MARGIN
-from nfmp.scenes.fusion import FusionConfig
+from nfmp.codecs.fusion import FusionConfig
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="fuse depth images into a surface scene (mesh.ply + sdf.npz)",
         description=(
             "Fuse depth images (16-bit PNG in mm or float .npy in m) taken by pinhole cameras with known poses, as listed "
-            "in a cameras.json (see nfmp.scenes.depth), into a TSDF, extract its mesh and sample signed distances: writes "
+            "in a cameras.json (see nfmp.codecs.depth), into a TSDF, extract its mesh and sample signed distances: writes "
             "SCENE_DIR/mesh.ply and SCENE_DIR/sdf.npz, the scene files of the sdf modality. Needs the surface extra."
         ),
     )
@@ -219,8 +219,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     from nfmp.sim import commands as sim_commands
 
-    sim_commands.register(commands)
+    sim_commands.register(commands, _predict_run)
     return parser
+
+
+def _predict_run(run_dir: Path, dataset) -> np.ndarray:
+    """``(S, T, n)``: what the method trained in ``run_dir`` predicts for every scene of ``dataset``, for
+    ``nfmp execute --trajectories RUN_DIR``."""
+    from nfmp.methods import load_method
+
+    method = load_method(run_dir)
+    parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
+    return method.predict(dataset.scene_list(), parameters, dataset.metadata.get("trajectory_steps", 100))
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -256,27 +266,11 @@ def _config_file(path: Path, given_preset: str | None):
     if given_preset is not None:
         raise ConfigError("--config holds a full config; give --preset or --config, not both")
     try:
-        config = Config.from_dict(json.loads(path.read_text()))
+        return Config.from_dict(json.loads(path.read_text()))
     except json.JSONDecodeError as err:
         raise ConfigError(f"{path}: not valid JSON ({err})") from None
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
-    _check_types(config, Config(), path, "config")
-    return config
-
-
-def _check_types(node: object, reference: object, path: Path, where: str) -> None:
-    """Refuse an option of ``node`` whose value is not of the type of ``reference``'s (a whole number is a float)."""
-    import dataclasses
-
-    from nfmp.errors import ConfigError
-
-    for field in dataclasses.fields(node):
-        value, expected = getattr(node, field.name), getattr(reference, field.name)
-        if dataclasses.is_dataclass(expected):
-            _check_types(value, expected, path, f"{where}.{field.name}")
-        elif not (isinstance(value, type(expected)) or (type(expected) is float and type(value) is int)) or (type(expected) is not bool and type(value) is bool):
-            raise ConfigError(f"{path}: {where}.{field.name} must be a {type(expected).__name__}, got {value!r}")
 
 
 def _train_baseline(args: argparse.Namespace) -> int:
@@ -553,9 +547,10 @@ def _reconstruct(args: argparse.Namespace) -> int:
 def _fuse(args: argparse.Namespace) -> int:
     import time
 
-    from nfmp.scenes.depth import read_cameras
-    from nfmp.scenes.fusion import fuse_scene
-    from nfmp.scenes.sdf import MESH_FILE, SignedDistanceModality
+    from nfmp.codecs.depth import read_cameras
+    from nfmp.codecs.fusion import fuse_scene
+    from nfmp.codecs import SurfaceCodec
+    from nfmp.codecs.surface import MESH_FILE
 
     started = time.perf_counter()
     views, bounds = read_cameras(args.cameras or args.depth_dir / "cameras.json", args.depth_dir)
@@ -566,11 +561,11 @@ def _fuse(args: argparse.Namespace) -> int:
     config = FusionConfig(voxel=args.voxel, truncation=args.truncation, near_samples=args.samples[0], uniform_samples=args.samples[1], seed=args.seed)
     scene = fuse_scene(views, bounds, config)
     args.out.mkdir(parents=True, exist_ok=True)
-    modality = SignedDistanceModality()
-    modality.write(scene, args.out / modality.file_name)  # and the mesh beside it
+    codec = SurfaceCodec()
+    codec.write(scene, args.out / codec.file_name)  # and the mesh beside it
     print(
         f"fused {len(views)} depth images: {len(scene.mesh.vertices)} vertices, {len(scene.points)} signed-distance samples "
-        f"in {time.perf_counter() - started:.1f} s; wrote {args.out / MESH_FILE} and {args.out / modality.file_name}"
+        f"in {time.perf_counter() - started:.1f} s; wrote {args.out / MESH_FILE} and {args.out / codec.file_name}"
     )
     return 0
 

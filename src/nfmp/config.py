@@ -1,7 +1,9 @@
 """Typed configuration with presets: ``demo`` (fast on a laptop CPU), ``paper`` (the paper's sizes) and
 ``official`` (the sizes of the authors' code).
 
-Every number the model, training and test-time optimisation use lives here.
+Every number of the model, training and test-time optimisation lives here, except a modality's own options,
+which sit beside the modality (:class:`ModalityOptions`) and appear in ``model.scene`` / ``model.motion`` once it is
+named. This module knows no modality: plug-ins register their option sections with it.
 """
 
 from __future__ import annotations
@@ -9,133 +11,110 @@ from __future__ import annotations
 import dataclasses
 import typing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from nfmp.errors import ConfigError
-from nfmp.fields.hyper import HYPER_FORMS
+from nfmp.fields.config import FieldConfig, HyperConfig
+
+AUTO = "auto"
+"""The value of an option that is chosen at training from the data (:func:`nfmp.auto.resolved_config`)."""
 
 
 @dataclass(frozen=True)
-class FieldConfig:
-    """A coordinate MLP on a Fourier encoding: ``hidden_layers`` ReLU layers of ``hidden_width``, ``bands`` bands."""
+class ModalityOptions:
+    """The options section of a modality plug-in (``model.scene``, ``model.motion``): ``name`` is the registered
+    modality it configures, the other fields are that modality's own options.
 
-    hidden_width: int
-    hidden_layers: int
-    bands: int
-
-
-@dataclass(frozen=True)
-class HyperConfig:
-    """A hypernetwork: ``form`` is ``fused`` (one shared trunk) or ``per-tensor`` (one MLP per tensor)."""
-
-    form: str = "fused"
-    hidden_width: int = 64
-    hidden_layers: int = 2
-
-
-@dataclass(frozen=True)
-class ImplicitConfig:
-    """The implicit motion field (``model.motion_modality = "implicit"``, :mod:`nfmp.motions.implicit`): its
-    deformation, its training targets and how a trajectory is extracted from it. Distances are in the dataset's
-    units (m for positions, rad for joints).
-
-    Targets: the cost of a point ``(q, t)`` of a scene is its distance in ``(q, time_scale * t)`` to the nearest
-    point of any demonstrated trajectory of that scene, clipped at ``clip`` (larger than any start path's cost, so
-    that extraction always has a gradient). ``samples_per_scene`` points per scene are drawn once: a share
-    ``near_share`` near the demonstrations (a demonstrated point plus Gaussian noise of a scale drawn from
-    ``noise_scales``, and ``time_noise`` in normalised time), the rest uniform over the workspace box of the
-    dataset; each training step fits
-    ``points_per_step`` of them per scene. ``deformation_weight`` weighs the mean squared deformation of ``(q, t)``.
-
-    Extraction: from starting trajectories (default: every trajectory of the ``start_scenes`` training scenes most
-    like the new one, those whose trajectories cost least under its field, no two within ``mode_distance``; or the
-    user's), ``extract_steps`` Adam steps with a learning rate decaying from ``extract_lr`` to 1 % of it minimise
-    the mean cost along the path plus ``smoothness`` x the mean squared velocity; results within ``mode_distance``
-    (the largest per-step distance) of a better one are the same mode. ``hold_start`` keeps the first row of each
-    starting trajectory where it is (a robot starts where it stands: at the demonstrations' start, or the first row
-    of the user's ``init``); without it the start moves too, and where the demonstrations begin slowly the field's
-    valley at ``t = 0`` runs along their first motion, so the start can slide several cm along it.
+    A modality with options subclasses its family's section (:class:`SceneOptions` or :class:`MotionOptions`)
+    beside its class and names it as the modality's ``options``; registering the modality registers the section
+    under the modality's name in the family's :attr:`choices`, so that a run's ``{"name": ..., ...}`` is read back
+    as that class (LeRobot's registered config subclasses, chosen by a type name). A modality without options uses
+    the family's section itself.
     """
 
-    deformation: FieldConfig = FieldConfig(64, 2, 2)
-    time_scale: float = 2.0
-    clip: float = 0.3
-    noise_scales: tuple[float, ...] = (0.003, 0.01, 0.04)
-    time_noise: float = 0.01
-    samples_per_scene: int = 20000
-    near_share: float = 0.7
-    points_per_trajectory: int = 2000
-    points_per_step: int = 2048
-    deformation_weight: float = 1e-2
-    start_scenes: int = 1
-    extract_steps: int = 150
-    extract_lr: float = 0.02
-    smoothness: float = 1e-2
-    mode_distance: float = 0.05
-    hold_start: bool = True
+    name: str
+    choices: ClassVar[dict[str, type[ModalityOptions]]] = {}
 
     def problems(self) -> list[str]:
-        """What is wrong with these values, in words (empty when nothing is)."""
-        checks = [
-            (self.time_scale > 0 and self.clip > 0, "time_scale and clip must be positive"),
-            (len(self.noise_scales) >= 1 and all(s > 0 for s in self.noise_scales), "noise_scales must be one or more positive numbers"),
-            (self.time_noise >= 0 and self.smoothness >= 0 and self.deformation_weight >= 0, "time_noise, smoothness, deformation_weight must be >= 0"),
-            (0 <= self.near_share <= 1, "near_share must be in [0, 1]"),
-            (self.samples_per_scene >= 2 and self.points_per_trajectory >= 2 and self.points_per_step >= 1, "samples_per_scene, points_per_trajectory (>= 2), points_per_step must be positive"),
-            (self.start_scenes >= 1 and self.extract_steps >= 1 and self.extract_lr > 0 and self.mode_distance > 0, "start_scenes, extract_steps, extract_lr, mode_distance must be positive"),
-        ]
-        return [f"model.implicit: {message}" for ok, message in checks if not ok]
+        """What is wrong with these values, in words (empty when nothing is). The default has no options."""
+        return []
 
+    @classmethod
+    def family(cls) -> type[ModalityOptions]:
+        """The section every modality of this kind subclasses (the first class up the hierarchy with its own
+        :attr:`choices`)."""
+        return next(c for c in cls.__mro__ if "choices" in vars(c))
 
-SURFACE_LOSSES = ("squared", "clamped-l1")
+    @classmethod
+    def register(cls, name: str, options: type[ModalityOptions]) -> None:
+        """Make ``options`` the section of the modality ``name`` in this family; :class:`ConfigError` if it is not
+        one of the family's sections."""
+        family = cls.family()
+        if not (isinstance(options, type) and issubclass(options, family)):
+            raise ConfigError(f"the options of modality {name!r} must subclass {family.__name__}, got {options!r}")
+        family.choices[name] = options
+
+    @classmethod
+    def section_class(cls, name: str) -> type[ModalityOptions]:
+        """The section class of the modality ``name`` (the family's own for one not registered with options)."""
+        family = cls.family()
+        return family.choices.get(name, family)
+
+    @classmethod
+    def defaults(cls, name: str) -> ModalityOptions:
+        """The default options of the modality ``name``."""
+        return cls.section_class(name)(name=name)
+
+    @classmethod
+    def taken_by(cls, options: ModalityOptions | None, name: str) -> ModalityOptions:
+        """``options`` as a section of this class for the modality ``name``: the defaults for ``None`` or for the
+        family's plain section (named before the modality registered its options), ``options`` itself when it
+        is of this class; :class:`ConfigError` when it is another modality's."""
+        if options is None or type(options) is cls.family():
+            return cls(name=name)
+        if not isinstance(options, cls):
+            raise ConfigError(f"the options {type(options).__name__} are not those of the {name!r} modality, which takes {cls.__name__}")
+        return options
 
 
 @dataclass(frozen=True)
-class SurfaceConfig:
-    """The signed-distance scene modality (``sdf``, :mod:`nfmp.scenes.sdf`).
+class SceneOptions(ModalityOptions):
+    """``model.scene``: the scene modality (:data:`nfmp.scenes.SCENE_MODALITIES`; ``auto``: the training
+    dataset's, which the trained run then records) and its options."""
 
-    The field fits signed distances clamped to ``±truncation`` (m) and divided by it; ``loss`` is ``squared`` (the
-    paper's) or ``clamped-l1`` (DeepSDF's: absolute error, the prediction clamped too). Exported meshes are marching
-    cubes on a grid of ``mesh_resolution`` cells along the scene box's longest side.
-    """
+    name: str = AUTO
+    choices: ClassVar[dict[str, type[ModalityOptions]]] = {}
 
-    truncation: float = 0.05
-    loss: str = "squared"
-    mesh_resolution: int = 96
 
-    def problems(self) -> list[str]:
-        """What is wrong with these values, in words (empty when nothing is)."""
-        checks = [
-            (self.truncation > 0, "truncation must be positive (m)"),
-            (self.loss in SURFACE_LOSSES, f"loss must be one of {SURFACE_LOSSES}, got {self.loss!r}"),
-            (self.mesh_resolution >= 4, "mesh_resolution must be at least 4 cells"),
-        ]
-        return [f"model.surface: {message}" for ok, message in checks if not ok]
+@dataclass(frozen=True)
+class MotionOptions(ModalityOptions):
+    """``model.motion``: the motion modality (:data:`nfmp.motions.MOTION_MODALITIES`) and its options."""
+
+    name: str = "explicit"
+    choices: ClassVar[dict[str, type[ModalityOptions]]] = {}
 
 
 @dataclass(frozen=True)
 class ModelConfig:
     """What the NFMP model is made of, and its sizes.
 
-    ``scene_modality`` names the registered scene modality (:data:`nfmp.scenes.SCENE_MODALITIES`; ``auto``: the
-    training dataset's, which the trained run then records) and ``motion_modality`` the motion modality
-    (:data:`nfmp.motions.MOTION_MODALITIES`); ``motion`` sizes the motion field (explicit: time -> motion;
-    implicit: the template of ``(q, t) -> cost``, whose deformation and the rest ``implicit`` sets). ``open_bands_at`` is
-    the training-progress fraction at which every band of the coarse-to-fine schedule
-    (:class:`nfmp.fields.CoarseToFine`) is open. All fields share one schedule in absolute frequency: band j of
-    any field opens when band j of the field with the most bands does, so the deformation's few bands open early.
+    ``scene`` and ``motion`` name the modalities and carry their options (:class:`SceneOptions`,
+    :class:`MotionOptions`). The sizes of the model's fields are the model's: ``template`` and ``deformation``
+    of the scene field, ``motion_field`` of the motion field (explicit: time -> motion; implicit: the template of
+    ``(q, t) -> cost``). ``open_bands_at`` is the training-progress fraction at which every band of the
+    coarse-to-fine schedule (:class:`nfmp.fields.CoarseToFine`) is open. All fields share one schedule in absolute
+    frequency: band j of any field opens when band j of the field with the most bands does, so the deformation's
+    few bands open early.
     """
 
-    scene_modality: str = "auto"
-    motion_modality: str = "explicit"
+    scene: SceneOptions = SceneOptions()
+    motion: MotionOptions = MotionOptions()
     embedding_dim: int = 128
     template: FieldConfig = FieldConfig(128, 3, 8)
     deformation: FieldConfig = FieldConfig(128, 3, 2)
-    motion: FieldConfig = FieldConfig(128, 3, 8)
+    motion_field: FieldConfig = FieldConfig(128, 3, 8)
     hyper: HyperConfig = HyperConfig()
     open_bands_at: float = 1.0 / 3.0
-    implicit: ImplicitConfig = ImplicitConfig()
-    surface: SurfaceConfig = SurfaceConfig()
 
 
 @dataclass(frozen=True)
@@ -168,8 +147,8 @@ class TrainConfig:
     with bf16; refused elsewhere, :func:`nfmp.device.check_precision`). ``final_lr_fraction`` is the share of
     both learning rates left at the last step: they stay constant until every band of the coarse-to-fine schedule
     is open (``model.open_bands_at``) and then fall along a cosine to ``final_lr_fraction`` times their start. 1
-    keeps them constant throughout (the authors' choice and the ``official`` preset's); 0 (the default, ``auto``)
-    is resolved at training (:func:`nfmp.train.resolved_config`): 0.1 for explicit motion from RGB images, where
+    keeps them constant throughout (the authors' choice and the ``official`` preset's); ``auto`` (the default)
+    is resolved at training (:func:`nfmp.auto.resolved_config`): 0.1 for explicit motion from RGB images, where
     the decay was measured to win (it keeps a late loss spike from becoming the final weights; BENCHMARKS.md,
     "Precision of peg-in-hole"), 1 for other modalities, where it was not.
     """
@@ -184,7 +163,7 @@ class TrainConfig:
     checkpoint_every: int = 500
     seed: int = 0
     precision: str = "fp32"
-    final_lr_fraction: float = 0.0
+    final_lr_fraction: float | str = AUTO
 
     def optimiser_steps(self, demos: int) -> int:
         """Optimiser steps for a dataset of ``demos`` demos: ``steps``, scaled by ``demos / demos_per_step`` when a
@@ -216,8 +195,8 @@ class TTOConfig:
     (non-negative least squares); the motion is then decoded at those weights' embedding as with ``field``. A
     box between two training positions is not drawn by any hull embedding, nor by a blend of sharp renders, but
     a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``blend``
-    needs scenes on one grid (RGB images); ``auto`` (the default) is ``blend`` for them and ``field`` otherwise
-    (:func:`nfmp.infer.tto_objective`).
+    needs scenes on one grid (RGB images); ``auto`` (the default) is resolved at training
+    (:func:`nfmp.auto.resolved_config`): ``blend`` for them and ``field`` otherwise.
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -231,7 +210,7 @@ class TTOConfig:
     init_logit: float = 2.0
     seed: int = 0
     precision: str = "fp32"
-    objective: str = "auto"
+    objective: str = AUTO
     blur: float = 0.08
 
 
@@ -256,23 +235,22 @@ class Config:
         return dataclass_from_dict(Config, data, "config")
 
     def validate(self) -> None:
-        from nfmp.motions import MOTION_MODALITIES
-        from nfmp.scenes import SCENE_MODALITIES
-
+        """Raise :class:`ConfigError` naming the first option with an impossible value. Modality names are checked
+        where the modality is built (:func:`nfmp.scenes.scene_modality`), since plug-ins register at import."""
         m, t, o = self.model, self.train, self.tto
-        scenes, motions = ["auto", *SCENE_MODALITIES], list(MOTION_MODALITIES)
+        lr_fraction = t.final_lr_fraction
         checks = [
-            (m.scene_modality in scenes, f"model.scene_modality {m.scene_modality!r} is not a known scene modality; known: {', '.join(scenes)}"),
-            (m.motion_modality in motions, f"model.motion_modality {m.motion_modality!r} is not a known motion modality; known: {', '.join(motions)}"),
             (m.embedding_dim >= 1, "model.embedding_dim must be >= 1"),
-            (m.hyper.form in HYPER_FORMS, f"model.hyper.form must be one of {HYPER_FORMS}, got {m.hyper.form!r}"),
             (0.0 < m.open_bands_at <= 1.0, "model.open_bands_at must be in (0, 1]"),
             (t.steps >= 1, "train.steps must be >= 1"),
             (t.pixels_per_scene >= 1, "train.pixels_per_scene must be >= 1"),
             (t.trajectory_steps >= 2, "train.trajectory_steps must be >= 2"),
             (t.demos_per_step >= 0, "train.demos_per_step must be >= 0"),
             (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
-            (0.0 <= t.final_lr_fraction <= 1.0, f"train.final_lr_fraction must be in [0, 1] (the share of the learning rates left at the end; 0: auto), got {t.final_lr_fraction}"),
+            (
+                lr_fraction == AUTO or (isinstance(lr_fraction, float) and 0.0 < lr_fraction <= 1.0),
+                f"train.final_lr_fraction must be 'auto' or in (0, 1] (the share of the learning rates left at the end), got {lr_fraction!r}",
+            ),
             (o.steps >= 1 and o.pixels_per_scene >= 1 and o.lr > 0, "tto.steps, tto.pixels_per_scene, tto.lr must be positive"),
             (0.0 <= o.anneal_until <= 1.0, "tto.anneal_until must be in [0, 1]"),
             (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
@@ -281,22 +259,39 @@ class Config:
             (0.0 < o.blur <= 1.0, f"tto.blur must be in (0, 1] (a share of the scene's size), got {o.blur}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
-        for section in (m.template, m.deformation, m.motion, m.implicit.deformation):
-            checks.append((section.hidden_width >= 1 and section.hidden_layers >= 1 and section.bands >= 0, f"invalid field {section}"))
-        checks += [(False, problem) for problem in [*m.implicit.problems(), *m.surface.problems()]]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
+        problems = [message for ok, message in checks if not ok]
+        for where, section, family in (("model.scene", m.scene, SceneOptions), ("model.motion", m.motion, MotionOptions)):
+            if not isinstance(section, family):
+                problems.append(f"{where} must be a {family.__name__} (the modality's name and options), got {type(section).__name__}")
+        if problems:
+            raise ConfigError(problems[0])
+        for where, section in (("model.template", m.template), ("model.deformation", m.deformation), ("model.motion_field", m.motion_field)):
+            problems += section.problems(where)
+        problems += m.hyper.problems("model.hyper") + m.scene.problems() + m.motion.problems()
+        if problems:
+            raise ConfigError(problems[0])
 
 
 def dataclass_from_dict(cls: type, data: object, where: str) -> Any:
     """Rebuild the (frozen) dataclass ``cls`` from ``dataclasses.asdict`` output, nested dataclasses included.
 
-    Strict: unknown and missing options raise :class:`ConfigError` naming them; JSON lists become tuples where the
-    field is a tuple.
+    Strict: unknown and missing options, and values not of their option's type (a whole number passes for a
+    float, a boolean for nothing else), raise :class:`ConfigError` naming them; JSON lists become tuples where
+    the field is a tuple. A modality section is read as the section class its ``name`` registered
+    (:class:`ModalityOptions`).
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where} must be an object, got {type(data).__name__}")
+    if issubclass(cls, ModalityOptions):
+        if not isinstance(data.get("name"), str):
+            raise ConfigError(f"{where} must name its modality (\"name\": ...), got {data}")
+        cls = cls.section_class(data["name"])
+        if cls is cls.family() and set(data) != {"name"}:
+            known = ", ".join(cls.choices) or "none"
+            raise ConfigError(
+                f"{where} has options of the modality {data['name']!r}, which is not registered here (known: {known}); "
+                "import the plug-in that defines it"
+            )
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown, missing = sorted(set(data) - set(names)), sorted(set(names) - set(data))
@@ -307,10 +302,27 @@ def dataclass_from_dict(cls: type, data: object, where: str) -> Any:
         kind, value = hints[name], data[name]
         if dataclasses.is_dataclass(kind):
             value = dataclass_from_dict(kind, value, f"{where}.{name}")
-        elif typing.get_origin(kind) is tuple and isinstance(value, list):
-            value = tuple(value)
+        else:
+            value = _typed(value, kind, f"{where}.{name}")
         kwargs[name] = value
     return cls(**kwargs)
+
+
+def _typed(value: object, declared: object, where: str) -> object:
+    """``value`` checked against the ``declared`` type of its option (a list becomes the tuple it declares)."""
+    args = typing.get_args(declared)
+    if typing.get_origin(declared) is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        return tuple(_typed(item, args[0], f"{where}[{index}]") for index, item in enumerate(value))
+    choices = args or (declared,)
+    for choice in choices:
+        if isinstance(value, bool) != (choice is bool):
+            continue
+        if isinstance(value, choice) or (choice is float and isinstance(value, int)):
+            return value
+    names = " or ".join(getattr(choice, "__name__", str(choice)) for choice in choices)
+    raise ConfigError(f"{where} must be of type {names}, got {value!r}")
 
 
 PRESETS: dict[str, Config] = {
@@ -320,7 +332,7 @@ PRESETS: dict[str, Config] = {
             embedding_dim=32,
             template=FieldConfig(64, 3, 8),
             deformation=FieldConfig(64, 2, 2),
-            motion=FieldConfig(64, 3, 8),
+            motion_field=FieldConfig(64, 3, 8),
             hyper=HyperConfig("fused", 64, 2),
         ),
         train=TrainConfig(steps=1500, pixels_per_scene=2048, checkpoint_every=250),
@@ -332,7 +344,7 @@ PRESETS: dict[str, Config] = {
             embedding_dim=128,
             template=FieldConfig(256, 4, 8),
             deformation=FieldConfig(256, 4, 2),
-            motion=FieldConfig(256, 4, 8),
+            motion_field=FieldConfig(256, 4, 8),
             hyper=HyperConfig("per-tensor", 64, 3),
         ),
         train=TrainConfig(steps=1500, demos_per_step=3, pixels_per_scene=8192, final_lr_fraction=1.0),  # 4500 optimiser steps on 9 demos
@@ -365,19 +377,28 @@ def with_overrides(config: Config, assignments: list[str]) -> Config:
 def _override(node: object, path: list[str], raw: str, key: str) -> object:
     names = [f.name for f in dataclasses.fields(node)]
     if path[0] not in names:
-        raise ConfigError(f"unknown option {key!r}: {type(node).__name__} has {', '.join(names)}")
+        hint = ""
+        if isinstance(node, ModalityOptions):
+            hint = f"; {key.rsplit('.', 1)[0]} configures the modality {node.name!r}, whose options these are (name another first: {key.rsplit('.', 1)[0]}.name=...)"
+        raise ConfigError(f"unknown option {key!r}: {type(node).__name__} has {', '.join(names)}{hint}")
     current = getattr(node, path[0])
     if len(path) > 1:
         if not dataclasses.is_dataclass(current):
             raise ConfigError(f"unknown option {key!r}: {path[0]} has no sub-options")
         return dataclasses.replace(node, **{path[0]: _override(current, path[1:], raw, key)})
     if dataclasses.is_dataclass(current):
+        if isinstance(current, ModalityOptions):
+            return dataclasses.replace(node, **{path[0]: current if current.name == raw else current.defaults(raw)})
         raise ConfigError(f"option {key!r} is a section; set one of its options instead")
-    return dataclasses.replace(node, **{path[0]: _parse_like(current, raw, key)})
+    if isinstance(node, ModalityOptions) and path[0] == "name":
+        return node if raw == node.name else node.defaults(raw)
+    return dataclasses.replace(node, **{path[0]: _parse_like(current, typing.get_type_hints(type(node))[path[0]], raw, key)})
 
 
-def _parse_like(current: object, raw: str, key: str) -> object:
+def _parse_like(current: object, declared: object, raw: str, key: str) -> object:
     try:
+        if str in typing.get_args(declared) and float in typing.get_args(declared):  # a number or "auto"
+            return AUTO if raw.lower() == AUTO else float(raw)
         if isinstance(current, tuple):  # comma-separated, each parsed like the current first item
             return tuple(type(current[0] if current else 0.0)(item) for item in raw.split(","))
         if isinstance(current, bool):
@@ -386,4 +407,5 @@ def _parse_like(current: object, raw: str, key: str) -> object:
             return raw.lower() in ("true", "1")
         return type(current)(raw)
     except ValueError:
-        raise ConfigError(f"option {key!r} expects a {type(current).__name__}, got {raw!r}") from None
+        expected = "number or 'auto'" if isinstance(current, str) and current == AUTO else type(current).__name__
+        raise ConfigError(f"option {key!r} expects a {expected}, got {raw!r}") from None

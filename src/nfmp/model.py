@@ -3,12 +3,13 @@ field, the modalities named by the config."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
 
-from nfmp.config import ModelConfig
+from nfmp.config import AUTO, ModelConfig
 from nfmp.errors import ConfigError
 from nfmp.fields import ALL_BANDS, BandMask, CoarseToFine, DeformedTemplateField
 from nfmp.motions import MotionModality, motion_modality
@@ -45,21 +46,23 @@ class NFMP(nn.Module):
 
     def __init__(self, config: ModelConfig, spec: ModelSpec) -> None:
         super().__init__()
-        if config.scene_modality == "auto":
-            raise ConfigError("model.scene_modality is 'auto'; the trainer sets it from the dataset before building")
+        if config.scene.name == AUTO:
+            raise ConfigError("model.scene.name is 'auto'; training resolves it from the dataset before building (nfmp.auto.resolved_config)")
+        self.scene_modality: SceneModality = scene_modality(config.scene.name, config.scene)
+        motion_class = motion_modality(config.motion.name)
+        config = dataclasses.replace(config, motion=motion_class.options.taken_by(config.motion, config.motion.name))
         self.config = config
         self.spec = spec
-        self.scene_modality: SceneModality = scene_modality(config.scene_modality, config)
         if (spec.coord_dim, spec.value_dim) != (self.scene_modality.coord_dim, self.scene_modality.value_dim):
             raise ConfigError(
-                f"the model spec's scene field is {spec.coord_dim} -> {spec.value_dim}, but {config.scene_modality!r} "
+                f"the model spec's scene field is {spec.coord_dim} -> {spec.value_dim}, but {config.scene.name!r} "
                 f"scenes are {self.scene_modality.coord_dim} -> {self.scene_modality.value_dim}"
             )
         self.embeddings = nn.Parameter(torch.zeros(spec.num_demos, config.embedding_dim))
         self.scene_field = DeformedTemplateField(
             spec.coord_dim, spec.value_dim, config.embedding_dim, config.template, config.deformation, config.hyper
         )
-        self.motion_field: MotionModality = motion_modality(config.motion_modality)(spec.motion_dim, config.embedding_dim, config)
+        self.motion_field: MotionModality = motion_class(spec.motion_dim, config.embedding_dim, config)
         self.schedule = CoarseToFine(max(self.scene_field.bands, self.motion_field.bands), config.open_bands_at)
 
     def network_parameters(self) -> list[nn.Parameter]:

@@ -15,7 +15,6 @@ installation does not know, is refused with a message that names it.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 from pathlib import Path
@@ -23,15 +22,16 @@ from pathlib import Path
 import torch
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
-from nfmp.config import ImplicitConfig, SurfaceConfig, TTOConfig
+from nfmp.config import TTOConfig
 from nfmp.errors import CheckpointError
 
 MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 8
-"""8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
+RUN_VERSION = 9
+"""9: ``model.scene`` / ``model.motion`` sections of the named modalities, ``model.motion_field``, ``auto``
+spelled as such; 8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
 ``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config
 (2: modalities named in the config, ``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
 
@@ -47,7 +47,7 @@ def dataset_summary(dataset, trajectory_steps: int) -> dict:
         "scene_modality": dataset.scene_modality,
         "joint_names": dataset.joint_names,
         "units": dataset.units,
-        "scene_signature": dataset.modality.signature(dataset.demos[0].scene),
+        "scene_signature": dataset.codec.signature(dataset.demos[0].scene),
         "demo_names": [d.name for d in dataset.demos],
         "trajectory_steps": trajectory_steps,
         "task_parameter_bounds": {k: list(v) for k, v in dataset.task_parameter_bounds.items()},
@@ -106,120 +106,100 @@ def stamped(meta: dict) -> dict:
 
 
 def upgrade_meta(meta: dict, where: str | os.PathLike) -> dict:
-    """Bring run metadata of an older run format to :data:`RUN_VERSION`; refuse a newer one."""
+    """Bring run metadata of an older run format to :data:`RUN_VERSION`, one step per format; refuse a newer one."""
     version = meta.get("run_version", 1)
     if not isinstance(version, int) or version > RUN_VERSION:
         raise CheckpointError(where, f"was written by a newer nfmp (run format {version!r}); this one reads up to {RUN_VERSION}")
-    if version == 1:
-        meta = _upgrade_from_v1(meta)
-    if version <= 2:
-        meta = _upgrade_from_v2(meta)
-    if version <= 3:
-        meta = _upgrade_from_v3(meta)
-    if version <= 4:
-        meta = _upgrade_from_v4(meta)
-    if version <= 5:
-        meta = _upgrade_from_v5(meta)
-    if version <= 6:
-        meta = _upgrade_from_v6(meta)
-    if version <= 7:
-        meta = _upgrade_from_v7(meta)
-    return meta
+    upgraded = json.loads(json.dumps(meta))
+    for step in range(version, RUN_VERSION):
+        if step in _UPGRADES:
+            upgraded = _UPGRADES[step](upgraded)
+    upgraded["run_version"] = RUN_VERSION
+    return upgraded
 
 
-def _upgrade_from_v1(meta: dict) -> dict:
+def _from_v1(meta: dict) -> dict:
     """v1: RGB scenes and explicit motion only; the scene's modality sat in the model spec and its shape was
     ``scene_shape``. Entries that are missing are left missing, for the reader to report."""
-    meta = json.loads(json.dumps(meta))
     dataset = meta.get("dataset")
     if isinstance(dataset, dict) and "scene_shape" in dataset:
         dataset["scene_signature"] = dataset.pop("scene_shape")
     spec, config = meta.get("spec"), meta.get("config")
     if isinstance(spec, dict) and "scene_modality" in spec and isinstance(config, dict) and isinstance(config.get("model"), dict):
         config["model"] = {"scene_modality": spec.pop("scene_modality"), "motion_modality": "explicit", **config["model"]}
-    meta["run_version"] = 2
     return meta
 
 
-def _upgrade_from_v2(meta: dict) -> dict:
-    """v2: no implicit motion modality, so an NFMP config has no ``model.implicit`` options; the defaults stand in
-    (an explicit run never reads them)."""
-    return _with_model_defaults(meta, "implicit", ImplicitConfig(), 3)
-
-
-def _upgrade_from_v3(meta: dict) -> dict:
-    """v3: implicit extraction moved the start of the trajectory too; ``model.implicit.hold_start`` False keeps
-    that behaviour for such a run."""
-    meta = json.loads(json.dumps(meta))
-    model = _nfmp_model_config(meta)
-    implicit = model.get("implicit") if isinstance(model, dict) else None
-    if isinstance(implicit, dict) and "hold_start" not in implicit:
+def _from_v3(meta: dict) -> dict:
+    """v3: implicit extraction moved the start of the trajectory too; ``hold_start`` False keeps that behaviour
+    for such a run. (v2 and v4 had no implicit and no surface options: format 9 keeps only the options of the
+    modalities a run names, so those runs need none.)"""
+    implicit = _section(meta, "model", "implicit")
+    if implicit is not None and "hold_start" not in implicit:
         implicit["hold_start"] = False
-    meta["run_version"] = 4
     return meta
 
 
-def _upgrade_from_v4(meta: dict) -> dict:
-    """v4: no surface scene modality, so an NFMP config has no ``model.surface`` options; the defaults stand in
-    (an RGB run never reads them)."""
-    return _with_model_defaults(meta, "surface", SurfaceConfig(), 5)
-
-
-def _upgrade_from_v5(meta: dict) -> dict:
+def _from_v5(meta: dict) -> dict:
     """v5: ``train.steps`` counted optimiser steps and everything ran in fp32. A run that drew fewer demos per step
     than it had gets the pass count that gives its optimiser steps (rounded up where they do not divide; such a
     run's batches were drawn another way, so a resumed one does not repeat them); both precisions are ``fp32``."""
-    meta = json.loads(json.dumps(meta))
-    config = meta.get("config")
-    if meta.get("method", "nfmp") == "nfmp" and isinstance(config, dict):
-        train, tto, dataset = config.get("train"), config.get("tto"), meta.get("dataset")
-        for section in (train, tto):
-            if isinstance(section, dict):
-                section.setdefault("precision", "fp32")
-        demos = len(dataset.get("demo_names", ())) if isinstance(dataset, dict) else 0
-        if isinstance(train, dict) and isinstance(train.get("steps"), int) and isinstance(train.get("demos_per_step"), int):
-            if 0 < train["demos_per_step"] < demos:
-                train["steps"] = -(-train["steps"] * train["demos_per_step"] // demos)
-    meta["run_version"] = 6
+    train, tto, dataset = _section(meta, "train"), _section(meta, "tto"), meta.get("dataset")
+    for section in (train, tto):
+        if section is not None:
+            section.setdefault("precision", "fp32")
+    demos = len(dataset.get("demo_names", ())) if isinstance(dataset, dict) else 0
+    if train is not None and isinstance(train.get("steps"), int) and isinstance(train.get("demos_per_step"), int):
+        if 0 < train["demos_per_step"] < demos:
+            train["steps"] = -(-train["steps"] * train["demos_per_step"] // demos)
     return meta
 
 
-def _upgrade_from_v6(meta: dict) -> dict:
+def _from_v6(meta: dict) -> dict:
     """v6: test-time optimisation minimised the scene field's loss alone; such a run keeps ``tto.objective``
     ``field``, as it was calibrated and scored (``--set tto.objective=blend`` switches it)."""
-    meta = json.loads(json.dumps(meta))
-    config = meta.get("config")
-    tto = config.get("tto") if meta.get("method", "nfmp") == "nfmp" and isinstance(config, dict) else None
-    if isinstance(tto, dict):
+    tto = _section(meta, "tto")
+    if tto is not None:
         tto.setdefault("objective", "field")
         tto.setdefault("blur", TTOConfig.blur)
-    meta["run_version"] = 7
     return meta
 
 
-def _upgrade_from_v7(meta: dict) -> dict:
+def _from_v7(meta: dict) -> dict:
     """v7: the learning rates were constant through training: ``train.final_lr_fraction`` 1."""
-    meta = json.loads(json.dumps(meta))
-    config = meta.get("config")
-    train = config.get("train") if meta.get("method", "nfmp") == "nfmp" and isinstance(config, dict) else None
-    if isinstance(train, dict):
+    train = _section(meta, "train")
+    if train is not None:
         train.setdefault("final_lr_fraction", 1.0)
-    meta["run_version"] = RUN_VERSION
     return meta
 
 
-def _with_model_defaults(meta: dict, section: str, defaults: object, version: int) -> dict:
-    """A copy of ``meta`` at run format ``version`` whose NFMP config has the ``model.<section>`` options of the
-    dataclass ``defaults`` where it had none."""
-    meta = json.loads(json.dumps(meta))
-    model = _nfmp_model_config(meta)
-    if isinstance(model, dict) and section not in model:
-        model[section] = dataclasses.asdict(defaults)
-    meta["run_version"] = version
+def _from_v8(meta: dict) -> dict:
+    """v8: every run carried every modality's options (``model.implicit``, ``model.surface``) beside the names
+    ``model.scene_modality`` / ``model.motion_modality``, and ``model.motion`` sized the motion field. Now the
+    sections ``model.scene`` and ``model.motion`` name the modality and carry its options alone, and the motion
+    field's size is ``model.motion_field``. A ``tto.objective`` still ``auto`` is resolved when the run is read
+    (:func:`nfmp.auto.resolved_config`)."""
+    model = _section(meta, "model")
+    if model is None or "scene_modality" not in model:
+        return meta
+    scene, motion = model.pop("scene_modality"), model.pop("motion_modality", "explicit")
+    own = {"scene": model.pop("surface", None) if scene == "sdf" else None, "motion": model.pop("implicit", None) if motion == "implicit" else None}
+    model.pop("surface", None)
+    model.pop("implicit", None)
+    if "motion" in model:
+        model["motion_field"] = model.pop("motion")
+    model["scene"] = {"name": scene, **(own["scene"] or {})}
+    model["motion"] = {"name": motion, **(own["motion"] or {})}
     return meta
 
 
-def _nfmp_model_config(meta: dict) -> dict | None:
-    """The ``config.model`` entry of an NFMP run's metadata, if it has one."""
-    config = meta.get("config")
-    return config.get("model") if isinstance(config, dict) and meta.get("method", "nfmp") == "nfmp" else None
+_UPGRADES = {1: _from_v1, 3: _from_v3, 5: _from_v5, 6: _from_v6, 7: _from_v7, 8: _from_v8}
+"""The step that brings metadata of format ``k`` to ``k + 1`` (a format missing here needs none)."""
+
+
+def _section(meta: dict, *path: str) -> dict | None:
+    """The ``config.<path>`` entry of an NFMP run's metadata when it is a mapping, else ``None``."""
+    node = meta.get("config") if meta.get("method", "nfmp") == "nfmp" else None
+    for key in path:
+        node = node.get(key) if isinstance(node, dict) else None
+    return node if isinstance(node, dict) else None

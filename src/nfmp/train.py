@@ -6,7 +6,6 @@ regularisers (:class:`nfmp.config.LossWeights`). The run folder's layout is :mod
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -18,11 +17,12 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from nfmp.auto import resolved_config
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DemonstrationSet
 from nfmp.device import precision_context, resolve_device
-from nfmp.errors import CheckpointError, ConfigError
+from nfmp.errors import CheckpointError
 from nfmp.model import NFMP, ModelSpec
 from nfmp.ood import calibrate, calibration_state
 from nfmp.runs import (
@@ -36,7 +36,7 @@ from nfmp.runs import (
     write_run,
     write_run_json,
 )
-from nfmp.scenes import SceneBank
+from nfmp.scenes import SCENE_MODALITIES, SceneBank
 
 
 @dataclass
@@ -49,32 +49,11 @@ class TrainResult:
     seconds: float
 
 
-AUTO_FINAL_LR_FRACTION = 0.1
-"""``train.final_lr_fraction`` where ``auto`` (0) chooses the decay: explicit motion from RGB images. Tasks A and B
-(3 seeds) scored better with it on every wall-avoidance seed and set and lost no peg-in-hole seed to a late loss
-spike; on the two-way implicit test it widened the spread (one of six runs 0.45 rad against at most 0.29 with
-constant rates), and the surface and implicit benchmarks were not measured with it, so those keep constant rates."""
-
-
-def resolved_config(config: Config, dataset: DemonstrationSet) -> Config:
-    """``config`` with ``model.scene_modality`` set to the dataset's (when ``auto``) and ``train.final_lr_fraction``
-    resolved (when 0, ``auto``: :data:`AUTO_FINAL_LR_FRACTION` for explicit motion from RGB images, 1 otherwise);
-    a :class:`ConfigError` if it names another scene modality than the dataset's."""
-    named = config.model.scene_modality
-    if named == "auto":
-        config = config.replace(model=dataclasses.replace(config.model, scene_modality=dataset.scene_modality))
-    elif named != dataset.scene_modality:
-        raise ConfigError(f"model.scene_modality is {named!r} but the dataset's scenes are {dataset.scene_modality!r}")
-    if config.train.final_lr_fraction == 0.0:
-        measured = config.model.scene_modality == "rgb" and config.model.motion_modality == "explicit"
-        config = config.replace(train=dataclasses.replace(config.train, final_lr_fraction=AUTO_FINAL_LR_FRACTION if measured else 1.0))
-    return config
-
-
 def build_model(config: Config, dataset: DemonstrationSet) -> NFMP:
-    """A fresh model for ``dataset`` (``config`` resolved by :func:`resolved_config`), seeded by ``train.seed``."""
+    """A fresh model for ``dataset`` (``config`` resolved by :func:`nfmp.auto.resolved_config`), seeded by
+    ``train.seed``."""
     torch.manual_seed(config.train.seed)
-    modality = dataset.modality
+    modality = SCENE_MODALITIES.lookup(dataset.scene_modality)
     return NFMP(config.model, ModelSpec(len(dataset), modality.coord_dim, modality.value_dim, dataset.num_joints))
 
 
@@ -86,7 +65,7 @@ class Trainer:
         dataset.validate("training dataset")
         if len(dataset) == 1:
             warnings.warn("the training dataset has one scene: test-time optimisation can only return its motion", stacklevel=2)
-        config = resolved_config(config, dataset)
+        config = resolved_config(config, dataset.scene_modality)
         self.dataset = dataset
         self.config = config
         self.run_dir = Path(run_dir)

@@ -186,7 +186,7 @@ def test_generated_surface_scenes_match_the_true_scene(tilted, tmp_path):
     cameras saw into the opening, and the dataset reads back exactly."""
     from nfmp.data import load_dataset
     from nfmp.eval.surface import opening_probes, surface_errors
-    from nfmp.scenes.fusion import mesh_signed_distance
+    from nfmp.codecs.fusion import mesh_signed_distance
     from nfmp.sim.generate import generate
     from nfmp.sim.geometry import body_boxes, union_distance
 

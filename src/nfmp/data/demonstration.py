@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.scenes import SceneModality, scene_modality
+from nfmp.codecs import SceneCodec, scene_codec
 
 
 @dataclass
@@ -64,7 +64,7 @@ class DemonstrationSet:
 
     Attributes:
         task: task name (free text, e.g. ``peg-in-hole``).
-        scene_modality: the name of a registered scene modality (:data:`nfmp.scenes.SCENE_MODALITIES`).
+        scene_modality: the name of a registered scene modality (its codec: :data:`nfmp.codecs.SCENE_CODECS`).
         joint_names: one name per trajectory column.
         units: unit of the trajectory values (``rad`` for joint angles, ``m`` for positions).
         demos: the demonstrations.
@@ -96,9 +96,9 @@ class DemonstrationSet:
         return list(self.task_parameter_bounds)
 
     @property
-    def modality(self) -> SceneModality:
-        """The scene modality object of :attr:`scene_modality`."""
-        return scene_modality(self.scene_modality)
+    def codec(self) -> SceneCodec:
+        """The codec of :attr:`scene_modality` (reading, writing and validating its observations)."""
+        return scene_codec(self.scene_modality)
 
     @property
     def has_several_trajectories(self) -> bool:
@@ -110,8 +110,8 @@ class DemonstrationSet:
         return [d.scene for d in self.demos]
 
     def scenes(self) -> np.ndarray:
-        """All scenes stacked by their modality (``(N, H, W, 3)`` uint8 for RGB)."""
-        return self.modality.stack(self.scene_list())
+        """All scenes stacked by their codec (``(N, H, W, 3)`` uint8 for RGB)."""
+        return self.codec.stack(self.scene_list())
 
     def trajectories(self, steps: int) -> np.ndarray:
         """The trajectory of every demo resampled onto ``linspace(0, 1, steps)``: ``(N, steps, n)`` float64.
@@ -156,7 +156,7 @@ class DemonstrationSet:
         values = np.concatenate([t.values for t in every])
         lines = [
             f"task: {self.task}   scene modality: {self.scene_modality}   demos: {len(self)}   trajectories: {len(every)}",
-            f"scene: {self.modality.signature(self.demos[0].scene)}   time steps: {lengths[0]}..{lengths[-1]}",
+            f"scene: {self.codec.signature(self.demos[0].scene)}   time steps: {lengths[0]}..{lengths[-1]}",
             f"joints ({self.units}): " + ", ".join(
                 f"{n} [{lo:.3g}, {hi:.3g}]" for n, lo, hi in zip(self.joint_names, values.min(0), values.max(0))
             ),
@@ -168,7 +168,7 @@ class DemonstrationSet:
     def validate(self, where: str = "dataset") -> None:
         """Raise :class:`DatasetError` naming the demo and the problem if anything is inconsistent."""
         try:
-            modality = self.modality
+            codec = self.codec
         except ConfigError as err:
             raise DatasetError(where, str(err)) from None
         if not self.joint_names:
@@ -186,13 +186,13 @@ class DemonstrationSet:
                 raise DatasetError(where, f"task parameter {low_high_name!r} has invalid bounds ({low}, {high})")
         first = None
         for demo in self.demos:
-            _validate_demo(demo, self, modality, f"{where}: demo {demo.name!r}")
-            signature = modality.signature(demo.scene)
+            _validate_demo(demo, self, codec, f"{where}: demo {demo.name!r}")
+            signature = codec.signature(demo.scene)
             first = signature if first is None else first
-            if modality.one_signature and signature != first:
+            if codec.one_signature and signature != first:
                 raise DatasetError(
                     f"{where}: demo {demo.name!r}",
-                    f"scene has {signature}, but the first demo's has {first}; all {modality.name} scenes must match",
+                    f"scene has {signature}, but the first demo's has {first}; all {codec.name} scenes must match",
                 )
         _validate_limits(self, where)
 
@@ -218,8 +218,8 @@ def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
                 raise DatasetError(where, f"a demonstration breaks the declared limits: {found[0]}")
 
 
-def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, modality: SceneModality, where: str) -> None:
-    modality.validate(demo.scene, where)
+def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, codec: SceneCodec, where: str) -> None:
+    codec.validate(demo.scene, where)
     if not demo.trajectories:
         raise DatasetError(where, "has no trajectory")
     for index, trajectory in enumerate(demo.trajectories):

@@ -47,7 +47,7 @@ import numpy as np
 
 from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory, normalise_times
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.scenes import SceneModality, scene_modality
+from nfmp.codecs import SceneCodec, scene_codec
 
 MANIFEST_NAME = "manifest.json"
 FORMAT_NAME = "nfmp-dataset"
@@ -65,8 +65,8 @@ def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
     manifest = _read_manifest(manifest_path)
     joint_names = [str(n) for n in manifest["joint_names"]]
     bounds = _parse_bounds(manifest.get("task_parameter_bounds", {}), manifest_path)
-    modality = _modality(manifest["scene_modality"], manifest_path)
-    demos = [_read_demo(root, entry, index, modality, joint_names, manifest_path) for index, entry in enumerate(manifest["demos"])]
+    codec = _codec(manifest["scene_modality"], manifest_path)
+    demos = [_read_demo(root, entry, index, codec, joint_names, manifest_path) for index, entry in enumerate(manifest["demos"])]
     dataset = DemonstrationSet(
         task=str(manifest["task"]),
         scene_modality=str(manifest["scene_modality"]),
@@ -124,12 +124,12 @@ def check_dataset_folder(path: str | os.PathLike, overwrite: bool) -> None:
 
 def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str) -> None:
     root.mkdir(parents=True)
-    modality = dataset.modality
+    codec = dataset.codec
     entries = []
     for demo in dataset.demos:
         (root / demo.name).mkdir(parents=True, exist_ok=True)
-        scene_file = f"{demo.name}/{modality.file_name}"
-        modality.write(demo.scene, root / scene_file)
+        scene_file = f"{demo.name}/{codec.file_name}"
+        codec.write(demo.scene, root / scene_file)
         stems = ["trajectory"] if len(demo.trajectories) == 1 else [f"trajectory_{k}" for k in range(len(demo.trajectories))]
         files = [f"{demo.name}/{stem}.{trajectory_format}" for stem in stems]
         for trajectory, file in zip(demo.trajectories, files):
@@ -154,7 +154,7 @@ def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str)
 
 def read_scene_file(path: str | os.PathLike, modality: str = "rgb") -> Any:
     """Read one scene file of the named modality (for ``rgb`` a PNG/JPEG as an ``(H, W, 3)`` uint8 array)."""
-    return _modality(modality, Path(path)).read(Path(path))
+    return _codec(modality, Path(path)).read(Path(path))
 
 
 def read_trajectory_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, list[str] | None]:
@@ -231,14 +231,14 @@ def _parse_step(raw: object, manifest_path: Path) -> float | None:
     return float(raw)
 
 
-def _modality(name: object, where: Path) -> SceneModality:
+def _codec(name: object, where: Path) -> SceneCodec:
     try:
-        return scene_modality(str(name))
+        return scene_codec(str(name))
     except ConfigError as err:
         raise DatasetError(where, str(err)) from None
 
 
-def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, joint_names: list[str], manifest_path: Path) -> Demonstration:
+def _read_demo(root: Path, entry: object, index: int, codec: SceneCodec, joint_names: list[str], manifest_path: Path) -> Demonstration:
     where = f"{manifest_path}: demos[{index}]"
     if not isinstance(entry, dict):
         raise DatasetError(where, "each demo must be an object with name, scene and trajectory (or trajectories)")
@@ -252,7 +252,7 @@ def _read_demo(root: Path, entry: object, index: int, modality: SceneModality, j
     files = [entry["trajectory"]] if "trajectory" in entry else entry["trajectories"]
     if not isinstance(files, list) or not files:
         raise DatasetError(where, f"'trajectories' must be a non-empty list of files, got {files!r}")
-    scene = modality.read(_inside(root, entry["scene"], where))
+    scene = codec.read(_inside(root, entry["scene"], where))
     trajectories = [_read_checked_trajectory(_inside(root, file, where), joint_names) for file in files]
     parameters = entry.get("task_parameters", {})
     if not isinstance(parameters, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in parameters.values()):

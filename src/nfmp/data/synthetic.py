@@ -15,9 +15,9 @@ import itertools
 import numpy as np
 
 from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory
-from nfmp.scenes.fusion import FusionConfig, signed_distance_samples
-from nfmp.scenes.mesh import marching_cubes
-from nfmp.scenes.sdf import SurfaceSamples
+from nfmp.codecs.fusion import FusionConfig, signed_distance_samples
+from nfmp.codecs.mesh import marching_cubes
+from nfmp.codecs import SurfaceSamples
 
 JOINT_NAMES = ["joint_1", "joint_2", "joint_3"]
 BOUNDS = {"x": (0.0, 1.0), "y": (0.0, 1.0)}
@@ -42,11 +42,11 @@ def render_scene(x: float, y: float, size: int = 32) -> np.ndarray:
 DETOUR = 0.6
 """How far (rad) joint 2 swings out, at mid-motion, on either side of a two-way demonstration."""
 TWO_WAY_IMPLICIT = (
-    "model.implicit.time_scale=0.5",
-    "model.implicit.clip=0.5",
-    "model.implicit.noise_scales=0.005,0.02,0.08",
-    "model.implicit.near_share=0.5",
-    "model.implicit.smoothness=0.001",
+    "model.motion.time_scale=0.5",
+    "model.motion.clip=0.5",
+    "model.motion.noise_scales=0.005,0.02,0.08",
+    "model.motion.near_share=0.5",
+    "model.motion.smoothness=0.001",
 )
 """Implicit-field settings for the two-way task (``--set`` overrides): its motions span about 1 rad, several
 times the 10-40 cm of the pick-and-place positions the defaults of :class:`nfmp.config.ImplicitConfig` are set

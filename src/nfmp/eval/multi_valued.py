@@ -40,7 +40,7 @@ SETS = {
     "test_distractors": {"grid": None, "named": "test", "distractors": 3, "seed": 1},
 }
 """Set name -> options of :func:`nfmp.sim.generate.generate`; the first is the training grid."""
-VARIANTS = {"nfmp-implicit": ("model.motion_modality=implicit",), "nfmp-explicit": ("model.motion_modality=explicit",)}
+VARIANTS = {"nfmp-implicit": ("model.motion.name=implicit",), "nfmp-explicit": ("model.motion.name=explicit",)}
 """NFMP variants -> the overrides that make them (on top of the benchmark's own NFMP overrides)."""
 METRICS = ("success_best", "both_found", "both_succeed", "position_error_mm", "modes", "extraction_seconds", "starts")
 LABELS = {

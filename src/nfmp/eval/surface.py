@@ -1,7 +1,7 @@
 """The surface benchmark: placement into a tilted box seen by depth cameras (the paper's task D).
 
 Every scene is observed by the task's eight depth cameras, fused into a mesh and sampled as signed distances
-(:mod:`nfmp.scenes.fusion`); NFMP learns it with the ``sdf`` scene modality and an explicit joint-angle motion.
+(:mod:`nfmp.codecs.fusion`); NFMP learns it with the ``sdf`` scene modality and an explicit joint-angle motion.
 Methods are fitted on the 9 training poses and scored on the 12 unseen ones, as observed and with depth noise,
 exactly as in the generalisation benchmark (:func:`nfmp.eval.benchmark.score`: joint error against the expert,
 every prediction replayed in simulation). Besides the motion, the surfaces are measured against the true scene
@@ -38,7 +38,7 @@ from nfmp.eval.figures import image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import unit_factor
 from nfmp.infer import render_scenes
 from nfmp.methods import METHODS, NFMPMethod, load_method
-from nfmp.scenes.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
+from nfmp.codecs.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
 from nfmp.scenes.sdf import BoxFrame
 
 TASK = "tilted-box"

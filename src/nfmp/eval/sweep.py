@@ -68,7 +68,7 @@ class SweepConfig:
         data: the training dataset folder.
         test: the test dataset folder.
         grid: ``section.option=v1,v2,...`` per swept option (the values of a tuple-valued option separated by
-            ``/``, e.g. ``model.implicit.noise_scales=0.003,0.01/0.01,0.04``).
+            ``/``, e.g. ``model.motion.noise_scales=0.003,0.01/0.01,0.04``).
         seeds: every combination is trained with seeds ``0 .. seeds-1``.
         preset: NFMP's preset (``demo``, ``paper``, ``official``).
         overrides: fixed ``section.option=value`` assignments applied before the swept ones.

@@ -4,9 +4,10 @@ per-instance weights, hypernetworks and the template + deformation field.
 Nothing here knows about scenes, motions or robots.
 """
 
+from nfmp.fields.config import HYPER_FORMS, FieldConfig, HyperConfig
 from nfmp.fields.deformed import DeformedTemplateField
 from nfmp.fields.encoding import FourierEncoding
-from nfmp.fields.hyper import HYPER_FORMS, HyperNetwork
+from nfmp.fields.hyper import HyperNetwork
 from nfmp.fields.mlp import LayerParams, MLPShape, SharedMLP, batched_mlp
 from nfmp.fields.schedule import ALL_BANDS, BandMask, CoarseToFine
 
@@ -16,6 +17,8 @@ __all__ = [
     "BandMask",
     "CoarseToFine",
     "DeformedTemplateField",
+    "FieldConfig",
+    "HyperConfig",
     "FourierEncoding",
     "HyperNetwork",
     "LayerParams",

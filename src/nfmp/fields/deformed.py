@@ -7,18 +7,14 @@ The same class serves images (2 -> 3), surfaces (3 -> 1) and a cost over (state,
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 from torch import nn
 
+from nfmp.fields.config import FieldConfig, HyperConfig
 from nfmp.fields.encoding import FourierEncoding
 from nfmp.fields.hyper import HyperNetwork
 from nfmp.fields.mlp import MLPShape, SharedMLP, batched_mlp
 from nfmp.fields.schedule import ALL_BANDS, BandMask
-
-if TYPE_CHECKING:
-    from nfmp.config import FieldConfig, HyperConfig
 
 
 class DeformedTemplateField(nn.Module):

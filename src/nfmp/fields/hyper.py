@@ -18,9 +18,9 @@ import math
 import torch
 from torch import nn
 
+from nfmp.fields.config import HYPER_FORMS
 from nfmp.fields.mlp import LayerParams, MLPShape, default_layer_init
 
-HYPER_FORMS = ("fused", "per-tensor")
 _HEAD_WEIGHT_SCALE = 1e-2
 
 

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from nfmp.config import MotionOptions
 from nfmp.fields import BandMask
 
 if TYPE_CHECKING:
@@ -52,11 +53,14 @@ def best_trajectories(solutions: list[MotionSolutions]) -> np.ndarray:
 class MotionModality(nn.Module, ABC):
     """A motion representation and its field; ``name`` is its registry key (written in checkpoints).
 
-    Built as ``cls(motion_dim, embedding_dim, config)`` with the model's :class:`~nfmp.config.ModelConfig`;
-    the same construction must give the same parameter names, so that a checkpoint loads into it.
+    Built as ``cls(motion_dim, embedding_dim, config)`` with the model's :class:`~nfmp.config.ModelConfig`, whose
+    ``motion`` section is of the class ``options`` (a :class:`nfmp.config.MotionOptions` subclass beside the
+    modality; the plain section for a modality without options); the same construction must give the same
+    parameter names, so that a checkpoint loads into it.
     """
 
     name: ClassVar[str]
+    options: ClassVar[type[MotionOptions]] = MotionOptions
 
     def __init__(self, motion_dim: int, embedding_dim: int, config: ModelConfig) -> None:
         super().__init__()

@@ -48,13 +48,13 @@ class ExplicitTargets:
 
 
 class ExplicitMotion(MotionModality):
-    """Time ``(B, T)`` and embeddings ``(B, k)`` -> motion ``(B, T, n)``; sized by ``config.motion``."""
+    """Time ``(B, T)`` and embeddings ``(B, k)`` -> motion ``(B, T, n)``; sized by ``config.motion_field``."""
 
     name = "explicit"
 
     def __init__(self, motion_dim: int, embedding_dim: int, config: ModelConfig) -> None:
         super().__init__(motion_dim, embedding_dim, config)
-        field, hyper = config.motion, config.hyper
+        field, hyper = config.motion_field, config.hyper
         self.encoding = FourierEncoding(1, field.bands)
         shape = MLPShape(self.encoding.out_dim, field.hidden_width, field.hidden_layers, motion_dim)
         self.hyper = HyperNetwork(embedding_dim, shape, hyper.hidden_width, hyper.hidden_layers, hyper.form)

@@ -12,7 +12,7 @@ minimisation starts chooses the mode. The default starts are the trajectories of
 new one (kept in the ``start_paths`` buffer, with the scene of each in ``start_scene``): a training scene is scored
 by the largest cost its trajectories have under the new scene's field, and the trajectories of a scene whose
 demonstrations lie in the new scene's valleys cover every mode. The distinct results are the modes, best first,
-each with its mean cost. Settings: :class:`nfmp.config.ImplicitConfig`.
+each with its mean cost. Settings: :class:`ImplicitOptions`.
 """
 
 from __future__ import annotations
@@ -24,14 +24,71 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from nfmp.config import MotionOptions
 from nfmp.data import resample_trajectory
 from nfmp.errors import ConfigError
-from nfmp.fields import ALL_BANDS, BandMask, DeformedTemplateField
+from nfmp.fields import ALL_BANDS, BandMask, DeformedTemplateField, FieldConfig
 from nfmp.motions.base import MotionModality, MotionSolutions
 
 if TYPE_CHECKING:
-    from nfmp.config import ImplicitConfig, ModelConfig, TrainConfig
+    from nfmp.config import ModelConfig, TrainConfig
     from nfmp.data import Trajectory
+
+
+@dataclass(frozen=True)
+class ImplicitOptions(MotionOptions):
+    """``model.motion`` of the implicit motion field (``name = "implicit"``): its deformation (its template is
+    sized by ``model.motion_field``), its training targets and how a trajectory is extracted from it. Distances are in the dataset's
+    units (m for positions, rad for joints).
+
+    Targets: the cost of a point ``(q, t)`` of a scene is its distance in ``(q, time_scale * t)`` to the nearest
+    point of any demonstrated trajectory of that scene, clipped at ``clip`` (larger than any start path's cost, so
+    that extraction always has a gradient). ``samples_per_scene`` points per scene are drawn once: a share
+    ``near_share`` near the demonstrations (a demonstrated point plus Gaussian noise of a scale drawn from
+    ``noise_scales``, and ``time_noise`` in normalised time), the rest uniform over the workspace box of the
+    dataset; each training step fits
+    ``points_per_step`` of them per scene. ``deformation_weight`` weighs the mean squared deformation of ``(q, t)``.
+
+    Extraction: from starting trajectories (default: every trajectory of the ``start_scenes`` training scenes most
+    like the new one, those whose trajectories cost least under its field, no two within ``mode_distance``; or the
+    user's), ``extract_steps`` Adam steps with a learning rate decaying from ``extract_lr`` to 1 % of it minimise
+    the mean cost along the path plus ``smoothness`` x the mean squared velocity; results within ``mode_distance``
+    (the largest per-step distance) of a better one are the same mode. ``hold_start`` keeps the first row of each
+    starting trajectory where it is (a robot starts where it stands: at the demonstrations' start, or the first row
+    of the user's ``init``); without it the start moves too, and where the demonstrations begin slowly the field's
+    valley at ``t = 0`` runs along their first motion, so the start can slide several cm along it.
+    """
+
+    name: str = "implicit"
+    deformation: FieldConfig = FieldConfig(64, 2, 2)
+    time_scale: float = 2.0
+    clip: float = 0.3
+    noise_scales: tuple[float, ...] = (0.003, 0.01, 0.04)
+    time_noise: float = 0.01
+    samples_per_scene: int = 20000
+    near_share: float = 0.7
+    points_per_trajectory: int = 2000
+    points_per_step: int = 2048
+    deformation_weight: float = 1e-2
+    start_scenes: int = 1
+    extract_steps: int = 150
+    extract_lr: float = 0.02
+    smoothness: float = 1e-2
+    mode_distance: float = 0.05
+    hold_start: bool = True
+
+    def problems(self) -> list[str]:
+        """What is wrong with these values, in words (empty when nothing is)."""
+        checks = [
+            (self.time_scale > 0 and self.clip > 0, "time_scale and clip must be positive"),
+            (len(self.noise_scales) >= 1 and all(s > 0 for s in self.noise_scales), "noise_scales must be one or more positive numbers"),
+            (self.time_noise >= 0 and self.smoothness >= 0 and self.deformation_weight >= 0, "time_noise, smoothness, deformation_weight must be >= 0"),
+            (0 <= self.near_share <= 1, "near_share must be in [0, 1]"),
+            (self.samples_per_scene >= 2 and self.points_per_trajectory >= 2 and self.points_per_step >= 1, "samples_per_scene, points_per_trajectory (>= 2), points_per_step must be positive"),
+            (self.start_scenes >= 1 and self.extract_steps >= 1 and self.extract_lr > 0 and self.mode_distance > 0, "start_scenes, extract_steps, extract_lr, mode_distance must be positive"),
+        ]
+        problems = [f"model.motion: {message}" for ok, message in checks if not ok]
+        return problems + self.deformation.problems("model.motion.deformation")
 
 
 @dataclass
@@ -69,11 +126,12 @@ class ImplicitMotion(MotionModality):
     """
 
     name = "implicit"
+    options = ImplicitOptions
 
     def __init__(self, motion_dim: int, embedding_dim: int, config: ModelConfig) -> None:
         super().__init__(motion_dim, embedding_dim, config)
-        self.settings: ImplicitConfig = config.implicit
-        self.field = DeformedTemplateField(motion_dim + 1, 1, embedding_dim, config.motion, self.settings.deformation, config.hyper)
+        self.settings: ImplicitOptions = config.motion
+        self.field = DeformedTemplateField(motion_dim + 1, 1, embedding_dim, config.motion_field, self.settings.deformation, config.hyper)
         self.register_buffer("low", -torch.ones(motion_dim))
         self.register_buffer("high", torch.ones(motion_dim))
         self.register_buffer("start_paths", torch.zeros(0, 2, motion_dim))
@@ -199,7 +257,7 @@ class ImplicitMotion(MotionModality):
         return candidates[chosen]
 
 
-def _scene_samples(paths: list[np.ndarray], low: np.ndarray, high: np.ndarray, settings: ImplicitConfig, rng: np.random.Generator) -> np.ndarray:
+def _scene_samples(paths: list[np.ndarray], low: np.ndarray, high: np.ndarray, settings: ImplicitOptions, rng: np.random.Generator) -> np.ndarray:
     """``(samples_per_scene, n + 1)`` points ``(q, t)``: a share ``near_share`` near the scene's ``paths`` (each
     ``(T, n)`` evenly spaced in time), the rest uniform in the box ``[low, high] x [0, 1]``."""
     count = settings.samples_per_scene

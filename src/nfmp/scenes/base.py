@@ -1,69 +1,48 @@
-"""The interface of a scene modality (one kind of scene observation) and the sample banks fields train on.
+"""The field side of a scene modality (one kind of scene observation) and the sample banks fields train on.
 
-A scene modality is one complete plug-in: it reads and writes its observation files, validates observations
-with errors that say what is wrong, turns observations into a :class:`SceneBank` of field samples, owns the scene
-loss, and exports a field back into an observation (an image, a mesh). The core never looks inside an
+A scene modality is one complete plug-in: its codec (:class:`nfmp.codecs.SceneCodec`: reading, writing,
+validating and describing observations, without torch) extended with what a field needs: turning observations
+into a :class:`SceneBank` of field samples, the scene loss, and exporting a field back into an observation (an
+image, a mesh). Its options (:attr:`SceneModality.options`) sit beside it. The core never looks inside an
 observation; it only passes them to their modality.
 """
 
 from __future__ import annotations
 
-import hashlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
-from nfmp.errors import CheckpointError, DatasetError
-
-if TYPE_CHECKING:
-    from nfmp.config import ModelConfig
+from nfmp.codecs import SceneCodec
+from nfmp.config import SceneOptions
+from nfmp.errors import CheckpointError
 
 FieldEvaluator = Callable[[torch.Tensor], torch.Tensor]
 """``coords (P, coord_dim) -> values (M, P, value_dim)``: a trained scene field for M embeddings."""
 
 
-class SceneModality(ABC):
+class SceneModality(SceneCodec):
     """A kind of scene observation (e.g. an RGB image) and how a field models it.
 
-    Class attributes: ``name`` (registry key, written in manifests and checkpoints), ``coord_dim`` and
-    ``value_dim`` (the field maps ``coord_dim`` coordinates to ``value_dim`` values) and ``file_name`` (what a
-    scene file is called inside a demo's folder when a dataset is written). ``one_signature``: every
-    observation of a dataset must have the same :meth:`signature` (images of one size). ``blendable``: it has
-    :meth:`blend_features`, for the ``blend`` objective of test-time optimisation.
+    Class attributes, besides the codec's: ``coord_dim`` and ``value_dim`` (the field maps ``coord_dim``
+    coordinates to ``value_dim`` values), ``blendable`` (it has :meth:`blend_features`, for the ``blend``
+    objective of test-time optimisation) and ``options``, the class of its ``model.scene`` section (a
+    :class:`nfmp.config.SceneOptions` subclass beside it; the plain section for a modality without options).
     """
 
-    name: ClassVar[str]
     coord_dim: ClassVar[int]
     value_dim: ClassVar[int]
-    file_name: ClassVar[str]
-    one_signature: ClassVar[bool] = False
     blendable: ClassVar[bool] = False
+    options: ClassVar[type[SceneOptions]] = SceneOptions
 
-    @classmethod
-    def from_config(cls, config: ModelConfig | None) -> SceneModality:
-        """The modality with the options a model config gives it (``None``: its defaults, enough to read, write
-        and validate observations). The default takes no options."""
-        return cls()
-
-    @abstractmethod
-    def read(self, path: Path) -> Any:
-        """Read one observation file; raise :class:`DatasetError` naming ``path`` if it is missing or unreadable."""
-
-    @abstractmethod
-    def write(self, observation: Any, path: Path) -> None:
-        """Write one (valid) observation to ``path`` so that :meth:`read` gives it back exactly."""
-
-    @abstractmethod
-    def validate(self, observation: Any, where: str) -> None:
-        """Raise :class:`DatasetError` at ``where`` if ``observation`` is not a valid observation."""
-
-    @abstractmethod
-    def signature(self, observation: Any) -> list:
-        """What a trained model remembers about its training observations (JSON), e.g. an image's shape."""
+    def __init__(self, settings: SceneOptions | None = None) -> None:
+        """``settings``: the ``model.scene`` section of a config (``None``: the defaults, enough to read, write and
+        validate observations), checked to be this modality's by :meth:`nfmp.config.ModalityOptions.taken_by`."""
+        self.settings = type(self).options.taken_by(settings, self.name)
 
     @abstractmethod
     def bank(self, observations: Sequence[Any]) -> SceneBank:
@@ -92,26 +71,6 @@ class SceneModality(ABC):
         self.write(exported, path)
         return path
 
-    def check_compatible(self, observations: Sequence[Any], signature: list, where: str) -> None:
-        """Raise :class:`DatasetError` if ``observations`` cannot be used with a model trained on ``signature``."""
-        for index, observation in enumerate(observations):
-            self.validate(observation, f"{where}[{index}]")
-            if self.signature(observation) != list(signature):
-                raise DatasetError(
-                    f"{where}[{index}]", f"has {self.signature(observation)}, the model was trained on {list(signature)}"
-                )
-
-    def content_digest(self, observation: Any) -> bytes:
-        """A digest of an observation's content (SHA-256): equal observations give equal digests, wherever they
-        come from. Test-time optimisation seeds each scene's sampling from it. The default hashes the array the
-        observation is; a modality whose observations are not arrays overrides it."""
-        array = np.ascontiguousarray(observation)
-        return hashlib.sha256(f"{array.dtype.str}{array.shape}".encode() + array.tobytes()).digest()
-
-    def preview(self, observation: Any) -> np.ndarray | None:
-        """An ``(H, W, 3)`` uint8 picture of an observation for figures, or ``None`` if the modality has none."""
-        return None
-
     def fit_support(self, observations: Sequence[Any], limit: float | None = None) -> SceneSupport | None:
         """Where the training ``observations`` differ, to flag new scenes that changed elsewhere
         (:class:`SceneSupport`, with novelty ``limit``, ``None``: the modality's default); ``None`` (the default)
@@ -122,13 +81,6 @@ class SceneModality(ABC):
         """The support :meth:`fit_support` gave, from its stored state; :class:`CheckpointError` at ``where`` if
         this modality has none or the state is malformed."""
         raise CheckpointError(where, f"stores a scene support, which the {self.name!r} scene modality does not have")
-
-    def stack(self, observations: Sequence[Any]) -> np.ndarray:
-        """Observations as one array ``(N, ...)`` for methods that compare them directly (nearest, C-CNMP)."""
-        try:
-            return np.stack([np.asarray(o) for o in observations])
-        except ValueError as err:
-            raise DatasetError("scenes", f"{self.name} observations of different sizes cannot be stacked ({err})") from None
 
 
 class SceneSupport(ABC):

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image, UnidentifiedImageError
 from torch.nn import functional
 
-from nfmp.errors import DatasetError
+from nfmp.codecs import ImageCodec
 from nfmp.scenes.base import FieldEvaluator, GridBank, SceneModality
 from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, ImageSupport
 
@@ -51,60 +49,12 @@ def values_to_image(values: torch.Tensor, height: int, width: int) -> np.ndarray
     return pixels.reshape(values.shape[0], height, width, 3).numpy()
 
 
-class RGBImageModality(SceneModality):
-    """Scenes are ``(H, W, 3)`` uint8 images, stored as PNG; every image of a dataset has the same size."""
+class RGBImageModality(ImageCodec, SceneModality):
+    """Images (:class:`nfmp.codecs.ImageCodec`) as a field: a pixel's (row, column) -> its colour."""
 
-    name = "rgb"
     coord_dim = 2
     value_dim = 3
-    file_name = "scene.png"
-    one_signature = True
     blendable = True
-
-    def read(self, path: Path) -> np.ndarray:
-        """A PNG or JPEG file as ``(H, W, 3)`` uint8 (RGBA, grey and palette images are converted)."""
-        path = Path(path)
-        if not path.is_file():
-            raise DatasetError(path, "scene file does not exist")
-        try:
-            with Image.open(path) as image:
-                image.load()
-                if image.mode not in ("RGB", "RGBA", "L", "P"):
-                    raise DatasetError(path, f"unsupported image mode {image.mode!r}; expected 8-bit RGB")
-                return np.asarray(image.convert("RGB"), dtype=np.uint8).copy()
-        except (UnidentifiedImageError, OSError, SyntaxError) as err:
-            raise DatasetError(path, f"unreadable image ({err})") from None
-
-    def write(self, observation: np.ndarray, path: Path) -> None:
-        Image.fromarray(observation, mode="RGB").save(path)
-
-    def validate(self, observation: object, where: str) -> None:
-        if not isinstance(observation, np.ndarray):
-            raise DatasetError(where, f"an RGB scene must be a numpy array, got {type(observation).__name__}")
-        if observation.ndim != 3 or observation.shape[2] != 3:
-            raise DatasetError(where, f"an RGB scene must have shape (H, W, 3), got {observation.shape}")
-        if observation.dtype != np.uint8:
-            raise DatasetError(where, f"an RGB scene must be uint8, got {observation.dtype}")
-        if observation.shape[0] < 2 or observation.shape[1] < 2:
-            raise DatasetError(where, f"the image is too small: {observation.shape[1]}x{observation.shape[0]} pixels")
-
-    def signature(self, observation: np.ndarray) -> list:
-        """``[H, W, 3]``."""
-        return list(observation.shape)
-
-    def check_compatible(self, observations: Sequence[np.ndarray], signature: list, where: str) -> None:
-        for index, image in enumerate(observations):
-            self.validate(image, f"{where}[{index}]")
-            if list(image.shape) != list(signature):
-                raise DatasetError(
-                    f"{where}[{index}]",
-                    f"image is {image.shape[1]}x{image.shape[0]} pixels but the model was trained on "
-                    f"{signature[1]}x{signature[0]}; render or resize the scene to the training size",
-                )
-
-    def preview(self, observation: np.ndarray) -> np.ndarray:
-        """The image itself."""
-        return observation
 
     def fit_support(self, observations: Sequence[np.ndarray], limit: float | None = None) -> ImageSupport | None:
         """The colour range and demonstrated region of the training images (:class:`nfmp.scenes.image_support.ImageSupport`)."""

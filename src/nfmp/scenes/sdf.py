@@ -1,58 +1,53 @@
-"""Surface scenes (modality ``sdf``): a point's position in the scene's box -> its signed distance to the surface.
-
-An observation is a :class:`SurfaceSamples`: points of one scene with their signed distance (m, negative inside)
-to its surface, each scene with its own points (near the surface at several noise scales and uniform in the box,
-:func:`nfmp.scenes.fusion.signed_distance_samples`), all of a dataset in one box, ``bounds``. On disk:
-``sdf.npz`` (arrays ``points (P, 3)``, ``distances (P,)``, ``bounds (2, 3)``) and, if the scene has one, the mesh
-it was sampled from as ``mesh.ply`` beside it.
+"""Surface scenes (modality ``sdf``) as a field: a point's position in the scene's box -> its signed distance to the
+surface (observations: :class:`nfmp.codecs.SurfaceSamples`).
 
 The field sees coordinates normalised isotropically to the box (its centre at 0, its longest side spanning
 [-0.5, 0.5], so distances keep their proportions) and values clamped to ``±truncation`` and divided by it
-(``model.surface``): the field's zero level set is the surface, and marching cubes of it is the exported mesh.
+(``model.scene``, :class:`SurfaceOptions`): the field's zero level set is the surface, and marching cubes of it is
+the exported mesh.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
-from nfmp.errors import DatasetError
+from nfmp.codecs import SurfaceCodec, SurfaceSamples
+from nfmp.codecs.mesh import SurfaceMesh, marching_cubes, write_mesh
+from nfmp.codecs.surface import DEFAULT_TRUNCATION
+from nfmp.config import SceneOptions
 from nfmp.scenes.base import FieldEvaluator, PointBank, SceneModality
-from nfmp.scenes.mesh import SurfaceMesh, marching_cubes, read_mesh, render_mesh, render_points, write_mesh
 
-if TYPE_CHECKING:
-    from nfmp.config import ModelConfig, SurfaceConfig
-
-MESH_FILE = "mesh.ply"
-_ARRAYS = ("points", "distances", "bounds")
-_STACK_GRID = 16
+SURFACE_LOSSES = ("squared", "clamped-l1")
 _CHUNK = 65536
 
 
 @dataclass(frozen=True)
-class SurfaceSamples:
-    """One surface scene.
+class SurfaceOptions(SceneOptions):
+    """``model.scene`` of the ``sdf`` modality.
 
-    Attributes:
-        points: ``(P, 3)`` float32 sample positions (m), inside ``bounds``.
-        distances: ``(P,)`` float32 signed distance of each point to the surface (m, negative inside).
-        bounds: ``(2, 3)`` float64 the scene box ``[[x0, y0, z0], [x1, y1, z1]]`` (m).
-        mesh: the surface the samples came from (a fused or true mesh), for pictures and Chamfer distances; None
-            when there is none.
+    The field fits signed distances clamped to ``±truncation`` (m) and divided by it; ``loss`` is ``squared`` (the
+    paper's) or ``clamped-l1`` (DeepSDF's: absolute error, the prediction clamped too). Exported meshes are marching
+    cubes on a grid of ``mesh_resolution`` cells along the scene box's longest side.
     """
 
-    points: np.ndarray
-    distances: np.ndarray
-    bounds: np.ndarray
-    mesh: SurfaceMesh | None = None
+    name: str = "sdf"
+    truncation: float = DEFAULT_TRUNCATION
+    loss: str = "squared"
+    mesh_resolution: int = 96
+
+    def problems(self) -> list[str]:
+        """What is wrong with these values, in words (empty when nothing is)."""
+        checks = [
+            (self.truncation > 0, "truncation must be positive (m)"),
+            (self.loss in SURFACE_LOSSES, f"loss must be one of {SURFACE_LOSSES}, got {self.loss!r}"),
+            (self.mesh_resolution >= 4, "mesh_resolution must be at least 4 cells"),
+        ]
+        return [f"model.scene: {message}" for ok, message in checks if not ok]
 
 
 @dataclass(frozen=True)
@@ -72,112 +67,33 @@ class BoxFrame:
         return torch.from_numpy(((np.asarray(points, dtype=np.float64) - self.centre) / self.side).astype(np.float32))
 
 
-class SignedDistanceModality(SceneModality):
+class SignedDistanceModality(SurfaceCodec, SceneModality):
     """Scenes are :class:`SurfaceSamples` in one box per dataset; the field is a truncated, scaled signed distance.
 
-    ``surface`` (:class:`nfmp.config.SurfaceConfig`) sets the truncation, the loss (``squared``: the paper's mean
-    squared error; ``clamped-l1``: DeepSDF's mean absolute error with the prediction clamped to the truncation
-    too) and the export grid.
+    ``settings`` (:class:`SurfaceOptions`) sets the truncation, the loss (``squared``: the paper's mean squared
+    error; ``clamped-l1``: DeepSDF's mean absolute error with the prediction clamped to the truncation too) and the
+    export grid.
     """
 
-    name = "sdf"
     coord_dim = 3
     value_dim = 1
-    file_name = "sdf.npz"
-    one_signature = True
+    options = SurfaceOptions
 
-    def __init__(self, surface: SurfaceConfig | None = None) -> None:
-        from nfmp.config import SurfaceConfig
+    settings: SurfaceOptions
 
-        self.surface = surface or SurfaceConfig()
-
-    @classmethod
-    def from_config(cls, config: ModelConfig | None) -> SignedDistanceModality:
-        return cls(None if config is None else config.surface)
-
-    def read(self, path: Path) -> SurfaceSamples:
-        """``sdf.npz`` (never unpickled) and the ``mesh.ply`` beside it, if any."""
-        path = Path(path)
-        if not path.is_file():
-            raise DatasetError(path, "scene file does not exist")
-        try:
-            with np.load(path, allow_pickle=False) as archive:
-                missing = [name for name in _ARRAYS if name not in archive.files]
-                if missing:
-                    raise DatasetError(path, f"is missing array(s) {missing}; an sdf scene holds {list(_ARRAYS)}")
-                arrays = {name: archive[name] for name in _ARRAYS}
-        except (ValueError, OSError, EOFError) as err:
-            raise DatasetError(path, f"not a readable .npz archive ({err})") from None
-        for name, array in arrays.items():
-            if array.dtype.kind != "f":
-                raise DatasetError(path, f"array {name!r} must hold floats, got {array.dtype}")
-        mesh_path = path.with_name(MESH_FILE)
-        bounds = arrays["bounds"].astype(np.float64)
-        mesh = dataclasses.replace(read_mesh(mesh_path), bounds=bounds) if mesh_path.is_file() else None
-        scene = SurfaceSamples(arrays["points"].astype(np.float32), arrays["distances"].astype(np.float32), bounds, mesh)
-        self.validate(scene, str(path))
-        return scene
-
-    def write(self, observation: SurfaceSamples, path: Path) -> None:
-        path = Path(path)
-        np.savez(path, points=observation.points, distances=observation.distances, bounds=observation.bounds)
-        if observation.mesh is not None:
-            write_mesh(observation.mesh, path.with_name(MESH_FILE))
-
-    def validate(self, observation: object, where: str) -> None:
-        if not isinstance(observation, SurfaceSamples):
-            raise DatasetError(where, f"an sdf scene must be SurfaceSamples, got {type(observation).__name__}")
-        points, distances, bounds = observation.points, observation.distances, observation.bounds
-        if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-            raise DatasetError(where, f"points must have shape (P, 3) with P >= 1, got {points.shape}")
-        if distances.shape != (len(points),):
-            raise DatasetError(where, f"distances must have shape ({len(points)},), one per point, got {distances.shape}")
-        if bounds.shape != (2, 3) or not np.isfinite(bounds).all() or not (bounds[1] > bounds[0]).all():
-            raise DatasetError(where, f"bounds must be [[x0, y0, z0], [x1, y1, z1]] with every low below its high, got {bounds.tolist()}")
-        for name, array in (("points", points), ("distances", distances)):
-            bad = np.flatnonzero(~np.isfinite(array.reshape(len(points), -1)).all(axis=1))
-            if bad.size:
-                raise DatasetError(where, f"NaN or infinite {name} at sample(s) {bad[:5].tolist()}")
-        slack = 1e-5 * float((bounds[1] - bounds[0]).max())
-        outside = np.flatnonzero(((points < bounds[0] - slack) | (points > bounds[1] + slack)).any(axis=1))
-        if outside.size:
-            raise DatasetError(where, f"{outside.size} point(s) lie outside the scene box {bounds.tolist()}, e.g. {points[outside[0]].tolist()}")
-
-    def signature(self, observation: SurfaceSamples) -> list:
-        """The scene box ``[[x0, y0, z0], [x1, y1, z1]]`` (m)."""
-        return np.asarray(observation.bounds, dtype=np.float64).tolist()
-
-    def check_compatible(self, observations: Sequence[SurfaceSamples], signature: list, where: str) -> None:
-        for index, scene in enumerate(observations):
-            self.validate(scene, f"{where}[{index}]")
-            if not np.allclose(scene.bounds, np.asarray(signature, dtype=np.float64), rtol=0, atol=1e-9):
-                raise DatasetError(
-                    f"{where}[{index}]",
-                    f"is sampled in the box {scene.bounds.tolist()} but the model was trained in {list(signature)}; fuse and sample it "
-                    "in the training box (nfmp fuse --bounds, or the bounds of cameras.json)",
-                )
-
-    def content_digest(self, observation: SurfaceSamples) -> bytes:
-        digest = hashlib.sha256()
-        for array in (observation.points, observation.distances, observation.bounds):
-            array = np.ascontiguousarray(array)
-            digest.update(f"{array.dtype.str}{array.shape}".encode() + array.tobytes())
-        return digest.digest()
+    @property
+    def truncation(self) -> float:
+        return self.settings.truncation
 
     def bank(self, observations: Sequence[SurfaceSamples]) -> PointBank:
         frame = BoxFrame.of(observations[0].bounds)
-        values = [self.scaled(torch.from_numpy(np.asarray(s.distances, dtype=np.float32))).unsqueeze(1) for s in observations]
+        values = [torch.from_numpy(self.scaled(np.asarray(s.distances, dtype=np.float32))).unsqueeze(1) for s in observations]
         return PointBank([frame.to_field(s.points) for s in observations], values)
-
-    def scaled(self, distances: torch.Tensor) -> torch.Tensor:
-        """Signed distances (m) -> field values: clamped to ``±truncation`` and divided by it, in [-1, 1]."""
-        truncation = self.surface.truncation
-        return distances.clamp(-truncation, truncation) / truncation
 
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Per scene: the mean squared error of the scaled distances, or with ``clamped-l1`` the mean absolute
         error of the prediction clamped to [-1, 1] (the truncation)."""
-        if self.surface.loss == "clamped-l1":
+        if self.settings.loss == "clamped-l1":
             return (predicted.clamp(-1.0, 1.0) - target).abs().mean(dim=(1, 2))
         return ((predicted - target) ** 2).mean(dim=(1, 2))
 
@@ -185,7 +101,7 @@ class SignedDistanceModality(SceneModality):
         """The zero level set of the field for each embedding, by marching cubes on a grid of
         ``surface.mesh_resolution`` cells along the box's longest side (vertices in m)."""
         bounds = np.asarray(signature, dtype=np.float64)
-        spacing = float((bounds[1] - bounds[0]).max()) / self.surface.mesh_resolution
+        spacing = float((bounds[1] - bounds[0]).max()) / self.settings.mesh_resolution
         counts = np.maximum(np.round((bounds[1] - bounds[0]) / spacing).astype(int) + 1, 2)
         axes = [bounds[0, k] + spacing * np.arange(counts[k]) for k in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -199,25 +115,3 @@ class SignedDistanceModality(SceneModality):
         path = Path(f"{stem}.ply")
         write_mesh(exported, path)
         return path
-
-    def preview(self, observation: SurfaceSamples | SurfaceMesh) -> np.ndarray:
-        """A shaded view of a mesh, or of a scene's mesh, or (a scene without one) of its points within a tenth of
-        the truncation of the surface."""
-        if isinstance(observation, SurfaceMesh):
-            return render_mesh(observation)
-        if observation.mesh is not None:
-            return render_mesh(observation.mesh, observation.bounds)
-        near = np.abs(observation.distances) < 0.1 * self.surface.truncation
-        return render_points(observation.points[near], observation.bounds)
-
-    def stack(self, observations: Sequence[SurfaceSamples]) -> np.ndarray:
-        """Each scene's scaled distance at the nearest of its samples to every point of a fixed 16³ grid over the
-        box: ``(N, 16, 16, 16)``, for methods that compare scenes directly (the nearest-scene reference)."""
-        bounds = np.asarray(observations[0].bounds, dtype=np.float64)
-        axes = [np.linspace(bounds[0, k], bounds[1, k], _STACK_GRID) for k in range(3)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        volumes = []
-        for scene in observations:
-            nearest = cKDTree(scene.points).query(grid)[1]
-            volumes.append(self.scaled(torch.from_numpy(scene.distances[nearest])).numpy().reshape((_STACK_GRID,) * 3))
-        return np.stack(volumes)

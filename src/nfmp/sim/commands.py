@@ -1,7 +1,8 @@
 """The ``nfmp generate`` and ``nfmp execute`` subcommands; :func:`register` adds them to an argparse CLI.
 
 Nothing here imports PyBullet until a command runs, so ``import nfmp.sim.commands`` works without the ``sim``
-extra; running a command without it prints the install hint and returns exit code 2.
+extra; running a command without it prints the install hint and returns exit code 2. The simulator knows nothing
+of the networks: ``execute --trajectories RUN_DIR`` asks the caller's ``predict_run`` for a run's trajectories.
 """
 
 from __future__ import annotations
@@ -9,17 +10,28 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nfmp.errors import NfmpError
 
+if TYPE_CHECKING:
+    from nfmp.data import DemonstrationSet
+
 TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall", "tilted-box")
 
 
-def register(subparsers) -> None:
-    """Add the ``generate`` and ``execute`` parsers to an ``argparse`` subparsers object.
+PredictRun = Callable[[Path, "DemonstrationSet"], np.ndarray]
+"""``(run_dir, dataset) -> (S, T, n)``: the trajectories the method trained in ``run_dir`` predicts for every scene
+of ``dataset`` (its best mode where it has several)."""
+
+
+def register(subparsers, predict_run: PredictRun) -> None:
+    """Add the ``generate`` and ``execute`` parsers to an ``argparse`` subparsers object; ``execute`` replays
+    ``predict_run``'s trajectories when ``--trajectories`` is a run folder.
 
     Each parser's ``func`` default takes the parsed arguments and returns an exit code.
     """
@@ -70,7 +82,7 @@ def register(subparsers) -> None:
     )
     execute.add_argument("--json", type=Path, metavar="OUT", help="also write the report as JSON")
     execute.add_argument("--force", action="store_true", help="replay trajectories that leave the dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
-    execute.set_defaults(func=_run_execute)
+    execute.set_defaults(func=lambda args: _run_execute(args, predict_run))
 
 
 def _run_generate(args: argparse.Namespace) -> int:
@@ -102,14 +114,14 @@ def _run_generate(args: argparse.Namespace) -> int:
     return _guarded(run)
 
 
-def _run_execute(args: argparse.Namespace) -> int:
+def _run_execute(args: argparse.Namespace, predict_run: PredictRun) -> int:
     def run() -> int:
         from nfmp.data import load_dataset
         from nfmp.sim.execute import check_trajectories, execute_trajectories, load_trajectories
 
         dataset = load_dataset(args.data)
         if args.trajectories is not None and args.trajectories.is_dir():
-            trajectories = _predict_with_run(args.trajectories, dataset)
+            trajectories = predict_run(args.trajectories, dataset)
         else:
             trajectories = load_trajectories(args.trajectories) if args.trajectories else None
         if trajectories is not None:
@@ -128,15 +140,6 @@ def _run_execute(args: argparse.Namespace) -> int:
         return 0
 
     return _guarded(run)
-
-
-def _predict_with_run(run_dir: Path, dataset) -> np.ndarray:
-    """``(S, 100, 6)`` trajectories that the method trained in ``run_dir`` predicts for every scene of ``dataset``."""
-    from nfmp.methods import load_method
-
-    method = load_method(run_dir)
-    parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
-    return method.predict(dataset.scene_list(), parameters, dataset.metadata.get("trajectory_steps", 100))
 
 
 def _guarded(run) -> int:

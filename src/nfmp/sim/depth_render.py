@@ -1,6 +1,6 @@
 """Depth images of a simulated scene, as a depth camera would take them, rendered with PyBullet's TinyRenderer.
 
-A :class:`~nfmp.scenes.depth.PinholeCamera` (OpenCV optical frame: +z forward, +y down) becomes an OpenGL view
+A :class:`~nfmp.codecs.depth.PinholeCamera` (OpenCV optical frame: +z forward, +y down) becomes an OpenGL view
 matrix (camera looking along -z, +y up) and a projection matrix with the same focal lengths and principal point.
 The z-buffer is turned into metric depth along the optical axis; optional Gaussian noise and missing pixels make
 the images closer to a real sensor's.
@@ -8,12 +8,9 @@ the images closer to a real sensor's.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-if TYPE_CHECKING:
-    from nfmp.scenes.depth import DepthView, PinholeCamera
+from nfmp.codecs.depth import DepthView, PinholeCamera
 
 NEAR = 0.05
 FAR = 5.0
@@ -101,7 +98,6 @@ def render_depth_views(
     dropout: float = 0.0,
     rng: np.random.Generator | None = None,
 ) -> list[DepthView]:
-    """:func:`render_depth` of every camera, each with its camera as a :class:`~nfmp.scenes.depth.DepthView`."""
-    from nfmp.scenes.depth import DepthView  # nfmp.scenes pulls in torch, which the simulator does not need
+    """:func:`render_depth` of every camera, each with its camera as a :class:`~nfmp.codecs.depth.DepthView`."""
 
     return [DepthView(render_depth(client, camera, near, far, noise_mm, dropout, rng), camera) for camera in cameras]

@@ -3,7 +3,7 @@ consecutive frames of a scene that moves (a sequence, for re-planning).
 
 For every scene: build it (with distractor objects if asked), observe it with the robot in the task's image pose
 (an ``rgb`` task: the scene camera's image; an ``sdf`` task: depth images from the task's depth cameras, fused into
-a mesh and sampled as signed distances, :mod:`nfmp.scenes.fusion`), plan the expert's 100-step motion in each of
+a mesh and sampled as signed distances, :mod:`nfmp.codecs.fusion`), plan the expert's 100-step motion in each of
 the task's modes (joint angles, or tool centre point positions for a position task), replay each with physics and
 refuse to save any unless it succeeds.
 """
@@ -21,7 +21,7 @@ import numpy as np
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset_folder, write_dataset
 from nfmp.errors import ConfigError
 from nfmp.safety import STEP_ROWS
-from nfmp.scenes.fusion import FusionConfig, fuse_scene
+from nfmp.codecs.fusion import FusionConfig, fuse_scene
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
 from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds

@@ -174,7 +174,7 @@ class Task(ABC):
         return CameraConfig(image_size=int(image_size))
 
     def depth_cameras(self) -> list:
-        """The depth cameras (:class:`nfmp.scenes.depth.PinholeCamera`) of an ``sdf`` task."""
+        """The depth cameras (:class:`nfmp.codecs.depth.PinholeCamera`) of an ``sdf`` task."""
         raise ConfigError(f"task {self.name!r} is observed by its RGB camera and has no depth cameras")
 
     def fusion_bounds(self) -> np.ndarray:

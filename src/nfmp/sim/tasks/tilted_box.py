@@ -17,18 +17,15 @@ field inside :meth:`TiltedBox.fusion_bounds`); its RGB camera is for figures.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from nfmp.codecs.depth import PinholeCamera
 from nfmp.sim.camera import CameraConfig
 from nfmp.sim.robot import FINGERTIP_OFFSET, HeldObject, RobotConfig
 from nfmp.sim.tasks.base import TOOL_DOWN, ReplayLog, Scene, Task, TaskParameter, Verdict
 from nfmp.sim.world import ROBOT_BASE, TABLE_TOP_Z, Box
-
-if TYPE_CHECKING:
-    from nfmp.scenes.depth import PinholeCamera
 
 BOX_NAME = "box"
 STAND_NAME = "stand"
@@ -196,7 +193,6 @@ class TiltedBox(Task):
     def depth_cameras(self) -> list[PinholeCamera]:
         """The depth cameras of :attr:`TiltedBoxConfig.depth_views`, each looking at ``depth_target`` (render them
         with the arm in :meth:`image_pose`)."""
-        from nfmp.scenes.depth import PinholeCamera  # nfmp.scenes pulls in torch, which the simulator does not need
 
         c = self.config
         cameras = []

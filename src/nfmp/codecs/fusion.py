@@ -1,6 +1,6 @@
 """From depth images to a surface scene: TSDF fusion, a mesh, and signed-distance samples for the ``sdf`` modality.
 
-:func:`fuse_depth` integrates depth views (:mod:`nfmp.scenes.depth`) into a truncated signed distance volume over
+:func:`fuse_depth` integrates depth views (:mod:`nfmp.codecs.depth`) into a truncated signed distance volume over
 the scene box (voxels of ``voxel`` m; projective distances truncated at ``truncation``; each view's update weighted
 equally) and :func:`extract_mesh` takes its zero level set where some view saw the voxel: an open mesh, as a real
 scan is. :func:`signed_distance_samples` then draws the points a field trains on (near the surface at several
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from nfmp.errors import ConfigError
-from nfmp.scenes.depth import DepthView
-from nfmp.scenes.mesh import SurfaceMesh, marching_cubes, require
-from nfmp.scenes.sdf import SurfaceSamples
+from nfmp.codecs.depth import DepthView
+from nfmp.codecs.mesh import SurfaceMesh, marching_cubes, require
+from nfmp.codecs.surface import SurfaceSamples
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,43 @@
+"""Every ``auto`` option of a config, resolved in one place, when a run is trained (and when an old run or an
+inference override still holds one).
+
+- ``model.scene``: the training dataset's scene modality, with that modality's default options;
+- ``train.final_lr_fraction``: :data:`AUTO_FINAL_LR_FRACTION` for explicit motion from RGB images, 1 (constant
+  learning rates) otherwise;
+- ``tto.objective``: ``blend`` where the scene modality is :attr:`nfmp.scenes.SceneModality.blendable` (RGB
+  images), ``field`` otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from nfmp.config import AUTO, Config, SceneOptions
+from nfmp.errors import ConfigError
+from nfmp.scenes import SCENE_MODALITIES
+
+AUTO_FINAL_LR_FRACTION = 0.1
+"""``train.final_lr_fraction`` where ``auto`` chooses the decay: explicit motion from RGB images. Tasks A and B
+(3 seeds) scored better with it on every wall-avoidance seed and set and lost no peg-in-hole seed to a late loss
+spike; on the two-way implicit test it widened the spread (one of six runs 0.45 rad against at most 0.29 with
+constant rates), and the surface and implicit benchmarks were not measured with it, so those keep constant rates."""
+
+
+def resolved_config(config: Config, scene_modality: str) -> Config:
+    """``config`` with no ``auto`` left, for training on scenes of the modality named ``scene_modality`` (the
+    dataset's); a :class:`ConfigError` if ``model.scene`` names another modality."""
+    scene = config.model.scene
+    if scene.name == AUTO:
+        scene = SceneOptions.defaults(scene_modality)
+    elif scene.name != scene_modality:
+        raise ConfigError(f"model.scene.name is {scene.name!r} but the dataset's scenes are {scene_modality!r}")
+    blendable = SCENE_MODALITIES.lookup(scene.name).blendable
+    train, tto = config.train, config.tto
+    if train.final_lr_fraction == AUTO:
+        measured = scene.name == "rgb" and config.model.motion.name == "explicit"
+        train = dataclasses.replace(train, final_lr_fraction=AUTO_FINAL_LR_FRACTION if measured else 1.0)
+    if tto.objective == AUTO:
+        tto = dataclasses.replace(tto, objective="blend" if blendable else "field")
+    elif tto.objective == "blend" and not blendable:
+        raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {scene.name!r} scene modality has none: use 'field' or 'auto'")
+    return config.replace(model=dataclasses.replace(config.model, scene=scene), train=train, tto=tto)
