@@ -2,7 +2,7 @@
 
 Generates the 3x3 training grid and the 12 unseen scenes (or reuses them in ``--data``), trains NFMP with the
 implicit motion field once per variant (``name=key=value;key=value``; the default list is the one that chose
-the defaults of :class:`nfmp.config.ImplicitConfig`) and scores every variant on the unseen scenes with
+the defaults of :class:`nfmp.motions.ImplicitOptions`) and scores every variant on the unseen scenes with
 :func:`nfmp.eval.multi_valued.score_modes`, with the start of extraction held and free (``hold_start``) and at
 each extraction ``--smoothness`` (inference-only settings, so one training serves them all):
 

@@ -49,7 +49,7 @@ TWO_WAY_IMPLICIT = (
     "model.motion.smoothness=0.001",
 )
 """Implicit-field settings for the two-way task (``--set`` overrides): its motions span about 1 rad, several
-times the 10-40 cm of the pick-and-place positions the defaults of :class:`nfmp.config.ImplicitConfig` are set
+times the 10-40 cm of the pick-and-place positions the defaults of :class:`nfmp.motions.ImplicitOptions` are set
 for, so it takes wider noise, a longer clip, a softer time scale and less smoothing (measured: BENCHMARKS.md
 "Implicit motion")."""
 
