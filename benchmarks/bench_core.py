@@ -46,9 +46,9 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
 
     from nfmp.config import preset, with_overrides
     from nfmp.data import Demonstration, DemonstrationSet, Trajectory
-    from nfmp.infer import test_time_optimise
     from nfmp.scenes import SurfaceSamples
     from nfmp.train import Trainer
+    from nfmp.tto import test_time_optimise
 
     # The step-based TTO (``field``) is timed per step; the ``blend`` objective, the default for images, is timed
     # on its own below (it takes no steps).
@@ -88,7 +88,7 @@ def measure(preset_name: str, form: str, modality: str, precision: str, device: 
         seconds = []
         for _ in range(3):
             started = time.perf_counter()
-            test_time_optimise(trainer.model, trainer.model.scene_modality, scenes, tto, batch_size=16)
+            test_time_optimise(trainer.model, scenes, tto, batch_size=16)
             seconds.append(time.perf_counter() - started)
         return float(np.median(seconds))
 

@@ -55,12 +55,13 @@ def score(bench: Path, runs: Path, task: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)
     from nfmp.data import load_dataset
     from nfmp.eval.metrics import joint_error
-    from nfmp.infer import decode_motion, load_run, test_time_optimise
     from nfmp.motions import best_trajectories
+    from nfmp.predict import decode_motion, load_run
     from nfmp.sim.execute import execute_trajectories
     from nfmp.sim.experts import follow_path
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
+    from nfmp.tto import test_time_optimise
 
     run = load_run(runs / task / f"seed_{seed}")
     blend = dataclasses.replace(run.config.tto, objective="blend")
@@ -81,7 +82,7 @@ def score(bench: Path, runs: Path, task: str, seed: int) -> list[dict]:
             truth = dataset.trajectories(100)
             weights = grid_weights(train.task_parameter_matrix(), dataset.task_parameter_matrix())
             embeddings = torch.from_numpy(weights).float() @ run.model.embeddings.detach()
-            found = test_time_optimise(run.model, run.modality, dataset.scenes(), blend).weights
+            found = test_time_optimise(run.model, dataset.scenes(), blend).weights
             motions = {
                 "decoded": best_trajectories(decode_motion(run.model, embeddings, 100)[0]),
                 "blended": np.tensordot(weights, demos, 1),

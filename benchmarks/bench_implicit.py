@@ -25,7 +25,7 @@ from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, grid_points
 from nfmp.eval.benchmark import machine
 from nfmp.eval.metrics import joint_error, match_modes
-from nfmp.infer import decode_motion, load_run, predict
+from nfmp.predict import decode_motion, load_run, predict
 from nfmp.train import train
 
 

@@ -22,13 +22,15 @@ import torch
 from nfmp.config import preset, with_overrides
 from nfmp.data import load_dataset
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, fit_hull_to_motion, load_run, test_time_optimise
+from nfmp.eval.oracle import fit_hull_to_motion
 from nfmp.motions import best_trajectories
+from nfmp.predict import decode_motion, load_run
 from nfmp.runs import MODEL_FILE
 from nfmp.sim.execute import execute_trajectories
 from nfmp.sim.tasks import get_task
 from nfmp.sim.world import World
 from nfmp.train import train
+from nfmp.tto import test_time_optimise
 
 SETS = ("train_3", "test_4", "random_20")
 
@@ -67,7 +69,7 @@ def main() -> None:
         cells, seconds = [], 0.0
         for dataset in datasets.values():
             started = time.perf_counter()
-            embeddings = test_time_optimise(run.model, run.modality, dataset.scenes(), config).embeddings
+            embeddings = test_time_optimise(run.model, dataset.scenes(), config).embeddings
             seconds += time.perf_counter() - started
             cells.append(scored(dataset, embeddings))
         print(f"| TTO {variant or 'default'} | " + " | ".join(cells) + f" | {seconds:.0f} |", flush=True)

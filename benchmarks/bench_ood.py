@@ -30,12 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
+from nfmp.calibration import calibrate
 from nfmp.data import load_dataset
 from nfmp.eval.benchmark import machine
-from nfmp.infer import TrainedRun, test_time_optimise
 from nfmp.methods import load_method
-from nfmp.ood import DEFAULT_MARGIN, Calibration, calibrate
+from nfmp.ood import DEFAULT_MARGIN, Calibration
+from nfmp.predict import TrainedRun
 from nfmp.sim.probes import distractor_scenes, out_of_range_scenes
+from nfmp.tto import test_time_optimise
 
 PROBES = 20
 
@@ -50,7 +52,7 @@ class Calibrated:
 
     def error_ratio(self, scenes: list[np.ndarray]) -> np.ndarray:
         """``(M,)`` each scene's reconstruction error / the largest leave-one-out error."""
-        errors = test_time_optimise(self.run.model, self.run.modality, scenes, self.run.config.tto).reconstruction_error
+        errors = test_time_optimise(self.run.model, scenes, self.run.config.tto).reconstruction_error
         return errors / max(self.calibration.error.leave_one_out)
 
 
@@ -60,7 +62,7 @@ def calibrated_runs(bench: Path, task: str, seeds: list[int]) -> list[Calibrated
     for seed in seeds:
         run = load_method(bench / "runs" / task / "nfmp" / f"seed_{seed}").run
         started = time.perf_counter()
-        calibration = calibrate(run.model, run.modality, train.scene_list(), run.config.tto)
+        calibration = calibrate(run.model, train.scene_list(), run.config.tto)
         runs.append(Calibrated(run, calibration, time.perf_counter() - started))
     return runs
 

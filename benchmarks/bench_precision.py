@@ -61,13 +61,15 @@ def score_unit(bench: Path, out: Path, task: str, variant: Variant, seed: int, s
     from nfmp.config import preset, with_overrides
     from nfmp.data import load_dataset
     from nfmp.eval.metrics import joint_error
-    from nfmp.infer import decode_motion, fit_hull_to_motion, load_run, scene_reconstruction_error, test_time_optimise
+    from nfmp.eval.oracle import fit_hull_to_motion
     from nfmp.motions import best_trajectories
+    from nfmp.predict import decode_motion, load_run
     from nfmp.runs import MODEL_FILE
     from nfmp.sim.execute import execute_trajectories
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
     from nfmp.train import train
+    from nfmp.tto import scene_reconstruction_error, test_time_optimise
 
     folder = run_folder(bench, out, task, variant, seed)
     train_seconds = None
@@ -86,14 +88,14 @@ def score_unit(bench: Path, out: Path, task: str, variant: Variant, seed: int, s
             truth = dataset.trajectories(100)
             scenes = dataset.scenes()
             started = time.perf_counter()
-            result = test_time_optimise(run.model, run.modality, scenes, tto)
+            result = test_time_optimise(run.model, scenes, tto)
             tto_seconds = (time.perf_counter() - started) / len(dataset)
             record = {"task": task, "variant": variant.name, "seed": seed, "set": name, "tto_s_per_scene": tto_seconds,
                       "train_s": train_seconds}
             oracle = fit_hull_to_motion(run.model, truth)
             scene_errors = {
                 "tto": result.reconstruction_error,
-                "oracle": scene_reconstruction_error(run.model, run.modality, run.modality.bank(scenes), oracle),
+                "oracle": scene_reconstruction_error(run.model, run.modality.bank(scenes), oracle),
             }
             for kind, z in (("tto", result.embeddings), ("oracle", oracle)):
                 record[f"{kind}_scene_error"] = float(np.median(scene_errors[kind]))

@@ -1,6 +1,6 @@
 """Re-planning at camera rate (issue 14): a demo-preset NFMP run on the peg-in-hole 3x3 training grid follows a
 simulated sequence in which the box moves --step-mm per frame. Every frame is planned cold (the run's TTO config,
-from its best training demo) and by :class:`nfmp.infer.Replanner` warm-started from the previous frame with a few
+from its best training demo) and by :class:`nfmp.replan.Replanner` warm-started from the previous frame with a few
 settings of steps x pixels x learning rate, and with the blend objective (``tto.objective=blend``, which solves
 every frame exactly on a basis rendered at the first frame); per setting the latency (median and p95 over the frames after the first, ms; the
 process CPU time of every thread too: with --threads 1, a measure of the work that other load on a shared
@@ -29,7 +29,8 @@ from nfmp.data import load_dataset
 from nfmp.errors import NfmpError
 from nfmp.eval.benchmark import machine
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import ReplanConfig, Replanner, load_run
+from nfmp.predict import load_run
+from nfmp.replan import ReplanConfig, Replanner
 from nfmp.sim.generate import generate
 from nfmp.train import train
 

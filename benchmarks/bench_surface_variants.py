@@ -36,8 +36,8 @@ def main() -> None:
     from nfmp.config import preset, with_overrides
     from nfmp.data import load_dataset
     from nfmp.eval.benchmark import machine, score
-    from nfmp.infer import render_scenes
     from nfmp.methods import NFMPMethod
+    from nfmp.predict import render_scenes
     from nfmp.scenes.mesh import chamfer_distance
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World

@@ -45,9 +45,9 @@ from nfmp.eval.benchmark import machine  # noqa: E402
 from nfmp.eval.demo import nearest_demo_error  # noqa: E402
 from nfmp.eval.evaluate import evaluate  # noqa: E402
 from nfmp.eval.metrics import joint_error  # noqa: E402
-from nfmp.infer import load_run, predict  # noqa: E402
 from nfmp.methods import METHODS, NFMPMethod  # noqa: E402
 from nfmp.motions import register_motion_modality  # noqa: E402
+from nfmp.predict import load_run, predict  # noqa: E402
 from nfmp.scenes import register_scene_modality  # noqa: E402
 from nfmp.train import train  # noqa: E402
 

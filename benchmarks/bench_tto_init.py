@@ -19,9 +19,10 @@ import numpy as np
 from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, load_run, test_time_optimise
 from nfmp.motions import best_trajectories
+from nfmp.predict import decode_motion, load_run
 from nfmp.train import train
+from nfmp.tto import test_time_optimise
 
 SETTINGS = {
     "uniform start (authors)": {"init": "uniform", "starts": 1},
@@ -57,7 +58,7 @@ def main() -> None:
             row = []
             for dataset in (train_set, test_set):
                 started = time.perf_counter()
-                result = test_time_optimise(run.model, run.modality, dataset.scenes(), config)
+                result = test_time_optimise(run.model, dataset.scenes(), config)
                 seconds = time.perf_counter() - started
                 motion = best_trajectories(decode_motion(run.model, result.embeddings, 100)[0])
                 row.append((float(np.degrees(joint_error(motion, dataset.trajectories(100))).mean()), result, seconds))

@@ -10,7 +10,7 @@ import torch
 
 from nfmp.config import Config, FieldConfig, HyperConfig, ModelConfig, TrainConfig, TTOConfig, preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
-from nfmp.infer import load_run
+from nfmp.predict import load_run
 from nfmp.train import train
 
 torch.set_num_threads(2)

@@ -15,7 +15,7 @@ from nfmp.cli import main
 from nfmp.data import load_dataset, write_dataset
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError, DatasetError, UnsafeOutputError
-from nfmp.infer import load_run, predict
+from nfmp.predict import load_run, predict
 from nfmp.predictions import write_predictions
 
 

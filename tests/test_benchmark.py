@@ -16,8 +16,8 @@ from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.backends import Backend
 from nfmp.eval.benchmark import METRICS, BenchmarkConfig, run_benchmark
-from nfmp.infer import load_run
 from nfmp.methods import METHODS, TPCNMP, NFMPMethod, load_method
+from nfmp.predict import load_run
 
 TINY_NFMP = ("train.steps=10", "train.pixels_per_scene=64", "train.checkpoint_every=5", "tto.steps=3", "tto.pixels_per_scene=64")
 

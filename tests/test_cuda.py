@@ -12,7 +12,7 @@ import torch
 from nfmp.cli import main
 from nfmp.data import write_dataset
 from nfmp.data.synthetic import grid_dataset
-from nfmp.infer import load_run, predict
+from nfmp.predict import load_run, predict
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU here: torch.cuda.is_available() is False")
 

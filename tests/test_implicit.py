@@ -17,9 +17,9 @@ from nfmp.data import Trajectory
 from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, make_dataset
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import match_modes
-from nfmp.infer import load_run, predict
 from nfmp.motions import ImplicitMotion, motion_modality
 from nfmp.motions.implicit import distance_costs
+from nfmp.predict import load_run, predict
 from nfmp.scenes import scene_modality
 from nfmp.train import train
 

@@ -14,8 +14,8 @@ from nfmp.cli import main
 from nfmp.data import write_dataset
 from nfmp.data.synthetic import render_scene
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, CheckpointError, ConfigError
-from nfmp.infer import load_run, predict
 from nfmp.ood import DEFAULT_MARGIN, SceneErrorBound, Verdict, without_calibration
+from nfmp.predict import load_run, predict
 from nfmp.runs import read_run, write_run
 from nfmp.scenes import scene_modality
 from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT

@@ -12,7 +12,7 @@ from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
 from nfmp.device import bf16_problem
 from nfmp.errors import ConfigError
-from nfmp.infer import load_run, predict
+from nfmp.predict import load_run, predict
 from nfmp.train import Trainer, train
 
 

@@ -13,8 +13,8 @@ from nfmp.data.synthetic import make_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.figures import save_png
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import ReplanConfig, Replanner
-from nfmp.infer import test_time_optimise as optimise_scenes
+from nfmp.replan import ReplanConfig, Replanner
+from nfmp.tto import test_time_optimise as optimise_scenes
 
 
 @pytest.fixture(scope="module")
@@ -24,21 +24,21 @@ def moving():
 
 
 def test_a_warm_start_gives_its_weights_back_and_stays_on_a_training_scene(trained_run, synthetic_train):
-    model, modality, config = trained_run.model, trained_run.modality, trained_run.config.tto
+    model, config = trained_run.model, trained_run.config.tto
     scenes = synthetic_train.scene_list()[:3]
     mixture = np.full((3, len(synthetic_train)), 0.5 / (len(synthetic_train) - 1))
     mixture[np.arange(3), [4, 0, 8]] = 0.5
-    still = optimise_scenes(model, modality, scenes, dataclasses.replace(config, steps=1, lr=1e-12), start_weights=mixture)
+    still = optimise_scenes(model, scenes, dataclasses.replace(config, steps=1, lr=1e-12), start_weights=mixture)
     np.testing.assert_allclose(still.weights, mixture, atol=1e-6)  # softmax(log w) = w
     own = torch.eye(len(synthetic_train))[:3]  # each training scene starting exactly on its own demo
-    stayed = optimise_scenes(model, modality, scenes, dataclasses.replace(config, steps=10), start_weights=own)
+    stayed = optimise_scenes(model, scenes, dataclasses.replace(config, steps=10), start_weights=own)
     assert (stayed.weights.argmax(axis=1) == [0, 1, 2]).all() and (stayed.weights[np.arange(3), [0, 1, 2]] > 0.99).all()
     assert stayed.loss_history.shape == (10, 3)
-    sampled = optimise_scenes(model, modality, scenes, dataclasses.replace(config, steps=10), start_weights=own, error_samples=4096)
+    sampled = optimise_scenes(model, scenes, dataclasses.replace(config, steps=10), start_weights=own, error_samples=4096)
     np.testing.assert_array_equal(sampled.weights, stayed.weights)  # only the final error is estimated
     np.testing.assert_allclose(sampled.reconstruction_error, stayed.reconstruction_error, rtol=0.25)
     with pytest.raises(ConfigError, match="error_samples must be >= 0"):
-        optimise_scenes(model, modality, scenes, config, error_samples=-1)
+        optimise_scenes(model, scenes, config, error_samples=-1)
 
 
 @pytest.mark.parametrize(
@@ -55,7 +55,7 @@ def test_a_warm_start_gives_its_weights_back_and_stays_on_a_training_scene(train
 def test_bad_warm_starts_are_refused(trained_run, synthetic_train, weights, change, message):
     config = dataclasses.replace(trained_run.config.tto, **change)
     with pytest.raises(ConfigError, match=message):
-        optimise_scenes(trained_run.model, trained_run.modality, synthetic_train.scene_list()[:1], config, start_weights=weights, recheck=True)
+        optimise_scenes(trained_run.model, synthetic_train.scene_list()[:1], config, start_weights=weights, recheck=True)
 
 
 def test_the_replanner_follows_a_moving_scene_as_well_as_cold_tto_and_faster(trained_run, moving):
@@ -82,7 +82,7 @@ def test_with_the_blend_objective_every_frame_is_solved_exactly_on_one_basis(tra
     scenes = moving.scene_list()[:4]
     planner = Replanner(blend)
     warm = [planner.plan(scene) for scene in scenes]
-    cold = optimise_scenes(blend.model, blend.modality, scenes, blend.config.tto)
+    cold = optimise_scenes(blend.model, scenes, blend.config.tto)
     assert [f.start for f in warm] == ["cold", "warm", "warm", "warm"]
     assert np.array_equal(np.concatenate([f.prediction.tto.weights for f in warm]), cold.weights)  # warm or cold alike
     assert planner._basis is not None and planner._basis.shape[0] == len(blend.model.embeddings)

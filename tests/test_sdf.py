@@ -16,8 +16,8 @@ from nfmp.data import load_dataset, write_dataset
 from nfmp.data.synthetic import SURFACE_BOUNDS, grid_points, sphere, surface_dataset, surface_scene
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, load_run, render_scenes
-from nfmp.infer import test_time_optimise as optimise_scenes
+from nfmp.predict import decode_motion, load_run, render_scenes
+from nfmp.tto import test_time_optimise as optimise_scenes
 from nfmp.motions import best_trajectories
 from nfmp.scenes import SurfaceSamples, scene_modality
 from nfmp.scenes.depth import DepthView, PinholeCamera, read_cameras, read_depth, write_cameras, write_depth
@@ -111,7 +111,7 @@ def mixture_errors(run) -> tuple[np.ndarray, np.ndarray]:
 
         config = FusionConfig(near_samples=6000, uniform_samples=2000, seed=100 + index)
         scenes.append(signed_distance_samples(field_distance, mesh, SURFACE_BOUNDS, config))
-    result = optimise_scenes(model, modality, scenes, dataclasses.replace(run.config.tto, steps=200))
+    result = optimise_scenes(model, scenes, dataclasses.replace(run.config.tto, steps=200))
     expected = best_trajectories(decode_motion(model, targets, 100)[0])
     found = best_trajectories(decode_motion(model, result.embeddings, 100)[0])
     return result.weights, joint_error(found, expected) * DEG

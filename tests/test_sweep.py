@@ -14,8 +14,8 @@ from nfmp.data import write_dataset
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.sweep import SweepConfig, run_sweep
-from nfmp.infer import load_run
 from nfmp.methods import NFMPMethod
+from nfmp.predict import load_run
 from nfmp.train import resolved_config
 
 TINY_SWEEP = (

@@ -11,7 +11,7 @@ from nfmp.checkpoint import load_checkpoint, save_checkpoint
 from nfmp.config import PRESETS, Config, preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError
-from nfmp.infer import load_run
+from nfmp.predict import load_run
 from nfmp.train import AUTO_FINAL_LR_FRACTION, Trainer, resolved_config, train
 
 
@@ -34,7 +34,12 @@ def test_run_folder_contents_and_log(tmp_path, tiny_data, tiny_config):
     assert [r["step"] for r in records] == [1, 2, 3, 4, 5, 6]
     assert set(records[0]) >= {"loss", "motion", "scene", "deformation", "embedding", "open_bands"}
     assert all(np.isfinite(r["loss"]) for r in records)
-    assert json.loads((run_dir / "run.json").read_text())["dataset"]["joint_names"] == tiny_data.joint_names
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["dataset"]["joint_names"] == tiny_data.joint_names
+    # the model is written once, after calibration, with the training info
+    assert meta["training"] == json.loads(json.dumps(result.training)) and meta["scene_error_bound"] is not None
+    assert result.training["steps"] == result.training["best_step"] == 6 and result.training["final_losses"] == result.final_losses
+    assert (result.training["seed"], result.training["device"]) == (0, "cpu")
     assert not list(run_dir.glob("*.tmp"))
 
 
@@ -54,7 +59,7 @@ def test_resume_equals_an_uninterrupted_run(tmp_path, tiny_data, demos_per_step,
     assert not (tmp_path / "cut" / "model.safetensors").exists()
     with pytest.raises(CheckpointError, match="resume"):
         load_run(tmp_path / "cut")
-    Trainer(tiny_data, config, tmp_path / "cut").run(resume=True, show_progress=False)
+    train(tiny_data, config, tmp_path / "cut", resume=True, show_progress=False)
     full, resumed = _weights(tmp_path / "full"), _weights(tmp_path / "cut")
     assert full.keys() == resumed.keys()
     assert all(torch.equal(full[k], resumed[k]) for k in full)
@@ -117,10 +122,10 @@ def test_resume_refuses_other_config_or_missing_checkpoint(tmp_path, tiny_data, 
 
 
 def test_resume_can_extend_a_run_and_keeps_its_schedule(tmp_path, tiny_data, tiny_config):
-    Trainer(tiny_data, tiny_config(steps=6), tmp_path / "r").run(show_progress=False)
+    train(tiny_data, tiny_config(steps=6), tmp_path / "r", show_progress=False)
     Trainer(tiny_data, tiny_config(steps=6), tmp_path / "reference").run(show_progress=False)
-    result = Trainer(tiny_data, tiny_config(steps=9), tmp_path / "r").run(resume=True, show_progress=False)
-    assert result.steps == 9
+    result = train(tiny_data, tiny_config(steps=9), tmp_path / "r", resume=True, show_progress=False)
+    assert result.steps == 9 and result.training["steps"] == 9
     records = [json.loads(line) for line in (tmp_path / "r" / "log.jsonl").read_text().splitlines()]
     reference = [json.loads(line) for line in (tmp_path / "reference" / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == list(range(1, 10))

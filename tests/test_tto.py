@@ -8,17 +8,19 @@ import torch
 
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.eval.metrics import joint_error
-from nfmp.infer import decode_motion, fit_hull_to_motion, predict, render_scenes, tto_objective
-from nfmp.infer import test_time_optimise as optimise_scenes
+from nfmp.eval.oracle import fit_hull_to_motion
 from nfmp.methods import NFMPMethod
 from nfmp.motions import best_trajectories
+from nfmp.predict import decode_motion, predict, render_scenes
 from nfmp.scenes.sdf import SignedDistanceModality
+from nfmp.tto import test_time_optimise as optimise_scenes
+from nfmp.tto import tto_objective
 
 DEG = 180.0 / np.pi
 
 
 def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
-    model, modality = trained_run.model, trained_run.modality
+    model = trained_run.model
     codes = model.embeddings.detach()
     mixtures = torch.zeros(3, len(codes))
     mixtures[0, [0, 1]] = torch.tensor([0.6, 0.4])
@@ -26,7 +28,7 @@ def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
     mixtures[2, [2, 5]] = torch.tensor([0.5, 0.5])  # neighbours on the grid: the interpolation region
     targets = mixtures @ codes
     scenes = np.stack(render_scenes(trained_run, targets))
-    result = optimise_scenes(model, modality, scenes, dataclasses.replace(trained_run.config.tto, steps=300))
+    result = optimise_scenes(model, scenes, dataclasses.replace(trained_run.config.tto, steps=300))
     expected_motion = best_trajectories(decode_motion(model, targets, 100)[0])
     found_motion = best_trajectories(decode_motion(model, result.embeddings, 100)[0])
     motion_error = joint_error(found_motion, expected_motion) * DEG
@@ -42,7 +44,7 @@ def test_tto_recovers_a_scene_rendered_from_a_known_mixture(trained_run):
 def own_demo_errors(run, train_set) -> tuple[np.ndarray, np.ndarray]:
     """TTO (the run's own config) on the training scenes: ``(N,)`` whether each scene's largest weight is its own
     demo, and ``(N,)`` the joint error (deg) of its decoded motion to its own demo."""
-    result = optimise_scenes(run.model, run.modality, train_set.scenes(), run.config.tto)
+    result = optimise_scenes(run.model, train_set.scenes(), run.config.tto)
     solutions, _ = decode_motion(run.model, result.embeddings, 100)
     assert all(s.trajectories.shape == (1, 100, 3) and s.costs.tolist() == [0.0] for s in solutions)
     errors = joint_error(best_trajectories(solutions), train_set.trajectories(100)) * DEG
@@ -59,7 +61,7 @@ def test_tto_on_training_scenes_finds_their_own_demo(trained_run, synthetic_trai
 
 def test_the_uniform_start_is_the_mean_embedding(trained_run, synthetic_train):
     config = dataclasses.replace(trained_run.config.tto, init="uniform", steps=1, lr=1e-12)
-    result = optimise_scenes(trained_run.model, trained_run.modality, synthetic_train.scenes()[:2], config)
+    result = optimise_scenes(trained_run.model, synthetic_train.scenes()[:2], config)
     np.testing.assert_allclose(result.weights, 1.0 / len(synthetic_train), atol=1e-6)
 
 
@@ -86,28 +88,28 @@ def test_tto_options_change_at_inference(trained_run, synthetic_test):
 def test_a_scenes_result_does_not_depend_on_the_rest_of_the_batch(trained_run, synthetic_test):
     """Each scene samples from its own generator seeded from its content and is computed one row at a time: alone,
     in a batch, at another position, split across batches or with two starts, its result is bit for bit the same."""
-    model, modality, config = trained_run.model, trained_run.modality, trained_run.config.tto
+    model, config = trained_run.model, trained_run.config.tto
     scenes = synthetic_test.scene_list()[:5]
-    together = optimise_scenes(model, modality, scenes, config)
-    alone = optimise_scenes(model, modality, scenes[2:3], config)
-    reversed_order = optimise_scenes(model, modality, scenes[::-1], config)
-    split = optimise_scenes(model, modality, scenes, config, batch_size=2)
+    together = optimise_scenes(model, scenes, config)
+    alone = optimise_scenes(model, scenes[2:3], config)
+    reversed_order = optimise_scenes(model, scenes[::-1], config)
+    split = optimise_scenes(model, scenes, config, batch_size=2)
     for other, order in ((alone, [2]), (reversed_order, [4, 3, 2, 1, 0]), (split, [0, 1, 2, 3, 4])):
         assert np.array_equal(together.weights[order], other.weights)
         assert np.array_equal(together.reconstruction_error[order], other.reconstruction_error)
         assert torch.equal(together.embeddings[order], other.embeddings)
     # another seed draws other samples: the weights move (so the check above is not vacuous)
-    reseeded = optimise_scenes(model, modality, scenes, dataclasses.replace(config, seed=1))
+    reseeded = optimise_scenes(model, scenes, dataclasses.replace(config, seed=1))
     assert np.abs(together.weights - reseeded.weights).max() > 1e-3
 
 
 def test_leave_one_out_keeps_a_training_scene_off_its_own_embedding(trained_run, synthetic_train):
-    model, modality, config = trained_run.model, trained_run.modality, trained_run.config.tto
+    model, config = trained_run.model, trained_run.config.tto
     scenes = synthetic_train.scene_list()[:3]
-    result = optimise_scenes(model, modality, scenes, config, leave_out=[0, 1, 2])
+    result = optimise_scenes(model, scenes, config, leave_out=[0, 1, 2])
     assert (result.weights[np.arange(3), [0, 1, 2]] == 0.0).all()
     assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-5)
-    own = optimise_scenes(model, modality, scenes, config)
+    own = optimise_scenes(model, scenes, config)
     assert (result.reconstruction_error > own.reconstruction_error).all()
 
 
@@ -134,37 +136,37 @@ def _blend(config):
 
 
 def test_blend_recovers_a_known_blend_of_the_training_renders(trained_run):
-    model, modality = trained_run.model, trained_run.modality
+    model = trained_run.model
     renders = np.stack(render_scenes(trained_run, model.embeddings.detach())).astype(np.float64)
     mixtures = np.zeros((3, len(renders)))
     mixtures[0, [0, 1]] = [0.6, 0.4]
     mixtures[1, [4, 5, 7]] = [0.5, 0.3, 0.2]
     mixtures[2, 8] = 1.0
     scenes = np.tensordot(mixtures, renders, 1).round().astype(np.uint8)
-    result = optimise_scenes(model, modality, scenes, _blend(trained_run.config.tto))
+    result = optimise_scenes(model, scenes, _blend(trained_run.config.tto))
     assert np.allclose(result.weights.sum(axis=1), 1.0, atol=1e-6) and (result.weights >= 0).all()
     assert np.abs(result.weights - mixtures).max() < 0.03, result.weights.round(3)  # uint8 rounding only
     assert result.loss_history.shape == (1, 3) and (result.loss_history < 1e-5).all()
 
 
 def test_blend_finds_each_training_scenes_own_demo_and_leave_one_out_keeps_off_it(trained_run, synthetic_train):
-    model, modality, config = trained_run.model, trained_run.modality, _blend(trained_run.config.tto)
-    result = optimise_scenes(model, modality, synthetic_train.scenes(), config)
+    model, config = trained_run.model, _blend(trained_run.config.tto)
+    result = optimise_scenes(model, synthetic_train.scenes(), config)
     assert (result.weights.argmax(axis=1) == np.arange(len(synthetic_train))).all()
     assert result.weights.max(axis=1).min() > 0.9, result.weights.max(axis=1)  # measured 0.957-0.978
-    left_out = optimise_scenes(model, modality, synthetic_train.scene_list()[:3], config, leave_out=[0, 1, 2])
+    left_out = optimise_scenes(model, synthetic_train.scene_list()[:3], config, leave_out=[0, 1, 2])
     assert (left_out.weights[np.arange(3), [0, 1, 2]] == 0.0).all() and np.allclose(left_out.weights.sum(axis=1), 1.0)
     assert (left_out.reconstruction_error > result.reconstruction_error[:3]).all()
 
 
 def test_blend_generalises_to_unseen_scenes_better_than_the_field_objective(trained_run, synthetic_test):
     """Between training boxes no hull embedding draws the box, but a blend of blurred renders moves its blur."""
-    model, modality = trained_run.model, trained_run.modality
+    model = trained_run.model
     truth = synthetic_test.trajectories(100)
     errors = {}
     for objective in ("field", "blend"):
         config = dataclasses.replace(trained_run.config.tto, objective=objective)
-        found = optimise_scenes(model, modality, synthetic_test.scenes(), config).embeddings
+        found = optimise_scenes(model, synthetic_test.scenes(), config).embeddings
         errors[objective] = (joint_error(best_trajectories(decode_motion(model, found, 100)[0]), truth) * DEG).mean()
     assert errors["blend"] < 0.5 * errors["field"], errors  # measured 0.25-0.29x (0.76-0.92 against 2.6-3.7 deg; training seeds 0-2, 1-2 threads)
 
@@ -172,12 +174,12 @@ def test_blend_generalises_to_unseen_scenes_better_than_the_field_objective(trai
 def test_blend_results_do_not_depend_on_the_batch_and_other_modalities_are_refused(trained_run, synthetic_test):
     model, modality, config = trained_run.model, trained_run.modality, _blend(trained_run.config.tto)
     scenes = synthetic_test.scene_list()[:5]
-    together = optimise_scenes(model, modality, scenes, config)
-    for other, order in ((optimise_scenes(model, modality, scenes[2:3], config), [2]), (optimise_scenes(model, modality, scenes[::-1], config), [4, 3, 2, 1, 0])):
+    together = optimise_scenes(model, scenes, config)
+    for other, order in ((optimise_scenes(model, scenes[2:3], config), [2]), (optimise_scenes(model, scenes[::-1], config), [4, 3, 2, 1, 0])):
         assert np.array_equal(together.weights[order], other.weights)
         assert torch.equal(together.embeddings[order], other.embeddings)
         assert np.array_equal(together.reconstruction_error[order], other.reconstruction_error)
     with pytest.raises(ConfigError, match="'sdf' scene modality has none: use 'field' or 'auto'"):
-        optimise_scenes(model, SignedDistanceModality(), scenes, config)
+        tto_objective(config, SignedDistanceModality())
     assert tto_objective(dataclasses.replace(config, objective="auto"), SignedDistanceModality()) == "field"
     assert tto_objective(dataclasses.replace(config, objective="auto"), modality) == "blend"

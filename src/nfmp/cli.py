@@ -13,8 +13,8 @@ import torch
 
 from nfmp import __version__
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, NfmpError, OutOfDistributionError
-from nfmp.infer import ReplanConfig
 from nfmp.ood import DEFAULT_MARGIN
+from nfmp.replan import ReplanConfig
 from nfmp.scenes.fusion import FusionConfig
 
 
@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
         "replan",
         help="re-plan an nfmp run's motion frame by frame along a moving scene",
         description=(
-            "Replay the frames of a moving scene through nfmp.infer.Replanner: the first frame gets the run's test-time "
+            "Replay the frames of a moving scene through nfmp.replan.Replanner: the first frame gets the run's test-time "
             "optimisation, every later one starts from the previous frame's hull weights (--recheck: or from a training "
             "demo that explains it better) and takes a few steps. Prints each "
             "frame's latency (and median, p95) and, when the frames are a dataset folder with trajectories (nfmp generate "
@@ -391,7 +391,7 @@ def _check_calibrated(method, run_dir: Path) -> None:
 
 def _calibrate(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
-    from nfmp.ood import calibrate_run
+    from nfmp.calibration import calibrate_run
 
     calibration = calibrate_run(args.run, load_dataset(args.data), args.margin, args.novelty_limit)
     bound, support = calibration.error, calibration.support
@@ -449,9 +449,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _replan(args: argparse.Namespace) -> int:
     from nfmp.eval.metrics import joint_error
-    from nfmp.infer import Replanner, load_run
     from nfmp.ood import Verdict
+    from nfmp.predict import load_run
     from nfmp.predictions import check_output_path, write_predictions
+    from nfmp.replan import Replanner
     from nfmp.safety import MotionLimits
 
     config = ReplanConfig(steps=args.steps, pixels_per_scene=args.pixels, lr=args.lr, recheck=args.recheck, error_pixels=args.error_pixels)
@@ -513,7 +514,7 @@ def _frames(folder: Path, info: dict) -> tuple[list[str], list, np.ndarray | Non
 def _reconstruct(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
     from nfmp.eval.figures import image_grid, save_png
-    from nfmp.infer import load_run, render_scenes
+    from nfmp.predict import load_run, render_scenes
 
     run = load_run(args.run)
     modality = run.modality

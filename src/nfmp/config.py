@@ -217,7 +217,7 @@ class TTOConfig:
     box between two training positions is not drawn by any hull embedding, nor by a blend of sharp renders, but
     a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``blend``
     needs scenes on one grid (RGB images); ``auto`` (the default) is ``blend`` for them and ``field`` otherwise
-    (:func:`nfmp.infer.tto_objective`).
+    (:func:`nfmp.tto.tto_objective`).
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's

@@ -1,5 +1,8 @@
 """Out-of-distribution flag: is a new scene like the training scenes? Two checks, both calibrated at training.
 
+This module holds the flag's data: the calibrated limits, their storage in a run, and the verdict on new scenes.
+The calibration itself (leave-one-out test-time optimisation) is :mod:`nfmp.calibration`.
+
 Test-time optimisation only ever reaches scenes the convex hull of the training embeddings can render; a scene it
 explains badly (a blank or noisy image, objects where no training scene had them) gets a motion all the same.
 
@@ -19,20 +22,18 @@ A scene is ``in_distribution`` when it passes both (:class:`Verdict`). The run s
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nfmp.config import TTOConfig
 from nfmp.errors import CheckpointError, ConfigError
 
 if TYPE_CHECKING:
     from nfmp.scenes import SceneModality, SceneSupport
+    from nfmp.scenes.batch import SceneBatch
 
 DEFAULT_MARGIN = 1.25
 """Bound = this x the largest leave-one-out error: above the worst unseen in-range scene on both tasks."""
@@ -140,11 +141,12 @@ class Calibration:
     error: SceneErrorBound
     support: SceneSupport | None = None
 
-    def judge(self, modality: SceneModality, scenes: Sequence[Any], errors: np.ndarray) -> Verdict:
-        """The verdict on M ``scenes`` (valid observations of ``modality``) with TTO reconstruction ``errors (M,)``."""
+    def judge(self, scenes: SceneBatch, errors: np.ndarray) -> Verdict:
+        """The verdict on M ``scenes`` (valid observations of the run's scene modality) with TTO reconstruction
+        ``errors (M,)``; the novelty is measured on the batch's stacked observations (:attr:`SceneBatch.stacked`)."""
         if self.support is None:
             return Verdict(np.asarray(errors), self.error.bound)
-        return Verdict(np.asarray(errors), self.error.bound, self.support.novelty(modality.stack(scenes)), self.support.limit)
+        return Verdict(np.asarray(errors), self.error.bound, self.support.novelty(scenes.stacked), self.support.limit)
 
     def to_state(self) -> tuple[dict, dict]:
         """Tensors and metadata entries (``scene_error_bound``, ``scene_support``) to store in the run."""
@@ -174,41 +176,3 @@ def without_calibration(tensors: dict, meta: dict) -> tuple[dict, dict]:
     return {k: v for k, v in tensors.items() if not k.startswith(SUPPORT_PREFIX)}, {
         k: v for k, v in meta.items() if k not in ("scene_error_bound", "scene_support")
     }
-
-
-def calibrate(
-    model, modality, scenes: Sequence[Any], tto: TTOConfig, margin: float = DEFAULT_MARGIN, novelty_limit: float | None = None
-) -> Calibration | None:
-    """Leave-one-out TTO of the training ``scenes`` (in training order) on ``model`` and the modality's scene
-    support (``novelty_limit``: its limit, ``None`` for the modality's default); ``None`` with fewer than two
-    training scenes (nothing to leave one out from)."""
-    from nfmp.infer import test_time_optimise
-
-    if len(scenes) < 2:
-        return None
-    support = modality.fit_support(scenes, novelty_limit)  # first: a bad limit is refused before the long part
-    tto = dataclasses.replace(tto, starts=min(tto.starts, len(scenes) - 1))
-    result = test_time_optimise(model, modality, scenes, tto, leave_out=list(range(len(scenes))))
-    return Calibration(SceneErrorBound(tuple(float(e) for e in result.reconstruction_error), float(margin)), support)
-
-
-def calibrate_run(run_dir, dataset, margin: float = DEFAULT_MARGIN, novelty_limit: float | None = None) -> Calibration:
-    """Add (or redo) the calibration of the NFMP run in ``run_dir`` from its training ``dataset`` (the same demos,
-    in the same order); the model's weights are rewritten unchanged, with the calibration beside them."""
-    from nfmp.infer import TrainedRun
-    from nfmp.runs import read_run, write_run
-
-    weights, tensors, meta = read_run(run_dir)
-    if meta.get("method", "nfmp") != "nfmp":
-        raise CheckpointError(weights, f"holds a {meta.get('method')!r} model; only nfmp runs have a scene reconstruction to calibrate")
-    tensors, meta = without_calibration(tensors, meta)
-    run = TrainedRun.restore(tensors, meta, weights)
-    if [d.name for d in dataset.demos] != run.dataset["demo_names"]:
-        raise ConfigError(f"the dataset's demos are not the ones {weights} was trained on (names or order differ)")
-    run.modality.check_compatible(dataset.scene_list(), run.dataset["scene_signature"], "training scene")
-    calibration = calibrate(run.model, run.modality, dataset.scene_list(), run.config.tto, margin, novelty_limit)
-    if calibration is None:
-        raise ConfigError(f"{weights} was trained on a single scene: there is nothing to leave one out from")
-    extra, entries = calibration.to_state()
-    write_run(weights.parent, tensors | extra, meta | entries)
-    return calibration

@@ -1,7 +1,9 @@
 """Training: the joint scene-motion loss, the schedule, logging, atomic checkpoints and exact resume.
 
 The loss is the scene modality's loss plus the motion modality's loss plus the deformation and embedding
-regularisers (:class:`nfmp.config.LossWeights`). The run folder's layout is :mod:`nfmp.runs`'.
+regularisers (:class:`nfmp.config.LossWeights`). The run folder's layout is :mod:`nfmp.runs`'. :func:`train` is
+the one place a run is made: it trains (:class:`Trainer`), calibrates the out-of-distribution flag
+(:func:`nfmp.calibration.calibrate`) and writes the model, once, in that order.
 """
 
 from __future__ import annotations
@@ -18,13 +20,14 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from nfmp.calibration import calibrate
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DemonstrationSet
 from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
-from nfmp.ood import calibrate, calibration_state
+from nfmp.ood import Calibration, calibration_state
 from nfmp.runs import (
     LOG_FILE,
     MODEL_FILE,
@@ -41,12 +44,22 @@ from nfmp.scenes import SceneBank
 
 @dataclass
 class TrainResult:
-    """What a finished run reports: the final losses and timing."""
+    """What a run reports: the final losses and timing.
+
+    Attributes:
+        run_dir: the run folder.
+        steps: optimiser steps trained so far (all of them once the run is complete).
+        final_losses: the loss terms of the last step trained by this call (empty when it trained none).
+        seconds: wall time of this call's training steps.
+        training: the training info :func:`train` wrote with the model (``steps``, ``best_step``, ``seconds``,
+            ``final_losses``, ``seed``, ``device``); empty from :meth:`Trainer.run`, which writes no model.
+    """
 
     run_dir: Path
     steps: int
     final_losses: dict[str, float]
     seconds: float
+    training: dict = dataclasses.field(default_factory=dict)
 
 
 AUTO_FINAL_LR_FRACTION = 0.1
@@ -79,7 +92,11 @@ def build_model(config: Config, dataset: DemonstrationSet) -> NFMP:
 
 
 class Trainer:
-    """Trains NFMP on a dataset into a run folder; :meth:`run` can resume an interrupted run exactly."""
+    """Trains NFMP on a dataset into a run folder; :meth:`run` can resume an interrupted run exactly.
+
+    :meth:`run` trains and writes the training state; the model itself is written by :meth:`save_model`, which
+    :func:`train` calls once the run is complete, after calibrating it.
+    """
 
     def __init__(self, dataset: DemonstrationSet, config: Config, run_dir: str | os.PathLike, device: str = "cpu") -> None:
         config.validate()
@@ -178,7 +195,8 @@ class Trainer:
         return {k: float(v.detach()) for k, v in terms.items()}
 
     def run(self, resume: bool = False, show_progress: bool = True, stop_after: int | None = None) -> TrainResult:
-        """Train to :attr:`total_steps` (or stop early after ``stop_after`` steps, for tests of resume)."""
+        """Train to :attr:`total_steps` (or stop early after ``stop_after`` steps, for tests of resume), writing the
+        training state every ``train.checkpoint_every`` steps and at the last; the model is :meth:`save_model`'s."""
         self._prepare_folder(resume)
         total = self.total_steps
         last = total if stop_after is None else min(total, stop_after)
@@ -201,8 +219,6 @@ class Trainer:
                     log.flush()
                     self.save_state()
         writer.close()
-        if self.step >= total:
-            self.save_model()
         return TrainResult(self.run_dir, self.step, losses, time.perf_counter() - started)
 
     def _prepare_folder(self, resume: bool) -> None:
@@ -220,15 +236,12 @@ class Trainer:
             (self.run_dir / LOG_FILE).write_text("")
         write_run_json(self.run_dir, self.meta)
 
-    def save_model(self) -> None:
-        """Write the final weights (no optimiser state) and the out-of-distribution calibration
-        (:func:`nfmp.ood.calibrate`: leave-one-out TTO of the training scenes, the scene support) to
-        ``model.safetensors``."""
-        self.model.eval()
-        calibration = calibrate(self.model, self.model.scene_modality, self.dataset.scene_list(), self.config.tto)
+    def save_model(self, calibration: Calibration | None, training: dict) -> None:
+        """Write the final weights (no optimiser state), their out-of-distribution ``calibration`` (``None``: none)
+        and the ``training`` info (under ``"training"``) to ``model.safetensors``."""
         extra, entries = calibration_state(calibration)
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()} | extra
-        meta = {**self.meta, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps}
+        meta = {**self.meta, "training": training, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps}
         write_run(self.run_dir, tensors, meta | entries)
 
     def save_state(self) -> None:
@@ -273,8 +286,24 @@ def train(
     resume: bool = False,
     show_progress: bool = True,
 ) -> TrainResult:
-    """Train NFMP on ``dataset`` into ``run_dir`` (see :class:`Trainer`)."""
-    return Trainer(dataset, config, run_dir, device).run(resume=resume, show_progress=show_progress)
+    """Train NFMP on ``dataset`` into ``run_dir`` (see :class:`Trainer`; ``resume`` continues or extends a run from
+    its training state; a complete run is calibrated and written again), then calibrate the out-of-distribution
+    flag on the training scenes (:func:`nfmp.calibration.calibrate`) and write the model with it and the training
+    info (:attr:`TrainResult.training`), once."""
+    trainer = Trainer(dataset, config, run_dir, device)
+    result = trainer.run(resume=resume, show_progress=show_progress)  # to the last step: the run is complete
+    model = trainer.model.eval()
+    calibration = calibrate(model, trainer.dataset.scene_list(), trainer.config.tto)
+    result.training = {
+        "steps": result.steps,
+        "best_step": result.steps,  # NFMP keeps its last weights
+        "seconds": result.seconds,
+        "final_losses": result.final_losses,
+        "seed": trainer.config.train.seed,
+        "device": device,
+    }
+    trainer.save_model(calibration, result.training)
+    return result
 
 
 def _optimizer_tensors(optimizer: torch.optim.Optimizer, model: torch.nn.Module) -> dict[str, torch.Tensor]:

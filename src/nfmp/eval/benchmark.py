@@ -39,8 +39,8 @@ from nfmp.errors import ConfigError
 from nfmp.eval.backends import Backend, Unit, run_units
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
-from nfmp.infer import render_scenes
 from nfmp.methods import METHODS, CNMPConfig, Method, NFMPMethod, load_method
+from nfmp.predict import render_scenes
 from nfmp.runs import MODEL_FILE
 from nfmp.train import resolved_config
 

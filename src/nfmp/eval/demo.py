@@ -19,9 +19,9 @@ from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.eval.evaluate import Evaluation, evaluate
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import joint_error, unit_factor
-from nfmp.infer import TrainedRun, render_scenes
 from nfmp.methods import NFMPMethod
 from nfmp.methods.reference import nearest_scene_indices
+from nfmp.predict import TrainedRun, render_scenes
 from nfmp.train import train
 
 DEMO_TASK = "peg-in-hole"

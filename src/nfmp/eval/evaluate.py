@@ -15,8 +15,8 @@ import numpy as np
 from nfmp.data import DemonstrationSet
 from nfmp.errors import DatasetError
 from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
-from nfmp.infer import Prediction
 from nfmp.methods import Method, NFMPMethod
+from nfmp.predict import Prediction
 
 
 @dataclass
@@ -98,7 +98,7 @@ def predict_scenes(
     method: Method, scenes: Sequence[Any], task_parameters: np.ndarray | None, steps: int, show_progress: bool = False
 ) -> tuple[np.ndarray, np.ndarray, Prediction | None]:
     """Any method's trajectories ``(M, steps, n)`` for M scenes, their times ``(steps,)`` in [0, 1], and for NFMP
-    its whole :class:`nfmp.infer.Prediction` (TTO embeddings and reconstruction errors; ``None`` otherwise)."""
+    its whole :class:`nfmp.predict.Prediction` (TTO embeddings and reconstruction errors; ``None`` otherwise)."""
     if isinstance(method, NFMPMethod):
         prediction = method.infer(scenes, steps, show_progress=show_progress)
         return prediction.trajectories, prediction.times, prediction

@@ -30,8 +30,8 @@ from nfmp.data import DemonstrationSet
 from nfmp.eval.benchmark import _dataset, _fitted, _world, mean_std, seed_statistics
 from nfmp.eval.figures import bordered, image_grid, save_png
 from nfmp.eval.metrics import match_modes
-from nfmp.infer import decode_motion, render_scenes
 from nfmp.methods import NFMPMethod
+from nfmp.predict import decode_motion, render_scenes
 
 TASK = "pick-place-wall"
 SETS = {

@@ -36,8 +36,8 @@ from nfmp.data import DemonstrationSet
 from nfmp.eval.benchmark import _LABELS, _dataset, _fitted, _scored, _world, build_method, mean_std, seed_statistics
 from nfmp.eval.figures import image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import unit_factor
-from nfmp.infer import render_scenes
 from nfmp.methods import METHODS, NFMPMethod, load_method
+from nfmp.predict import render_scenes
 from nfmp.scenes.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
 from nfmp.scenes.sdf import BoxFrame
 

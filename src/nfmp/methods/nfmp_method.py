@@ -1,10 +1,10 @@
 """NFMP itself behind the :class:`~nfmp.methods.base.Method` interface, so that benchmarks, ``nfmp predict`` and
 ``nfmp evaluate`` treat it like any other method.
 
-Training is :func:`nfmp.train.train`, prediction :func:`nfmp.infer.predict` (test-time optimisation, then the
+Training is :func:`nfmp.train.train`, prediction :func:`nfmp.predict.predict` (test-time optimisation, then the
 decoded motion). The run folder keeps NFMP's own entries (``spec``, ``kind``, ``step``, and ``log.jsonl`` and the
-training state beside the weights) and :meth:`NFMPMethod.fit` adds the training info (steps, seconds, seed, final
-losses) to its metadata.
+training state beside the weights); :func:`nfmp.train.train` writes the model once, with the training info (steps,
+seconds, seed, final losses) in its metadata.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ import torch
 from nfmp.config import PRESETS, Config, with_overrides
 from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
-from nfmp.infer import Prediction, TrainedRun, load_run, predict
 from nfmp.methods.base import Method, register
 from nfmp.ood import calibration_state
+from nfmp.predict import Prediction, TrainedRun, load_run, predict
 from nfmp.train import train
 
 
@@ -31,7 +31,7 @@ class NFMPMethod(Method):
     """Neural Field Movement Primitives; its config is an :class:`nfmp.config.Config` (presets demo, paper, official).
 
     Attributes:
-        run: the trained model (:class:`nfmp.infer.TrainedRun`), ``None`` before :meth:`fit` or loading.
+        run: the trained model (:class:`nfmp.predict.TrainedRun`), ``None`` before :meth:`fit` or loading.
     """
 
     name = "nfmp"
@@ -44,7 +44,8 @@ class NFMPMethod(Method):
     def fit(
         self, dataset: DemonstrationSet, run_dir: Path, *, seed: int = 0, device: str = "cpu", show_progress: bool = True
     ) -> dict:
-        """Train with ``train.seed = seed`` into ``run_dir`` (which must not hold a run) and keep the model on ``device``.
+        """Train with ``train.seed = seed`` into ``run_dir`` (which must not hold a run; :func:`nfmp.train.train` writes
+        it) and keep the model on ``device``.
 
         Returns ``{"steps", "best_step", "seconds", "final_losses", "seed", "device"}`` (NFMP keeps its last weights,
         so ``best_step`` is ``steps``). NFMP learns every trajectory of a scene with that scene's one embedding.
@@ -52,16 +53,7 @@ class NFMPMethod(Method):
         config = self.config.replace(train=dataclasses.replace(self.config.train, seed=seed))
         result = train(dataset, config, run_dir, device=device, show_progress=show_progress)
         self.run = load_run(run_dir, device)
-        self.config, self.dataset = self.run.config, self.run.dataset
-        self.training = {
-            "steps": result.steps,
-            "best_step": result.steps,
-            "seconds": result.seconds,
-            "final_losses": result.final_losses,
-            "seed": seed,
-            "device": device,
-        }
-        self.save(run_dir)
+        self.config, self.dataset, self.training = self.run.config, self.run.dataset, result.training
         return self.training
 
     def configure_inference(self, assignments: list[str]) -> None:
@@ -75,7 +67,7 @@ class NFMPMethod(Method):
 
     def infer(self, scenes: Sequence[Any], steps: int, init: np.ndarray | None = None, show_progress: bool = False) -> Prediction:
         """Test-time optimisation on M ``scenes``, then the motion at ``steps`` time steps: the whole
-        :class:`nfmp.infer.Prediction` (best trajectories ``(M, steps, n)``, every solution with its cost, TTO
+        :class:`nfmp.predict.Prediction` (best trajectories ``(M, steps, n)``, every solution with its cost, TTO
         embeddings and reconstruction errors)."""
         if self.run is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
@@ -86,7 +78,7 @@ class NFMPMethod(Method):
         return self.infer(scenes, steps).trajectories
 
     def _meta(self) -> dict:
-        """Besides the common entries, what :class:`nfmp.infer.TrainedRun` needs (model spec, final step, the
+        """Besides the common entries, what :class:`nfmp.predict.TrainedRun` needs (model spec, final step, the
         out-of-distribution calibration)."""
         return {
             **super()._meta(),

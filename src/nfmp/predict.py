@@ -1,0 +1,160 @@
+"""Prediction: load a trained run, and turn new scenes into motions at any time resolution.
+
+:func:`predict` encodes the scenes once (:class:`nfmp.scenes.batch.SceneBatch`), finds their embeddings by
+test-time optimisation (:mod:`nfmp.tto`), decodes the motion field there and, for a calibrated run, judges each
+scene in or out of distribution (:mod:`nfmp.ood`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from nfmp.checkpoint import load_module_state
+from nfmp.config import Config, TTOConfig
+from nfmp.device import resolve_device
+from nfmp.errors import CheckpointError, ConfigError
+from nfmp.model import NFMP, ModelSpec
+from nfmp.motions import MotionSolutions, best_trajectories
+from nfmp.ood import Calibration, Verdict
+from nfmp.runs import read_run
+from nfmp.scenes import SceneModality
+from nfmp.scenes.batch import SceneBatch
+from nfmp.tto import TTOResult, test_time_optimise
+
+
+@dataclass
+class TrainedRun:
+    """A trained model with what it was trained on.
+
+    Attributes:
+        model: the network, in eval mode, parameters frozen.
+        config: the run's configuration.
+        dataset: dataset summary (:func:`nfmp.runs.dataset_summary`: task, joint names, units, scene signature, ...).
+        path: the weights file it came from.
+        calibration: the out-of-distribution calibration (:mod:`nfmp.ood`; ``None``: a run from before
+            calibration, or trained on a single scene; ``nfmp calibrate`` adds it).
+    """
+
+    model: NFMP
+    config: Config
+    dataset: dict
+    path: Path
+    calibration: Calibration | None = None
+
+    @classmethod
+    def restore(cls, tensors: dict[str, torch.Tensor], meta: dict, path: Path, device: str = "cpu") -> TrainedRun:
+        """Rebuild a run from its checkpoint's tensors and (upgraded, :func:`nfmp.runs.read_run`) metadata."""
+        try:
+            config = Config.from_dict(meta["config"])
+            spec = ModelSpec(**meta["spec"])
+            dataset = dict(meta["dataset"])
+        except (KeyError, TypeError, ConfigError) as err:
+            raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
+        try:
+            config.validate()
+            model = NFMP(config.model, spec)
+        except ConfigError as err:
+            raise CheckpointError(path, f"cannot be rebuilt here: {err}") from None
+        prefix = "model.motion_field."
+        model.motion_field.size_buffers({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
+        load_module_state(model, tensors, "model.", str(path))
+        model.eval().requires_grad_(False)
+        calibration = Calibration.from_state(tensors, meta, model.scene_modality, str(path))
+        return cls(model.to(resolve_device(device)), config, dataset, path, calibration)
+
+    @property
+    def modality(self) -> SceneModality:
+        return self.model.scene_modality
+
+    @property
+    def device(self) -> torch.device:
+        return self.model.embeddings.device
+
+
+@dataclass
+class Prediction:
+    """Motions decoded for M scenes.
+
+    Attributes:
+        trajectories: ``(M, T, n)`` the best (lowest-cost) trajectory of each scene at ``times (T,)``.
+        times: ``(T,)`` in [0, 1].
+        tto: the test-time optimisation outcome.
+        solutions: per scene every trajectory the motion modality gave, with its cost.
+        verdict: the out-of-distribution flag of each scene (:class:`nfmp.ood.Verdict`); ``None`` when the run
+            has no calibration.
+    """
+
+    trajectories: np.ndarray
+    times: np.ndarray
+    tto: TTOResult
+    solutions: list[MotionSolutions]
+    verdict: Verdict | None = None
+
+    @property
+    def in_distribution(self) -> np.ndarray | None:
+        """``(M,)`` bool, the scenes that pass the out-of-distribution checks, or ``None`` without calibration."""
+        return None if self.verdict is None else self.verdict.in_distribution
+
+
+def load_run(path: str | os.PathLike, device: str = "cpu") -> TrainedRun:
+    """Load a trained NFMP run from a run folder (or its ``model.safetensors``)."""
+    weights, tensors, meta = read_run(path)
+    if meta.get("method", "nfmp") != "nfmp":
+        raise CheckpointError(weights, f"holds a {meta.get('method')!r} model, not an NFMP one")
+    return TrainedRun.restore(tensors, meta, weights, device)
+
+
+def predict(
+    run: TrainedRun,
+    scenes: Sequence[Any],
+    steps: int | None = None,
+    tto: TTOConfig | None = None,
+    init: np.ndarray | None = None,
+    show_progress: bool = False,
+) -> Prediction:
+    """TTO on M ``scenes`` (observations of the run's scene modality) then the motion at ``steps`` time steps
+    (default: the training resolution); ``init (M, steps, n)`` as :func:`decode_motion`'s."""
+    steps = run.dataset["trajectory_steps"] if steps is None else steps
+    if steps < 2:
+        raise ConfigError(f"need at least 2 time steps, got {steps}")
+    run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
+    batch = SceneBatch(run.modality, scenes)
+    result = test_time_optimise(run.model, batch, tto or run.config.tto, show_progress=show_progress)
+    return decoded_prediction(run, batch, result, steps, init)
+
+
+def decoded_prediction(run: TrainedRun, scenes: SceneBatch, result: TTOResult, steps: int, init: np.ndarray | None = None) -> Prediction:
+    """The :class:`Prediction` of M ``scenes`` from their TTO ``result``: the motions at ``steps`` time steps
+    (:func:`decode_motion`, from ``init (M, steps, n)`` where given) and, for a calibrated run, the
+    out-of-distribution verdict."""
+    solutions, times = decode_motion(run.model, result.embeddings, steps, init)
+    calibration = run.calibration
+    verdict = None if calibration is None else calibration.judge(scenes, result.reconstruction_error)
+    return Prediction(best_trajectories(solutions), times, result, solutions, verdict)
+
+
+def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int, init: np.ndarray | None = None) -> tuple[list[MotionSolutions], np.ndarray]:
+    """Every trajectory the motion field gives for ``embeddings (M, k)`` at ``steps`` evenly spaced times, and the
+    times ``(steps,)``; ``init (M, steps, n)`` are starting trajectories for motion modalities that optimise."""
+    if steps < 2:
+        raise ConfigError(f"need at least 2 time steps, got {steps}")
+    return model.motion_field.decode(embeddings, steps, init), np.linspace(0.0, 1.0, steps)
+
+
+def render_scenes(run: TrainedRun, embeddings: torch.Tensor, signature: list | None = None) -> list[Any]:
+    """The scenes the field describes for ``embeddings (M, k)``, exported by the run's scene modality (RGB:
+    images of the training size, or of ``signature``)."""
+    embeddings = embeddings.to(run.device)
+
+    def field(coords: torch.Tensor) -> torch.Tensor:
+        return run.model.scene(coords.to(run.device).expand(len(embeddings), -1, -1), embeddings)[0]
+
+    with torch.no_grad():
+        return run.modality.export(field, list(signature or run.dataset["scene_signature"]))
