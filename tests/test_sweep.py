@@ -14,9 +14,9 @@ from nfmp.data import write_dataset
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.sweep import SweepConfig, run_sweep
-from nfmp.infer import load_run
 from nfmp.methods import NFMPMethod
 from nfmp.auto import resolved_config
+from nfmp.predict import load_run
 
 TINY_SWEEP = (
     "train.steps=4", "train.pixels_per_scene=64", "train.trajectory_steps=20", "train.checkpoint_every=4",

@@ -36,9 +36,9 @@ from nfmp.data import DemonstrationSet
 from nfmp.eval.benchmark import _LABELS, _dataset, _fitted, _scored, _world, build_method, mean_std, seed_statistics
 from nfmp.eval.figures import image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import unit_factor
-from nfmp.infer import render_scenes
 from nfmp.methods import METHODS, NFMPMethod, load_method
 from nfmp.codecs.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
+from nfmp.predict import render_scenes
 from nfmp.scenes.sdf import BoxFrame
 
 TASK = "tilted-box"
