@@ -21,7 +21,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from nfmp.eval.benchmark import machine
+from nfmp.eval.statistics import machine
 
 SCORES = ("joint_error_deg", "joint_mae_deg", "success_rate")
 

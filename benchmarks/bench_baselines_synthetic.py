@@ -39,7 +39,7 @@ def main() -> None:
     train_set, test_set = grid_dataset(3), grid_dataset(4)
 
     def error(method, dataset) -> float:
-        predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), 100)
+        predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), 100).trajectories
         return float(np.degrees(joint_error(predicted, dataset.trajectories(100))).mean())
 
     print("| method | budget | train 3x3 | test 4x4 | steps chosen / run on the split | fit time |")

@@ -17,7 +17,7 @@ import torch
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint, tensor_digest
 from nfmp.config import PRESETS
-from nfmp.eval.benchmark import machine
+from nfmp.eval.statistics import machine
 from nfmp.model import NFMP, ModelSpec
 
 

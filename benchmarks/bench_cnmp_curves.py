@@ -28,7 +28,7 @@ import torch
 
 from nfmp.config import with_overrides
 from nfmp.data import load_dataset
-from nfmp.eval.benchmark import machine
+from nfmp.eval.statistics import machine
 from nfmp.eval.metrics import joint_error, unit_factor
 from nfmp.methods import METHODS, CNMPConfig
 
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> None:
         def monitor(step: int, method) -> None:
             curve["step"].append(step)
             for name, dataset in sets.items():
-                predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), steps)
+                predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), steps).trajectories
                 curve[name].append(float(joint_error(predicted, expected[name]).mean() * factor))
 
         started = time.perf_counter()

@@ -153,7 +153,7 @@ def main() -> None:
         output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(output.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]), file=sys.stderr)
-    from nfmp.eval.benchmark import machine
+    from nfmp.eval.statistics import machine
 
     print(f"\nmachine: {machine(args.device)}, Python {platform.python_version()}, date {time.strftime('%Y-%m-%d')}")
     print("| preset | hypernet | scenes | precision | parameters | train pixels/scene | train step, 9 demos (median ms) | TTO pixels/scene | field TTO step, 16 scenes (ms) | field TTO fixed, 16 scenes (s) | field TTO per scene (s, preset's steps) | blend TTO per scene (s) | peak RSS (MB) |")

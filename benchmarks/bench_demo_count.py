@@ -8,7 +8,7 @@ For every count N: N random wall-avoidance scenes (drawn with seed 11, not the t
 ``train.demos_per_step``, so N > 9 demos take ``passes * N / 9`` optimiser steps and every demo is trained on as
 often as in a 9-demo run) is trained into
 ``DIR/runs/random_N/seed_S``, then scored on the benchmark's unseen sets of ``BENCH/data/TASK`` (test grids and
-random scenes: joint error and simulated success, :func:`nfmp.eval.benchmark.score`). Runs go to ``DIR/runs/passes_P/random_N``.
+random scenes: joint error and simulated success, :func:`nfmp.eval.runner.score`). Runs go to ``DIR/runs/passes_P/random_N``.
 Each count is one unit, run in ``--jobs`` processes of one torch thread (largest count first); finished units are
 reused from ``DIR/scores.json``. Writes ``DIR/table_passes_P.md`` and prints it.
 """
@@ -34,7 +34,8 @@ def run_count(bench: Path, out: Path, task: str, count: int, passes: int, seed: 
     torch.set_num_threads(1)
     from nfmp.config import preset, with_overrides
     from nfmp.data import load_dataset
-    from nfmp.eval.benchmark import machine, score
+    from nfmp.eval.runner import score
+    from nfmp.eval.statistics import machine
     from nfmp.methods import NFMPMethod, load_method
     from nfmp.sim.generate import generate
     from nfmp.sim.tasks import get_task

@@ -1,7 +1,8 @@
 """A fingerprint of what training and prediction compute, to show that a refactor changed no number.
 
 Fits NFMP (60 steps of the ``demo`` preset), TP-CNMP and C-CNMP (50 steps of theirs) and the nearest demo on the
-synthetic 3x3 grid, predicts the 4x4 grid, and prints a SHA-256 prefix and the sum of each method's predictions.
+synthetic 3x3 grid, predicts the 4x4 grid, and prints a SHA-256 prefix and the sum of each method's predicted
+trajectories.
 Run it with the code before and after a change (e.g. ``PYTHONPATH=<worktree of the old commit>/src``), one thread,
 on the same machine: equal hashes mean bit-identical results.
 
@@ -36,13 +37,13 @@ def main() -> None:
     results = {}
     method = METHODS["nfmp"](nfmp)
     method.fit(train, f"{out}/nfmp", show_progress=False)
-    results["nfmp"] = method.predict(test.scenes(), None, 50)
+    results["nfmp"] = method.predict(test.scenes(), None, 50).trajectories
     for name in ("tp-cnmp", "c-cnmp", "nearest"):
         method = METHODS[name].from_preset("demo")
         budget = {"steps": 50} if hasattr(method.config, "steps") else {}
         method = type(method)(dataclasses.replace(method.config, trajectory_steps=50, **budget))
         method.fit(train, f"{out}/{name}", show_progress=False)
-        results[name] = method.predict(test.scenes(), test.task_parameter_matrix(), 50)
+        results[name] = method.predict(test.scenes(), test.task_parameter_matrix(), 50).trajectories
     for name, predicted in results.items():
         print(name, hashlib.sha256(np.ascontiguousarray(predicted).tobytes()).hexdigest()[:16], float(predicted.sum()))
 

@@ -23,7 +23,7 @@ def main() -> None:
     parser.add_argument("--depth-dropout", type=float, default=0.0, metavar="SHARE", help="share of pixels without a measurement")
     args = parser.parse_args()
 
-    from nfmp.eval.benchmark import machine
+    from nfmp.eval.statistics import machine
     from nfmp.eval.surface import surface_errors
     from nfmp.scenes.fusion import FusionConfig, extract_mesh, fuse_depth, mesh_signed_distance, signed_distance_samples
     from nfmp.sim.depth_render import render_depth_views

@@ -23,7 +23,7 @@ import numpy as np
 
 from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, grid_points
-from nfmp.eval.benchmark import machine
+from nfmp.eval.statistics import machine
 from nfmp.eval.metrics import joint_error, match_modes
 from nfmp.infer import decode_motion, load_run, predict
 from nfmp.train import train

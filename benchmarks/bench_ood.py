@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.data import load_dataset
-from nfmp.eval.benchmark import machine
+from nfmp.eval.statistics import machine
 from nfmp.infer import TrainedRun, test_time_optimise
 from nfmp.methods import load_method
 from nfmp.ood import DEFAULT_MARGIN, Calibration, calibrate
@@ -87,7 +87,7 @@ def rates(runs: list[Calibrated], scenes: list[np.ndarray]) -> tuple[np.ndarray,
 
 def flag_table(task: str, data: Path, runs: list[Calibrated], margins: list[float]) -> None:
     """Table 1 for one task."""
-    sets = scene_sets(data, task, runs[0].run.dataset["scene_signature"][0])
+    sets = scene_sets(data, task, runs[0].run.dataset.scene_signature[0])
     leave_one_out = np.array([max(r.calibration.error.leave_one_out) for r in runs])
     limit = runs[0].calibration.support.limit
     for name, (scenes, should_flag) in sets.items():
@@ -104,7 +104,7 @@ def flag_table(task: str, data: Path, runs: list[Calibrated], margins: list[floa
 
 def beyond_table(task: str, runs: list[Calibrated], distances: list[float]) -> None:
     """Table 2 for one task."""
-    size = runs[0].run.dataset["scene_signature"][0]
+    size = runs[0].run.dataset.scene_signature[0]
     for distance in distances:
         scenes = out_of_range_scenes(task, PROBES, seed=0, image_size=size, beyond=(distance, distance))[0]
         ratio, novelty, flagged = rates(runs, scenes)

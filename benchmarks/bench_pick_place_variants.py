@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.config import preset, with_overrides
-from nfmp.eval.benchmark import _dataset, _world, machine
+from nfmp.eval.runner import generated_dataset, simulator_world
+from nfmp.eval.statistics import machine
 from nfmp.eval.multi_valued import SETS, TASK, predicted_modes, score_modes
 from nfmp.methods import NFMPMethod, load_method
 
@@ -43,11 +44,11 @@ def main() -> None:
     parser.add_argument("--variant", action="append", help="NAME=key=value;key=value (repeatable; default: the list above)")
     parser.add_argument("--smoothness", type=float, nargs="+", default=[0.001, 0.01], help="extraction smoothness values to score")
     args = parser.parse_args()
-    train = _dataset(args.data / "train_3", TASK, SETS["train_3"], 128, progress=True)
-    test = _dataset(args.data / "test", TASK, SETS["test"], 128, progress=True)
+    train = generated_dataset(args.data / "train_3", TASK, SETS["train_3"], 128, progress=True)
+    test = generated_dataset(args.data / "test", TASK, SETS["test"], 128, progress=True)
     steps = train.metadata["trajectory_steps"]
     start = train.trajectory_groups(steps)[0][0, 0]
-    world = _world(TASK)
+    world = simulator_world(TASK)
     print(f"{TASK}, seed {args.seed}, 12 unseen scenes; {machine('cpu')}")
     print("| variant | start | smoothness | best mode succeeds | both succeed | position error (mm) | start off the cube (mm) | train (s) |")
     print("|---|---|---|---|---|---|---|---|")

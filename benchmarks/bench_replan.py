@@ -27,7 +27,7 @@ import torch
 from nfmp.config import preset
 from nfmp.data import load_dataset
 from nfmp.errors import NfmpError
-from nfmp.eval.benchmark import machine
+from nfmp.eval.statistics import machine
 from nfmp.eval.metrics import joint_error
 from nfmp.infer import ReplanConfig, Replanner, load_run
 from nfmp.sim.generate import generate
@@ -97,7 +97,7 @@ def main() -> None:
             train(grid, preset("demo"), run_dir, show_progress=True)
     run = load_run(run_dir)
     frames = sequence(args.work, args.frames, args.step_mm, args.seed)
-    scenes, experts = frames.scene_list(), frames.trajectories(run.dataset["trajectory_steps"])
+    scenes, experts = frames.scene_list(), frames.trajectories(run.dataset.trajectory_steps)
     print(f"run {run_dir} ({run.config.preset} preset, tto {run.config.tto.steps} steps x {run.config.tto.pixels_per_scene} px); "
           f"{len(scenes)} frames, box moving {args.step_mm:g} mm per frame, seed {args.seed}\n")
 

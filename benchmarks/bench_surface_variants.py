@@ -35,8 +35,8 @@ def main() -> None:
 
     from nfmp.config import preset, with_overrides
     from nfmp.data import load_dataset
-    from nfmp.eval.benchmark import machine, score
-    from nfmp.infer import render_scenes
+    from nfmp.eval.runner import score
+    from nfmp.eval.statistics import machine
     from nfmp.methods import NFMPMethod
     from nfmp.scenes.mesh import chamfer_distance
     from nfmp.sim.tasks import get_task
@@ -54,8 +54,8 @@ def main() -> None:
             with tempfile.TemporaryDirectory() as folder:
                 method.fit(train, Path(folder) / "run", seed=seed)
                 scores = score(method, test, "tilted-box", world)
-                prediction = method.infer(test.scene_list(), method.dataset["trajectory_steps"])
-                meshes = render_scenes(method.run, prediction.tto.embeddings)
+                prediction = method.predict(test.scene_list(), None, method.dataset.trajectory_steps)
+                meshes = method.reconstructions(prediction)
                 chamfer = np.mean([chamfer_distance(mesh, demo.scene.mesh) for mesh, demo in zip(meshes, test.demos)])
             rows.append((scores["joint_error_deg"], 100 * scores["success_rate"], 1000 * chamfer, method.training["seconds"]))
         values = np.array(rows)

@@ -41,7 +41,7 @@ from test_sdf import MIXTURES, mixture_errors, train_spheres, volume_errors  # n
 from test_tto import own_demo_errors  # noqa: E402
 
 from nfmp.data.synthetic import grid_dataset, render_scene  # noqa: E402
-from nfmp.eval.benchmark import machine  # noqa: E402
+from nfmp.eval.statistics import machine  # noqa: E402
 from nfmp.eval.demo import nearest_demo_error  # noqa: E402
 from nfmp.eval.evaluate import evaluate  # noqa: E402
 from nfmp.eval.metrics import joint_error  # noqa: E402
@@ -59,7 +59,7 @@ def baseline_errors(case: str, seed: int, train_set, test_set, folder: Path) -> 
     method.fit(train_set, folder / f"{case}_{seed}_{torch.get_num_threads()}", seed=seed, show_progress=False)
     errors = []
     for dataset in (train_set, test_set):
-        predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), STEPS)
+        predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), STEPS).trajectories
         errors.append(float(np.degrees(joint_error(predicted, dataset.trajectories(STEPS))).mean()))
     return errors[0], errors[1]
 

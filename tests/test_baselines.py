@@ -66,7 +66,7 @@ def fitted(data, tmp_path_factory):
 
 
 def _errors(method: Method, dataset) -> np.ndarray:
-    predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), STEPS)
+    predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), STEPS).trajectories
     return joint_error(predicted, dataset.trajectories(STEPS)) * DEG
 
 
@@ -88,8 +88,10 @@ def test_save_load_round_trip_is_exact(case, fitted, data):
     test = data[1]
     for steps in (STEPS, 37):
         expected = method.predict(test.scenes(), test.task_parameter_matrix(), steps)
-        assert expected.shape == (len(test), steps, 3)
-        np.testing.assert_array_equal(loaded.predict(test.scenes(), test.task_parameter_matrix(), steps), expected)
+        assert expected.trajectories.shape == (len(test), steps, 3) and expected.times.shape == (steps,)
+        assert len(expected.solutions) == len(test) and expected.solutions[0].costs.tolist() == [0.0]
+        assert expected.tto is None and expected.verdict is None
+        np.testing.assert_array_equal(loaded.predict(test.scenes(), test.task_parameter_matrix(), steps).trajectories, expected.trajectories)
     assert type(method).load(run_dir).name == method.name
     assert (run_dir / "run.json").is_file()
 
@@ -209,6 +211,6 @@ def test_cnmp_stops_when_validation_stops_improving_and_keeps_the_best_weights(d
     assert info["selection_steps"] - info["best_step"] == config.patience * config.validate_every
     assert min(error for _, error in info["validation_history"]) == info["best_validation_error"]
     held_out = [int(name.split("_")[1]) for name in info["validation_demos"]]
-    predicted = method.predict(None, data[0].task_parameter_matrix()[held_out], STEPS)
+    predicted = method.predict(None, data[0].task_parameter_matrix()[held_out], STEPS).trajectories
     error = joint_error(predicted, data[0].trajectories(STEPS)[held_out]).mean()
     assert error == pytest.approx(info["best_validation_error"], rel=1e-5)

@@ -41,14 +41,14 @@ def test_nfmp_is_registered_with_its_presets():
 def test_nfmp_method_round_trips_through_load_method(nfmp_run, tmp_path):
     method, run_dir = nfmp_run
     scenes = grid_dataset(4).scenes()
-    expected = method.predict(scenes, None, 30)
+    expected = method.predict(scenes, None, 30).trajectories
     assert expected.shape == (16, 30, 3) and expected.dtype == np.float64
     loaded = load_method(run_dir)
     assert isinstance(loaded, NFMPMethod) and loaded.config == method.config and loaded.config.train.seed == 3
     assert loaded.training["seed"] == 3 and loaded.training["steps"] == 10 and loaded.training["seconds"] > 0
-    np.testing.assert_array_equal(loaded.predict(scenes, None, 30), expected)
+    np.testing.assert_array_equal(loaded.predict(scenes, None, 30).trajectories, expected)
     loaded.save(tmp_path / "copy")
-    np.testing.assert_array_equal(load_method(tmp_path / "copy").predict(scenes, None, 30), expected)
+    np.testing.assert_array_equal(load_method(tmp_path / "copy").predict(scenes, None, 30).trajectories, expected)
     # The folder stays an ordinary NFMP run for nfmp predict / evaluate.
     run = load_run(tmp_path / "copy")
     assert run.config == method.config and run.dataset == method.dataset
@@ -69,7 +69,7 @@ def test_train_command_fits_baselines(train_folder, tmp_path, capsys, method, st
     assert f"fitted {method}" in capsys.readouterr().out
     fitted = load_method(tmp_path / "run")
     assert fitted.name == method and fitted.training["steps"] == trained
-    assert fitted.predict(grid_dataset(4).scenes(), grid_dataset(4).task_parameter_matrix(), 50).shape == (16, 50, 3)
+    assert fitted.predict(grid_dataset(4).scenes(), grid_dataset(4).task_parameter_matrix(), 50).trajectories.shape == (16, 50, 3)
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,7 @@
-"""The dataset format round-trips exactly and every kind of bad input is refused with a message naming the file."""
+"""The dataset format round-trips exactly and every kind of bad input is refused with a message naming the file; the
+dataset summary a fitted model keeps round-trips through its JSON and refuses malformed data."""
 
+import dataclasses
 import json
 import shutil
 
@@ -7,9 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nfmp.data import Demonstration, DemonstrationSet, Trajectory, load_dataset, resample_trajectory, write_dataset
+from nfmp.data import DatasetSummary, Demonstration, DemonstrationSet, Trajectory, load_dataset, resample_trajectory, write_dataset
 from nfmp.data.synthetic import grid_dataset
-from nfmp.errors import DatasetError
+from nfmp.errors import CheckpointError, DatasetError
 
 
 def _assert_same(a: DemonstrationSet, b: DemonstrationSet):
@@ -181,3 +183,35 @@ def test_task_parameters_must_match_declared_names(written):
 def test_duplicate_demo_names(written):
     _rewrite_manifest(written, lambda m: m["demos"][1].update(name="demo_000"))
     _expect(written, "duplicate demo names")
+
+
+def test_the_dataset_summary_round_trips_through_the_json_a_run_stores():
+    dataset = grid_dataset(2, size=8)
+    summary = DatasetSummary.of(dataset, 16)
+    stored = json.loads(json.dumps(summary.to_dict()))
+    assert list(stored) == ["task", "scene_modality", "joint_names", "units", "scene_signature", "demo_names", "trajectory_steps", "task_parameter_bounds"]
+    assert stored["scene_signature"] == [8, 8, 3] and stored["task_parameter_bounds"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
+    assert DatasetSummary.from_dict(stored, "run") == summary and summary.task_parameter_names == ["x", "y"]
+    limited = DatasetSummary.of(dataclasses.replace(dataset, joint_limits={j: (-3.0, 3.0) for j in dataset.joint_names}, max_joint_step=0.1), 16)
+    assert list(limited.to_dict())[-2:] == ["joint_limits", "max_joint_step"]
+    assert DatasetSummary.from_dict(json.loads(json.dumps(limited.to_dict())), "run") == limited
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d.pop("units"), r"lacks \['units'\]"),
+        (lambda d: d.update(colour="red"), r"unknown entries \['colour'\]"),
+        (lambda d: d.update(trajectory_steps="16"), "malformed entries: trajectory_steps"),
+        (lambda d: d.update(joint_names=["a", 2]), "malformed entries: joint_names"),
+        (lambda d: d.update(task_parameter_bounds={"x": [0.0]}), "malformed entries: task_parameter_bounds"),
+        (lambda d: d.update(max_joint_step=True), "malformed entries: max_joint_step"),
+    ],
+)
+def test_a_malformed_dataset_summary_is_refused_naming_the_entry(change, message):
+    stored = DatasetSummary.of(grid_dataset(2, size=8), 16).to_dict()
+    change(stored)
+    with pytest.raises(CheckpointError, match=message):
+        DatasetSummary.from_dict(stored, "run")
+    with pytest.raises(CheckpointError, match="must be an object, got list"):
+        DatasetSummary.from_dict([], "run")

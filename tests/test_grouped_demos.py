@@ -90,6 +90,6 @@ def test_baselines_take_every_trajectory_of_a_scene_as_a_demo(tmp_path):
     dataset = _grouped()
     nearest = METHODS["nearest"].from_preset("demo")
     nearest.fit(dataset, tmp_path / "nearest")
-    assert nearest.dataset["demo_names"][:2] == ["d0#0", "d0#1"]
+    assert nearest.dataset.demo_names[:2] == ["d0#0", "d0#1"]
     scores = evaluate(nearest, dataset)  # the nearest scene's first trajectory is one of the two demonstrated ones
     np.testing.assert_allclose(scores.joint_error, 0.0, atol=1e-9)

@@ -29,9 +29,9 @@ def test_a_format_1_run_predicts_what_it_predicted(name):
     dataset = load_dataset(LEGACY / "dataset")
     method = load_method(LEGACY / name)
     expected = np.array(json.loads((LEGACY / "predictions.json").read_text())[name])
-    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), 16)
+    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), 16).trajectories
     np.testing.assert_allclose(predicted, expected, atol=TOLERANCE[name], rtol=0)
-    assert method.dataset["scene_signature"] == [8, 8, 3]
+    assert method.dataset.scene_signature == [8, 8, 3]
 
 
 def test_a_format_1_nfmp_run_names_its_modalities():

@@ -119,7 +119,7 @@ def train_toy(folder: Path, config) -> tuple[float, np.ndarray]:
     the final motion loss and the predictions ``(4, 30, 1)`` (also used by benchmarks/bench_test_spread.py)."""
     write_dataset(_dataset(), folder / "data")
     result = train(load_dataset(folder / "data"), with_overrides(config, TOY_OPTIONS), folder / "run", show_progress=False)
-    return result.final_losses["motion"], load_method(folder / "run").predict(UNSEEN, None, 30)
+    return result.final_losses["motion"], load_method(folder / "run").predict(UNSEEN, None, 30).trajectories
 
 
 def test_a_third_party_modality_trains_and_predicts_through_the_public_api(registered, tiny_config, tmp_path):

@@ -78,7 +78,7 @@ def test_prediction_at_any_resolution_and_scene_checks(trained_run, synthetic_te
 def test_tto_options_change_at_inference(trained_run, synthetic_test):
     method = NFMPMethod.load(trained_run.path)
     method.configure_inference(["tto.steps=4", "tto.pixels_per_scene=256"])
-    prediction = method.infer(synthetic_test.scene_list()[:2], 20)
+    prediction = method.predict(synthetic_test.scene_list()[:2], None, 20)
     assert prediction.tto.loss_history.shape == (4, 2) and method.run.config.tto.pixels_per_scene == 256
     assert prediction.trajectories.shape == (2, 20, 3) and len(prediction.solutions) == 2
 

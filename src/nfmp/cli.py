@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -16,6 +17,9 @@ from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, NfmpError, OutOfDistributionEr
 from nfmp.infer import ReplanConfig
 from nfmp.ood import DEFAULT_MARGIN
 from nfmp.scenes.fusion import FusionConfig
+
+if TYPE_CHECKING:
+    from nfmp.data import DatasetSummary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -302,32 +306,26 @@ def _train_baseline(args: argparse.Namespace) -> int:
 
 
 def _load_for_inference(args: argparse.Namespace):
-    """The method of ``args.run`` with the ``--set`` inference options applied (NFMP on ``--device``)."""
-    from nfmp.device import resolve_device
-    from nfmp.errors import ConfigError
-    from nfmp.methods import NFMPMethod, load_method
+    """The method of ``args.run`` on ``--device`` with the ``--set`` inference options applied."""
+    from nfmp.methods import load_method
 
     method = load_method(args.run)
-    if isinstance(method, NFMPMethod):
-        method.run.model.to(resolve_device(args.device))
-    elif args.device != "cpu":
-        raise ConfigError(f"--device is for nfmp runs; {method.name} predicts on the CPU")
+    method.to_device(args.device)
     method.configure_inference(args.set)
     return method
 
 
 def _predict(args: argparse.Namespace) -> int:
     from nfmp.data import read_scene_file
-    from nfmp.eval.evaluate import predict_scenes
     from nfmp.predictions import check_output_path, write_predictions
     from nfmp.safety import MotionLimits
 
     check_output_path(args.out, args.modes == "all")
     method = _load_for_inference(args)
     info = method.dataset
-    scenes = [read_scene_file(path, info["scene_modality"]) for path in args.scene]
-    parameters = _task_parameters(args.task_parameters, list(info["task_parameter_bounds"]), len(scenes))
-    steps = info["trajectory_steps"] if args.steps is None else args.steps
+    scenes = [read_scene_file(path, info.scene_modality) for path in args.scene]
+    parameters = _task_parameters(args.task_parameters, info.task_parameter_names, len(scenes))
+    steps = info.trajectory_steps if args.steps is None else args.steps
     if steps < 2:
         raise NfmpError(f"--steps must be at least 2, got {steps}")
     if args.duration is not None and not (np.isfinite(args.duration) and args.duration > 0):
@@ -335,35 +333,27 @@ def _predict(args: argparse.Namespace) -> int:
     names = [str(p) for p in args.scene]
     if args.strict:
         _check_calibrated(method, args.run)
-    trajectories, times, prediction = predict_scenes(method, scenes, parameters, steps, show_progress=True)
-    errors = weights = verdict = None
-    if prediction is not None:
-        errors, weights, verdict = prediction.tto.reconstruction_error, prediction.tto.weights, prediction.verdict
+    prediction = method.predict(scenes, parameters, steps, show_progress=True)
+    trajectories, times, verdict = prediction.trajectories, prediction.times, prediction.verdict
+    errors = weights = None
+    if prediction.tto is not None:
+        errors, weights = prediction.tto.reconstruction_error, prediction.tto.weights
         for i, (name, error) in enumerate(zip(names, errors)):
             print(f"{name}: scene reconstruction MSE {error:.3e}" + ("" if verdict is None else _verdict_line(verdict, i)))
         if args.strict and not verdict.in_distribution.all():
             flagged = "; ".join(f"{name} ({verdict.reason(i)})" for i, name in enumerate(names) if verdict.reason(i))
             raise OutOfDistributionError(f"{args.out}: not written (--strict); out of distribution: {flagged}")
-    modes = None if args.modes == "best" else _every_mode(prediction, trajectories)
+    modes = None if args.modes == "best" else prediction.solutions
     checked, labels = (trajectories, names) if modes is None else _flat_modes(modes, names)
-    for warning in MotionLimits.of(info).enforce(checked, info["joint_names"], labels, args.force):
+    for warning in MotionLimits.of(info).enforce(checked, info.joint_names, labels, args.force):
         print(f"warning (--force): {warning}", file=sys.stderr)
     if args.duration is not None:
         times = times * args.duration
     time_unit = "normalised" if args.duration is None else "s"
-    written = write_predictions(args.out, trajectories, times, names, info["joint_names"], info["units"], errors, weights, time_unit, verdict, modes)
+    written = write_predictions(args.out, trajectories, times, names, info.joint_names, info.units, errors, weights, time_unit, verdict, modes)
     counts = "" if modes is None else " (" + ", ".join(f"{len(m.costs)} mode(s)" for m in modes) + ")"
     print(f"{method.name}: wrote " + ", ".join(str(p) for p in written) + counts)
     return 0
-
-
-def _every_mode(prediction, trajectories: np.ndarray) -> list:
-    """Every scene's modes (:class:`nfmp.motions.MotionSolutions`): NFMP's, or the one trajectory of another method."""
-    from nfmp.motions import MotionSolutions
-
-    if prediction is not None:
-        return prediction.solutions
-    return [MotionSolutions(t[None], np.zeros(1)) for t in trajectories]
 
 
 def _flat_modes(modes: list, names: list[str]) -> tuple[np.ndarray, list[str]]:
@@ -381,11 +371,9 @@ def _verdict_line(verdict, index: int) -> str:
 
 
 def _check_calibrated(method, run_dir: Path) -> None:
-    from nfmp.methods import NFMPMethod
-
-    if not isinstance(method, NFMPMethod):
+    if not method.judges_scenes:
         raise NfmpError(f"--strict is for nfmp runs; {run_dir} holds a {method.name} model, which has no scene reconstruction to judge a scene by")
-    if method.run.calibration is None:
+    if not method.is_calibrated:
         raise NfmpError(f"--strict needs an out-of-distribution calibration and {run_dir} has none; add it with: nfmp calibrate {run_dir} --data TRAIN_DIR")
 
 
@@ -428,8 +416,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     method = _load_for_inference(args)
     dataset = load_dataset(args.data)
-    if dataset.task != method.dataset["task"]:
-        print(f"warning: {args.run} was trained on task {method.dataset['task']!r}, {args.data} is {dataset.task!r}", file=sys.stderr)
+    if dataset.task != method.dataset.task:
+        print(f"warning: {args.run} was trained on task {method.dataset.task!r}, {args.data} is {dataset.task!r}", file=sys.stderr)
     evaluation = evaluate(method, dataset, show_progress=True)
     print(evaluation.table())
     report = evaluation.to_dict()
@@ -474,7 +462,7 @@ def _replan(args: argparse.Namespace) -> int:
         summary += f"; after the first: latency median {np.median(warm):.1f} ms, p95 {np.percentile(warm, 95):.1f} ms"
     print(summary + ("" if errors is None else f"; joint error mean {errors.mean():.2f} deg"))
     if args.out is not None:
-        for warning in MotionLimits.of(info).enforce(trajectories, info["joint_names"], names, args.force):
+        for warning in MotionLimits.of(info).enforce(trajectories, info.joint_names, names, args.force):
             print(f"warning (--force): {warning}", file=sys.stderr)
         tto = [f.prediction.tto for f in frames]
         verdicts = [f.prediction.verdict for f in frames]
@@ -483,14 +471,14 @@ def _replan(args: argparse.Namespace) -> int:
             novelty = None if verdicts[0].novelty is None else np.concatenate([v.novelty for v in verdicts])
             verdict = Verdict(np.concatenate([v.error for v in verdicts]), verdicts[0].error_bound, novelty, verdicts[0].novelty_limit)
         written = write_predictions(
-            args.out, trajectories, frames[0].prediction.times, names, info["joint_names"], info["units"],
+            args.out, trajectories, frames[0].prediction.times, names, info.joint_names, info.units,
             np.concatenate([t.reconstruction_error for t in tto]), np.concatenate([t.weights for t in tto]), verdict=verdict,
         )
         print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
-def _frames(folder: Path, info: dict) -> tuple[list[str], list, np.ndarray | None]:
+def _frames(folder: Path, info: DatasetSummary) -> tuple[list[str], list, np.ndarray | None]:
     """The frames of ``folder`` for a run trained on ``info``: names, scenes and the expert trajectories ``(F, T, n)``
     at the run's time steps (``None`` for a folder of images)."""
     from nfmp.data import load_dataset, read_scene_file
@@ -499,11 +487,11 @@ def _frames(folder: Path, info: dict) -> tuple[list[str], list, np.ndarray | Non
         raise NfmpError(f"{folder}: no such folder of frames")
     if (folder / "manifest.json").exists():
         dataset = load_dataset(folder)
-        if dataset.joint_names != list(info["joint_names"]):
-            raise NfmpError(f"{folder}: its joints {dataset.joint_names} are not the run's {info['joint_names']}")
-        return [d.name for d in dataset.demos], dataset.scene_list(), dataset.trajectories(info["trajectory_steps"])
-    if info["scene_modality"] != "rgb":
-        raise NfmpError(f"{folder}: a run on {info['scene_modality']} scenes replays a dataset folder, not images")
+        if dataset.joint_names != list(info.joint_names):
+            raise NfmpError(f"{folder}: its joints {dataset.joint_names} are not the run's {info.joint_names}")
+        return [d.name for d in dataset.demos], dataset.scene_list(), dataset.trajectories(info.trajectory_steps)
+    if info.scene_modality != "rgb":
+        raise NfmpError(f"{folder}: a run on {info.scene_modality} scenes replays a dataset folder, not images")
     images = sorted(folder.glob("*.png"))
     if not images:
         raise NfmpError(f"{folder}: neither a dataset folder (manifest.json) nor a folder of .png frames")
@@ -518,7 +506,7 @@ def _reconstruct(args: argparse.Namespace) -> int:
     run = load_run(args.run)
     modality = run.modality
     codes = run.model.embeddings.detach()
-    names = run.dataset["demo_names"]
+    names = run.dataset.demo_names
     first, last = args.between or (0, len(names) - 1)
     for index in (first, last):
         if not 0 <= index < len(names):

@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 
 from nfmp.checkpoint import load_module_state
 from nfmp.config import Config, TTOConfig
+from nfmp.data import DatasetSummary
 from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.fields import ALL_BANDS, BandMask
@@ -47,7 +48,8 @@ class TrainedRun:
     Attributes:
         model: the network, in eval mode, parameters frozen.
         config: the run's configuration.
-        dataset: dataset summary (:func:`nfmp.runs.dataset_summary`: task, joint names, units, scene signature, ...).
+        dataset: what the run was trained on (:class:`nfmp.data.DatasetSummary`: task, joint names, units, scene
+            signature, ...).
         path: the weights file it came from.
         calibration: the out-of-distribution calibration (:mod:`nfmp.ood`; ``None``: a run from before
             calibration, or trained on a single scene; ``nfmp calibrate`` adds it).
@@ -55,7 +57,7 @@ class TrainedRun:
 
     model: NFMP
     config: Config
-    dataset: dict
+    dataset: DatasetSummary
     path: Path
     calibration: Calibration | None = None
 
@@ -65,7 +67,7 @@ class TrainedRun:
         try:
             config = Config.from_dict(meta["config"])
             spec = ModelSpec(**meta["spec"])
-            dataset = dict(meta["dataset"])
+            dataset = DatasetSummary.from_dict(meta["dataset"], str(path))
         except (KeyError, TypeError, ConfigError) as err:
             raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
         try:
@@ -493,7 +495,7 @@ def render_scenes(run: TrainedRun, embeddings: torch.Tensor, signature: list | N
         return run.model.scene(coords.to(run.device).expand(len(embeddings), -1, -1), embeddings)[0]
 
     with torch.no_grad():
-        return run.modality.export(field, list(signature or run.dataset["scene_signature"]))
+        return run.modality.export(field, list(signature or run.dataset.scene_signature))
 
 
 def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int, init: np.ndarray | None = None) -> tuple[list[MotionSolutions], np.ndarray]:
@@ -533,10 +535,10 @@ def predict(
     show_progress: bool = False,
 ) -> Prediction:
     """TTO on M ``scenes`` then the motion at ``steps`` time steps (default: the training resolution)."""
-    steps = run.dataset["trajectory_steps"] if steps is None else steps
+    steps = run.dataset.trajectory_steps if steps is None else steps
     if steps < 2:
         raise ConfigError(f"need at least 2 time steps, got {steps}")
-    run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
+    run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
     result = test_time_optimise(run.model, run.modality, scenes, tto or run.config.tto, show_progress=show_progress)
     return _decoded(run, scenes, result, steps, init)
 
@@ -619,7 +621,7 @@ class Replanner:
 
     def __init__(self, run: TrainedRun, config: ReplanConfig | None = None, time_steps: int | None = None) -> None:
         self.run, self.config = run, config or ReplanConfig()
-        self.time_steps = run.dataset["trajectory_steps"] if time_steps is None else time_steps
+        self.time_steps = run.dataset.trajectory_steps if time_steps is None else time_steps
         if self.time_steps < 2:
             raise ConfigError(f"need at least 2 time steps, got {self.time_steps}")
         self.warm_tto = dataclasses.replace(
@@ -636,7 +638,7 @@ class Replanner:
         """Plan one frame ``scene`` (an observation of the run's scene modality, e.g. an ``(H, W, 3)`` image)."""
         started = time.perf_counter()
         run, scenes = self.run, [scene]
-        run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
+        run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
         if tto_objective(run.config.tto, run.modality) == "blend" and self._basis is None:
             self._basis = blend_basis(run.model, run.modality, scene, run.config.tto)
         if self._weights is None:

@@ -203,9 +203,9 @@ def calibrate_run(run_dir, dataset, margin: float = DEFAULT_MARGIN, novelty_limi
         raise CheckpointError(weights, f"holds a {meta.get('method')!r} model; only nfmp runs have a scene reconstruction to calibrate")
     tensors, meta = without_calibration(tensors, meta)
     run = TrainedRun.restore(tensors, meta, weights)
-    if [d.name for d in dataset.demos] != run.dataset["demo_names"]:
+    if [d.name for d in dataset.demos] != run.dataset.demo_names:
         raise ConfigError(f"the dataset's demos are not the ones {weights} was trained on (names or order differ)")
-    run.modality.check_compatible(dataset.scene_list(), run.dataset["scene_signature"], "training scene")
+    run.modality.check_compatible(dataset.scene_list(), run.dataset.scene_signature, "training scene")
     calibration = calibrate(run.model, run.modality, dataset.scene_list(), run.config.tto, margin, novelty_limit)
     if calibration is None:
         raise ConfigError(f"{weights} was trained on a single scene: there is nothing to leave one out from")

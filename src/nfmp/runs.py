@@ -36,25 +36,6 @@ RUN_VERSION = 8
 (2: modalities named in the config, ``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
 
 
-def dataset_summary(dataset, trajectory_steps: int) -> dict:
-    """The facts about a :class:`nfmp.data.DemonstrationSet` a fitted model must remember (stored with it); its
-    motion limits only when it declares them (:mod:`nfmp.safety`)."""
-    limits = {"joint_limits": {k: list(v) for k, v in dataset.joint_limits.items()}} if dataset.joint_limits else {}
-    if dataset.max_joint_step is not None:
-        limits["max_joint_step"] = dataset.max_joint_step
-    return {
-        "task": dataset.task,
-        "scene_modality": dataset.scene_modality,
-        "joint_names": dataset.joint_names,
-        "units": dataset.units,
-        "scene_signature": dataset.modality.signature(dataset.demos[0].scene),
-        "demo_names": [d.name for d in dataset.demos],
-        "trajectory_steps": trajectory_steps,
-        "task_parameter_bounds": {k: list(v) for k, v in dataset.task_parameter_bounds.items()},
-        **limits,
-    }
-
-
 def check_run_folder(run_dir: str | os.PathLike) -> None:
     """Refuse a run folder path that exists but is not a folder (e.g. ``--out`` names a file)."""
     if Path(run_dir).exists() and not Path(run_dir).is_dir():

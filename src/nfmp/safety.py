@@ -10,10 +10,14 @@ speed limit in normalised time and does not depend on the output resolution). A 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nfmp.errors import UnsafeOutputError
+
+if TYPE_CHECKING:
+    from nfmp.data.summary import DatasetSummary
 
 STEP_ROWS = 100
 """The resolution at which ``max_joint_step`` is stated."""
@@ -27,10 +31,10 @@ class MotionLimits:
     max_joint_step: float | None
 
     @classmethod
-    def of(cls, summary: dict) -> MotionLimits:
-        """The limits a dataset (or a run's dataset summary) declares; none when it declares none."""
-        limits = {str(k): (float(v[0]), float(v[1])) for k, v in (summary.get("joint_limits") or {}).items()}
-        step = summary.get("max_joint_step")
+    def of(cls, summary: DatasetSummary) -> MotionLimits:
+        """The limits a run's dataset summary declares; none when it declares none."""
+        limits = {str(k): (float(v[0]), float(v[1])) for k, v in summary.joint_limits.items()}
+        step = summary.max_joint_step
         return cls(limits, None if step is None else float(step))
 
     @classmethod

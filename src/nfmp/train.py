@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
-from nfmp.data import DemonstrationSet
+from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
@@ -30,7 +30,6 @@ from nfmp.runs import (
     MODEL_FILE,
     STATE_FILE,
     check_run_folder,
-    dataset_summary,
     read_state,
     stamped,
     write_run,
@@ -113,7 +112,7 @@ class Trainer:
             "method": "nfmp",
             "config": config.to_dict(),
             "spec": self.model.spec.to_dict(),
-            "dataset": dataset_summary(dataset, config.train.trajectory_steps),
+            "dataset": DatasetSummary.of(dataset, config.train.trajectory_steps).to_dict(),
         }
 
     def losses(self, demo_index: torch.Tensor, progress: float) -> dict[str, torch.Tensor]:

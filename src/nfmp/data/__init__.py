@@ -1,4 +1,5 @@
-"""Demonstrations, the on-disk dataset format, validation and time resampling."""
+"""Demonstrations, the on-disk dataset format, validation, time resampling and the dataset summary a fitted
+model keeps."""
 
 from nfmp.data.demonstration import (
     Demonstration,
@@ -8,9 +9,11 @@ from nfmp.data.demonstration import (
     resample_trajectory,
 )
 from nfmp.data.folder import check_dataset_folder, load_dataset, read_scene_file, read_trajectory_file, write_dataset
+from nfmp.data.summary import DatasetSummary
 
 __all__ = [
     "check_dataset_folder",
+    "DatasetSummary",
     "Demonstration",
     "DemonstrationSet",
     "Trajectory",

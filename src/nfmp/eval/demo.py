@@ -19,8 +19,7 @@ from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.eval.evaluate import Evaluation, evaluate
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import joint_error, unit_factor
-from nfmp.infer import TrainedRun, render_scenes
-from nfmp.methods import NFMPMethod
+from nfmp.methods import Method, load_method
 from nfmp.methods.reference import nearest_scene_indices
 from nfmp.train import train
 
@@ -58,10 +57,9 @@ def run_demo(out: Path, config: Config | None = None, image_size: int = 128, exe
     else:
         resume = (run_dir / "checkpoint.safetensors").exists()
         train(train_set, config, run_dir, resume=resume)
-    method = NFMPMethod.load(run_dir)
-    run = method.run
+    method = load_method(run_dir)
     evaluation = evaluate(method, test_set, show_progress=True)
-    steps = run.dataset["trajectory_steps"]
+    steps = method.dataset.trajectory_steps
     reference = nearest_demo_error(train_set, test_set, steps)
     success = None
     if execute:
@@ -69,7 +67,7 @@ def run_demo(out: Path, config: Config | None = None, image_size: int = 128, exe
 
         report = execute_trajectories(DEMO_TASK, test_set, evaluation.trajectories, progress=True)
         success = [s.success for s in report.scenes]
-    _figures(out, run, train_set, test_set, evaluation)
+    _figures(out, method, train_set, test_set, evaluation)
     summary = {
         "task": DEMO_TASK,
         "preset": config.preset,
@@ -108,11 +106,11 @@ def _table(test_set: DemonstrationSet, errors: np.ndarray, reference: np.ndarray
     return "\n".join([header, rule, *rows, "| " + " | ".join(overall) + " |"])
 
 
-def _figures(out: Path, run: TrainedRun, train_set: DemonstrationSet, test_set: DemonstrationSet, evaluation: Evaluation) -> None:
+def _figures(out: Path, method: Method, train_set: DemonstrationSet, test_set: DemonstrationSet, evaluation: Evaluation) -> None:
     figures = out / "figures"
-    train_renders = render_scenes(run, run.model.embeddings.detach())
+    train_renders = method.training_reconstructions(np.arange(len(train_set)))
     save_png(image_grid([list(train_set.scenes()), list(train_renders)]), figures / "train_reconstructions.png")
-    test_renders = render_scenes(run, evaluation.prediction.tto.embeddings)
+    test_renders = method.reconstructions(evaluation.prediction)
     truth = [bordered(image, "unseen") for image in test_set.scenes()]
     save_png(image_grid([truth[:8], list(test_renders[:8]), truth[8:16], list(test_renders[8:16])]), figures / "test_reconstructions.png")
     shown = list(range(0, len(test_set), max(1, len(test_set) // 3)))[:3]

@@ -6,26 +6,24 @@ A test scene with several demonstrated trajectories is scored against the one ne
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from nfmp.data import DemonstrationSet
 from nfmp.errors import DatasetError
 from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
-from nfmp.infer import Prediction
-from nfmp.methods import Method, NFMPMethod
+from nfmp.methods import Method, MethodPrediction
 
 
 @dataclass
 class Evaluation:
     """Errors of a method's predictions on a test set, in reporting units (degrees for angles).
 
-    ``reconstruction_error`` and ``prediction`` (the full NFMP prediction: TTO embeddings, every solution) are
-    ``None`` for methods other than NFMP; ``in_distribution`` (the out-of-distribution flag, :mod:`nfmp.ood`) also
-    for an NFMP run without calibration.
+    ``prediction`` is the method's whole answer (:class:`nfmp.methods.MethodPrediction`: every solution, and the
+    TTO result and verdict where the method has them); ``reconstruction_error`` is ``None`` for a method without
+    test-time optimisation, ``in_distribution`` (the out-of-distribution flag, :mod:`nfmp.ood`) for one without a
+    verdict (a method that does not judge scenes, or an NFMP run without calibration).
     """
 
     method: str
@@ -37,12 +35,12 @@ class Evaluation:
     joint_error: np.ndarray  # (S,)
     joint_mae: np.ndarray  # (S, n)
     reconstruction_error: np.ndarray | None  # (S,)
-    prediction: Prediction | None
+    prediction: MethodPrediction
     seconds: float
 
     @property
     def in_distribution(self) -> np.ndarray | None:
-        return None if self.prediction is None else self.prediction.in_distribution
+        return self.prediction.in_distribution
 
     def to_dict(self) -> dict:
         """JSON form with top-level ``joint_error_<unit>`` (mean over demos) and ``joint_mae_<unit>`` (per joint)."""
@@ -63,7 +61,7 @@ class Evaluation:
             report["scene_reconstruction_mse"] = float(self.reconstruction_error.mean())
             for entry, rec in zip(report["demos"], self.reconstruction_error):
                 entry["scene_reconstruction_mse"] = float(rec)
-        verdict = None if self.prediction is None else self.prediction.verdict
+        verdict = self.prediction.verdict
         if verdict is not None:
             report.update(verdict.bounds())
             report["out_of_distribution"] = int((~verdict.in_distribution).sum())
@@ -94,28 +92,18 @@ class Evaluation:
         return "\n".join([header, rule, *rows, overall])
 
 
-def predict_scenes(
-    method: Method, scenes: Sequence[Any], task_parameters: np.ndarray | None, steps: int, show_progress: bool = False
-) -> tuple[np.ndarray, np.ndarray, Prediction | None]:
-    """Any method's trajectories ``(M, steps, n)`` for M scenes, their times ``(steps,)`` in [0, 1], and for NFMP
-    its whole :class:`nfmp.infer.Prediction` (TTO embeddings and reconstruction errors; ``None`` otherwise)."""
-    if isinstance(method, NFMPMethod):
-        prediction = method.infer(scenes, steps, show_progress=show_progress)
-        return prediction.trajectories, prediction.times, prediction
-    return method.predict(scenes, task_parameters, steps), np.linspace(0.0, 1.0, steps), None
-
-
 def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = False) -> Evaluation:
     """Predict each scene of ``dataset`` at the training resolution and compare with its trajectories."""
     info = method.dataset
     if info is None:
         raise RuntimeError(f"{method.name}: fit or load the method first")
-    if dataset.joint_names != info["joint_names"]:
-        raise DatasetError("test dataset", f"its joints {dataset.joint_names} differ from the training joints {info['joint_names']}")
+    if dataset.joint_names != info.joint_names:
+        raise DatasetError("test dataset", f"its joints {dataset.joint_names} differ from the training joints {info.joint_names}")
     started = time.perf_counter()
-    steps = info["trajectory_steps"]
+    steps = info.trajectory_steps
     parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
-    trajectories, times, prediction = predict_scenes(method, dataset.scene_list(), parameters, steps, show_progress)
+    prediction = method.predict(dataset.scene_list(), parameters, steps, show_progress=show_progress)
+    trajectories = prediction.trajectories
     expected = nearest_trajectories(trajectories, dataset.trajectory_groups(steps))
     factor, unit = unit_factor(dataset.units)
     return Evaluation(
@@ -124,10 +112,10 @@ def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = Fa
         joint_names=list(dataset.joint_names),
         demo_names=[d.name for d in dataset.demos],
         trajectories=trajectories,
-        times=times,
+        times=prediction.times,
         joint_error=joint_error(trajectories, expected) * factor,
         joint_mae=joint_mae(trajectories, expected) * factor,
-        reconstruction_error=None if prediction is None else prediction.tto.reconstruction_error,
+        reconstruction_error=None if prediction.tto is None else prediction.tto.reconstruction_error,
         prediction=prediction,
         seconds=time.perf_counter() - started,
     )

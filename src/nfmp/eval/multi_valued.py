@@ -21,17 +21,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from nfmp.config import with_overrides
 from nfmp.data import DemonstrationSet
-from nfmp.eval.benchmark import _dataset, _fitted, _world, mean_std, seed_statistics
 from nfmp.eval.figures import bordered, image_grid, save_png
 from nfmp.eval.metrics import match_modes
-from nfmp.infer import decode_motion, render_scenes
-from nfmp.methods import NFMPMethod
+from nfmp.eval.runner import fit_or_reuse, generated_dataset, simulator_world
+from nfmp.eval.statistics import mean_std, seed_statistics
+from nfmp.infer import decode_motion
+from nfmp.methods import Method, MethodPrediction, load_method
 
 TASK = "pick-place-wall"
 SETS = {
@@ -40,20 +41,31 @@ SETS = {
     "test_distractors": {"grid": None, "named": "test", "distractors": 3, "seed": 1},
 }
 """Set name -> options of :func:`nfmp.sim.generate.generate`; the first is the training grid."""
-VARIANTS = {"nfmp-implicit": ("model.motion_modality=implicit",), "nfmp-explicit": ("model.motion_modality=explicit",)}
-"""NFMP variants -> the overrides that make them (on top of the benchmark's own NFMP overrides)."""
-METRICS = ("success_best", "both_found", "both_succeed", "position_error_mm", "modes", "extraction_seconds", "starts")
-LABELS = {
-    "nfmp-implicit": "NFMP, implicit motion",
-    "nfmp-explicit": "NFMP, explicit motion (ablation)",
-    "nearest": "nearest demo (by task parameters)",
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A variant of the benchmark's NFMP: what it is, in words after the method's label, and the overrides that
+    make it (on top of the benchmark's own NFMP overrides)."""
+
+    words: str
+    overrides: tuple[str, ...]
+
+
+VARIANTS = {
+    "nfmp-implicit": Variant("implicit motion", ("model.motion_modality=implicit",)),
+    "nfmp-explicit": Variant("explicit motion (ablation)", ("model.motion_modality=explicit",)),
 }
+REFERENCE_LABEL = "nearest demo (by task parameters)"
+"""The table's name of the reference, ``nearest`` in the report: the demonstrations of the training scene nearest in
+task parameters (:func:`nearest_modes`)."""
+METRICS = ("success_best", "both_found", "both_succeed", "position_error_mm", "modes", "extraction_seconds", "starts")
 FIGURE_SCENES = 4
 
 
-def variant_method(variant: str, base: NFMPMethod) -> NFMPMethod:
-    """A fresh NFMP method of ``variant`` (:data:`VARIANTS`) on top of the benchmark's NFMP ``base``."""
-    return NFMPMethod(with_overrides(base.config, list(VARIANTS[variant])))
+def variant_method(variant: str, base: Method) -> Method:
+    """A fresh method of ``variant`` (:data:`VARIANTS`) on top of the benchmark's NFMP ``base``."""
+    return base.with_overrides(VARIANTS[variant].overrides)
 
 
 def score_modes(
@@ -105,10 +117,11 @@ def score_modes(
     }
 
 
-def predicted_modes(method: NFMPMethod, dataset: DemonstrationSet, steps: int) -> tuple[list[np.ndarray], float, int, object]:
-    """NFMP's modes of every scene ``[(K_i, steps, 3)]`` (one for an explicit field), the motion decoding time per
-    scene (s; the extraction, for an implicit field), the number of starting trajectories and the prediction."""
-    prediction = method.infer(dataset.scene_list(), steps)
+def predicted_modes(method: Method, dataset: DemonstrationSet, steps: int) -> tuple[list[np.ndarray], float, int, MethodPrediction]:
+    """An NFMP method's modes of every scene ``[(K_i, steps, 3)]`` (one for an explicit field), the motion decoding
+    time per scene (s; the extraction, for an implicit field, timed on the method's run), the number of starting
+    trajectories and the prediction."""
+    prediction = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps)
     started = time.perf_counter()
     decode_motion(method.run.model, prediction.tto.embeddings, steps)
     seconds = (time.perf_counter() - started) / len(dataset)
@@ -133,9 +146,11 @@ def nearest_modes(train: DemonstrationSet, dataset: DemonstrationSet, steps: int
     return [groups[int(np.argmin(np.linalg.norm(seen - row / width, axis=1)))] for row in dataset.task_parameter_matrix()]
 
 
-def format_modes_table(report: dict) -> str:
-    """Markdown: per method and unseen set, best-mode success, both modes found, both succeeding, position error."""
+def format_modes_table(report: dict, label: str) -> str:
+    """Markdown: per method and unseen set, best-mode success, both modes found, both succeeding, position error
+    (``label``: the display name of the benchmark's NFMP, :attr:`nfmp.methods.Method.label`)."""
     summary, sets = report["summary"], [name for name in SETS if name != "train_3"]
+    labels = {variant: f"{label}, {VARIANTS[variant].words}" for variant in VARIANTS} | {"nearest": REFERENCE_LABEL}
     columns = [
         ("best mode succeeds (%)", "success_best", 100.0, 0),
         ("both modes found (%)", "both_found", 100.0, 0),
@@ -145,7 +160,7 @@ def format_modes_table(report: dict) -> str:
 
     header = "| method | set | " + " | ".join(title for title, *_ in columns) + " |"
     rows = [
-        f"| {LABELS[name]} | {set_name.replace('_', ' ')} | " + " | ".join(mean_std(summary[name][set_name][metric], scale, digits) for _, metric, scale, digits in columns) + " |"
+        f"| {labels[name]} | {set_name.replace('_', ' ')} | " + " | ".join(mean_std(summary[name][set_name][metric], scale, digits) for _, metric, scale, digits in columns) + " |"
         for name in summary
         for set_name in sets
     ]
@@ -210,18 +225,17 @@ def modes_figure(path: Path, task, dataset: DemonstrationSet, implicit: list[np.
     return path
 
 
-def scenes_figure(path: Path, method: NFMPMethod, dataset: DemonstrationSet, prediction) -> Path:
-    """Rows: distractor scenes as observed, and as the scene field renders their TTO embeddings."""
+def scenes_figure(path: Path, method: Method, dataset: DemonstrationSet, prediction: MethodPrediction) -> Path:
+    """Rows: distractor scenes as observed, and as the method reconstructs them (:meth:`nfmp.methods.Method.reconstructions`:
+    NFMP's scene field at their TTO embeddings)."""
     shown = np.unique(np.linspace(0, len(dataset) - 1, min(6, len(dataset))).round().astype(int))
-    renders = render_scenes(method.run, prediction.tto.embeddings[shown])
-    rows = [[bordered(dataset.scenes()[i], "unseen") for i in shown], [bordered(image, "unseen") for image in renders]]
+    renders = method.reconstructions(prediction)
+    rows = [[bordered(dataset.scenes()[i], "unseen") for i in shown], [bordered(renders[i], "unseen") for i in shown]]
     return save_png(image_grid(rows), path, scale=2)
 
 
 def _figures(out: Path, task, unseen: dict[str, DemonstrationSet], steps: int) -> None:
     """The modes and scenes figures from seed 0's runs (predicted again: the scores keep no trajectories)."""
-    from nfmp.methods import load_method
-
     runs = {variant: load_method(out / "runs" / TASK / variant / "seed_0") for variant in VARIANTS}
     implicit = predicted_modes(runs["nfmp-implicit"], unseen["test"], steps)[0]
     explicit = predicted_modes(runs["nfmp-explicit"], unseen["test"], steps)[0]
@@ -231,23 +245,23 @@ def _figures(out: Path, task, unseen: dict[str, DemonstrationSet], steps: int) -
     scenes_figure(out / "figures" / f"{TASK}_scenes.png", runs["nfmp-implicit"], distractors, prediction)
 
 
-def run_multi_valued(out: Path, base: NFMPMethod, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True) -> dict:
+def run_multi_valued(out: Path, base: Method, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True) -> dict:
     """Run (or continue) the multi-valued benchmark in ``out`` (the generalisation benchmark's folder); returns its
     report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, ``seeds``, ``machine``) and
     writes the figures. Finished runs and scored sets are reused."""
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
-    datasets = {name: _dataset(out / "data" / TASK / name, TASK, options, image_size, progress) for name, options in SETS.items()}
+    datasets = {name: generated_dataset(out / "data" / TASK / name, TASK, options, image_size, progress) for name, options in SETS.items()}
     train, unseen = datasets["train_3"], {name: d for name, d in datasets.items() if name != "train_3"}
     steps = train.metadata["trajectory_steps"]
     results: dict = {name: {} for name in (*VARIANTS, "nearest")}
-    world = _world(TASK)
+    world = simulator_world(TASK)
     try:
         for variant in VARIANTS:
             for seed in range(seeds):
                 run_dir = out / "runs" / TASK / variant / f"seed_{seed}"
-                method = _fitted(variant_method(variant, base), train, run_dir, seed, device, progress)
+                method = fit_or_reuse(variant_method(variant, base), train, run_dir, seed, device, progress)
                 path = run_dir / "evaluation.json"
                 done = json.loads(path.read_text()) if path.exists() else {}
                 for set_name, dataset in unseen.items():
@@ -272,5 +286,5 @@ def run_multi_valued(out: Path, base: NFMPMethod, seeds: int, image_size: int, m
         "results": results,
         "summary": seed_statistics(results, METRICS),
     }
-    report["table"] = format_modes_table(report)
+    report["table"] = format_modes_table(report, base.label)
     return report

@@ -3,7 +3,7 @@
 Every scene is observed by the task's eight depth cameras, fused into a mesh and sampled as signed distances
 (:mod:`nfmp.scenes.fusion`); NFMP learns it with the ``sdf`` scene modality and an explicit joint-angle motion.
 Methods are fitted on the 9 training poses and scored on the 12 unseen ones, as observed and with depth noise,
-exactly as in the generalisation benchmark (:func:`nfmp.eval.benchmark.score`: joint error against the expert,
+exactly as in the generalisation benchmark (:func:`nfmp.eval.runner.score`: joint error against the expert,
 every prediction replayed in simulation). Besides the motion, the surfaces are measured against the true scene
 (the boxes PyBullet holds, :mod:`nfmp.sim.geometry`), in mm:
 
@@ -33,11 +33,12 @@ import numpy as np
 import torch
 
 from nfmp.data import DemonstrationSet
-from nfmp.eval.benchmark import _LABELS, _dataset, _fitted, _scored, _world, build_method, mean_std, seed_statistics
 from nfmp.eval.figures import image_grid, plot_trajectories, save_png
 from nfmp.eval.metrics import unit_factor
-from nfmp.infer import render_scenes
-from nfmp.methods import METHODS, NFMPMethod, load_method
+from nfmp.eval.runner import fit_or_reuse, generated_dataset, score_sets, simulator_world
+from nfmp.eval.statistics import mean_std, seed_statistics
+from nfmp.methods import METHODS, Method, load_method
+from nfmp.scenes import scene_modality
 from nfmp.scenes.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
 from nfmp.scenes.sdf import BoxFrame
 
@@ -48,8 +49,6 @@ SETS = {
     "test_noise": {"grid": None, "named": "test", "depth_noise_mm": 2.0, "depth_dropout": 0.02, "seed": 1},
 }
 """Set name -> options of :func:`nfmp.sim.generate.generate`; the first is the training set."""
-SURFACE_METHODS = ("nfmp", "tp-cnmp", "tp-cnmp-encoder", "nearest", "tp-interp")
-"""The benchmark's methods that take surface scenes (C-CNMP's encoder is a CNN on images)."""
 METRICS = ("joint_error_deg", "joint_mae_deg", "success_rate", "predict_seconds", "train_seconds")
 SURFACE_METRICS = ("decoded_vs_fused_mm", "decoded_vs_true_mm", "opening_kept")
 SET_LABELS = {"train": "train (9 poses, reconstruction)", "test": "test (12 unseen poses)", "test_noise": "test, 2 mm depth noise"}
@@ -80,9 +79,11 @@ def opening_probes(task, parameters: dict[str, float]) -> np.ndarray:
     return task.to_world(parameters, [(0.0, 0.0, lid), (0.0, 0.0, inside)])
 
 
-def _surface_scores(method: NFMPMethod, set_name: str, dataset: DemonstrationSet, task, world, run_dir: Path) -> dict:
-    """Per unseen scene of ``dataset`` (the set ``set_name``): the decoded mesh at its TTO embedding against the fused and the true
-    surface, and whether the opening is kept; cached in ``run_dir/surface.json``."""
+def _surface_scores(method: Method, set_name: str, dataset: DemonstrationSet, task, world, run_dir: Path) -> dict:
+    """Per unseen scene of ``dataset`` (the set ``set_name``): the mesh a method that reconstructs scenes decodes
+    for it (:meth:`nfmp.methods.Method.reconstructions`: NFMP's at its TTO embedding) against the fused and the
+    true surface, and whether the opening is kept (NFMP's scene field probed at :func:`opening_probes`); cached in
+    ``run_dir/surface.json``."""
     from nfmp.sim.geometry import body_boxes
 
     path = run_dir / "surface.json"
@@ -90,8 +91,8 @@ def _surface_scores(method: NFMPMethod, set_name: str, dataset: DemonstrationSet
     if set_name in done:
         return done[set_name]
     run = method.run
-    prediction = method.infer(dataset.scene_list(), run.dataset["trajectory_steps"])
-    meshes = render_scenes(run, prediction.tto.embeddings)
+    prediction = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), method.dataset.trajectory_steps)
+    meshes = method.reconstructions(prediction)
     frame, truncation = BoxFrame.of(task.fusion_bounds()), run.modality.surface.truncation
     scenes = []
     for demo, mesh, code in zip(dataset.demos, meshes, prediction.tto.embeddings):
@@ -132,7 +133,7 @@ def format_surface_table(report: dict) -> str:
     summary, sets = report["summary"], list(SETS)
     header = "| method | " + " | ".join(f"{SET_LABELS[s]}: joint error (deg) | success (%)" for s in sets) + " |"
     rows = [
-        f"| {_LABELS.get(name, name)} | "
+        f"| {METHODS[name].label} | "
         + " | ".join(f"{mean_std(summary[name][s]['joint_error_deg'], 1.0, 2)} | {mean_std(summary[name][s]['success_rate'], 100.0, 0)}" for s in sets)
         + " |"
         for name in summary
@@ -174,7 +175,7 @@ def format_surface_table(report: dict) -> str:
     ])
 
 
-def _figures(out: Path, task, world, datasets: dict[str, DemonstrationSet], method: NFMPMethod) -> None:
+def _figures(out: Path, task, world, datasets: dict[str, DemonstrationSet], method: Method) -> None:
     """The depth views of one unseen scene, camera pictures with fused and decoded meshes, and trajectories."""
     import matplotlib
 
@@ -199,10 +200,10 @@ def _figures(out: Path, task, world, datasets: dict[str, DemonstrationSet], meth
         for view in views
     ]
     save_png(image_grid([pictures[:4], pictures[4:]]), folder / f"{TASK}_depth.png")
-    run, modality = method.run, method.run.modality
-    steps = run.dataset["trajectory_steps"]
-    prediction = method.infer([test.demos[i].scene for i in shown], steps)
-    decoded = render_scenes(run, prediction.tto.embeddings)
+    modality = scene_modality(method.dataset.scene_modality)
+    steps = method.dataset.trajectory_steps
+    prediction = method.predict([test.demos[i].scene for i in shown], test.task_parameter_matrix()[shown], steps)
+    decoded = method.reconstructions(prediction)
     camera_row = []
     world.camera = task.camera(192)
     for i in shown:
@@ -221,34 +222,36 @@ def _figures(out: Path, task, world, datasets: dict[str, DemonstrationSet], meth
 
 def run_surface(out: Path, config, machine: str, device: str = "cpu", progress: bool = True) -> dict:
     """Run (or continue) the surface benchmark in ``out`` (the generalisation benchmark's folder) for the methods
-    of the benchmark ``config`` (:class:`nfmp.eval.benchmark.BenchmarkConfig`) that take surfaces; returns its
-    report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, surface scores, ``table``)
-    and writes the figures. Finished runs and scored sets are reused."""
+    of the benchmark ``config`` (a :class:`nfmp.eval.benchmark.BenchmarkConfig`, which builds them) that take
+    surface scenes (:meth:`nfmp.methods.Method.accepts`), with the surface scores of the first that reconstructs
+    scenes; returns its report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, surface
+    scores, ``table``) and writes the figures. Finished runs and scored sets are reused."""
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
-    datasets = {name: _dataset(out / "data" / TASK / name, TASK, options, config.image_size, progress) for name, options in SETS.items()}
-    methods = [name for name in config.methods if name in SURFACE_METHODS]
+    datasets = {name: generated_dataset(out / "data" / TASK / name, TASK, options, config.image_size, progress) for name, options in SETS.items()}
+    methods = [name for name in config.methods if METHODS[name].accepts(datasets["train"].scene_modality)]
+    renderer = next((name for name in methods if METHODS[name].renders_scenes), None)
     results: dict = {name: {} for name in methods}
     surface: dict = {}
-    world = _world(TASK)
+    world = simulator_world(TASK)
     try:
         fusion = {name: _fusion_scores(task, world, d, out / "data" / TASK / name) for name, d in datasets.items()}
         for name in methods:
             for seed in range(1 if METHODS[name].deterministic else config.seeds):
                 run_dir = out / "runs" / TASK / name / f"seed_{seed}"
-                method = _fitted(build_method(name, config), datasets["train"], run_dir, seed, device, progress)
-                scores = _scored(method, datasets, TASK, world, run_dir)
+                method = fit_or_reuse(config.method(name), datasets["train"], run_dir, seed, device, progress)
+                scores = score_sets(method, datasets, TASK, world, run_dir)
                 for set_name, score in scores.items():
                     results[name].setdefault(set_name, {})[f"seed_{seed}"] = {**score, "train_seconds": method.training["seconds"]}
-                if name == "nfmp":
+                if name == renderer:
                     for set_name in list(SETS)[1:]:
                         surface.setdefault(set_name, {})[f"seed_{seed}"] = _surface_scores(method, set_name, datasets[set_name], task, world, run_dir)
                 if progress:
                     print(f"{TASK} {name} seed {seed}: " + ", ".join(
                         f"{s} {v['joint_error_deg']:.2f} deg {100 * v['success_rate']:.0f} %" for s, v in scores.items()), flush=True)
-        if "nfmp" in methods:
-            _figures(out, task, world, datasets, load_method(out / "runs" / TASK / "nfmp" / "seed_0"))
+        if renderer is not None:
+            _figures(out, task, world, datasets, load_method(out / "runs" / TASK / renderer / "seed_0"))
     finally:
         world.close()
     report = {

@@ -2,7 +2,7 @@
 
 A sweep takes a training dataset, a test dataset, a preset with fixed ``section.option=value`` overrides (as
 ``nfmp train --set``) and a grid: for each swept option a list of values. Every combination is trained with seeds
-``0 .. seeds-1`` and scored on the test set like ``nfmp evaluate`` (:func:`nfmp.eval.benchmark.score`: joint error
+``0 .. seeds-1`` and scored on the test set like ``nfmp evaluate`` (:func:`nfmp.eval.runner.score`: joint error
 and joint MAE, in degrees for angles; with ``execute``, the simulated success rate of a simulated task). The
 output folder::
 
@@ -36,20 +36,18 @@ from nfmp.config import Config, preset, with_overrides
 from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.backends import Backend, Unit, run_units
-from nfmp.eval.benchmark import (
+from nfmp.eval.metrics import unit_factor
+from nfmp.eval.runner import (
     EVALUATION_FILE,
     TASK_NAMES,
-    _fitted,
-    _scored,
-    _world,
     claim_folder,
+    fit_or_reuse,
     is_scored,
-    machine,
-    mean_std,
-    metric_statistics,
+    score_sets,
+    simulator_world,
 )
-from nfmp.eval.metrics import unit_factor
-from nfmp.methods import NFMPMethod
+from nfmp.eval.statistics import machine, mean_std, metric_statistics
+from nfmp.methods import METHODS
 from nfmp.runs import RUN_FILE
 
 SETTINGS_FILE = "sweep.json"
@@ -251,10 +249,10 @@ def _sweep_unit(inputs: dict[str, Path], run_dir: Path, config: Config, seed: in
     run there) and score it on ``inputs["test"]`` (replayed in ``task`` unless ``None``); ``progress`` prints the
     score, ``bars`` shows the training progress bar."""
     test_set = load_dataset(inputs["test"])
-    method = _fitted(NFMPMethod(config), load_dataset(inputs["train"]), run_dir, seed, device, bars)
-    world = None if task is None else _world(task)
+    method = fit_or_reuse(METHODS["nfmp"](config), load_dataset(inputs["train"]), run_dir, seed, device, bars)
+    world = None if task is None else simulator_world(task)
     try:
-        scores = _scored(method, {TEST_SET: test_set}, task, world, run_dir)[TEST_SET]
+        scores = score_sets(method, {TEST_SET: test_set}, task, world, run_dir)[TEST_SET]
     finally:
         if world is not None:
             world.close()

@@ -1,8 +1,9 @@
 """Baselines of the NFMP paper behind one :class:`Method` interface.
 
-``tp-cnmp`` and ``c-cnmp`` (:mod:`nfmp.methods.cnmp`), ``nearest`` and ``tp-interp``
-(:mod:`nfmp.methods.reference`), and NFMP itself as ``nfmp`` (:mod:`nfmp.methods.nfmp_method`).
-:func:`load_method` loads any of them from a run folder.
+``tp-cnmp`` and ``c-cnmp`` and their NFMP-paper variants (:mod:`nfmp.methods.cnmp`), ``nearest`` and
+``tp-interp`` (:mod:`nfmp.methods.reference`), and NFMP itself as ``nfmp`` (:mod:`nfmp.methods.nfmp_method`).
+Every method's ``predict`` answers with a :class:`MethodPrediction`; :func:`load_method` loads any of them from a
+run folder.
 """
 
 from nfmp.methods.base import METHODS, Method, load_method, normalise_task_parameters
@@ -18,6 +19,7 @@ from nfmp.methods.cnmp import (
     TPCNMPEncoderOnly,
 )
 from nfmp.methods.nfmp_method import NFMPMethod
+from nfmp.methods.prediction import MethodPrediction
 from nfmp.methods.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
 
 __all__ = [
@@ -34,6 +36,7 @@ __all__ = [
     "ImageEncoder",
     "InterpolationConfig",
     "Method",
+    "MethodPrediction",
     "NearestConfig",
     "NearestDemo",
     "TaskParameterInterpolation",

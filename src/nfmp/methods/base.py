@@ -6,12 +6,20 @@ or the stored training data of reference methods) and the metadata ``{"method", 
 
 ``scenes`` are a sequence of M observations of the training dataset's scene modality (for RGB an ``(M, H, W, 3)``
 uint8 array works too); ``task_parameters`` are always ``(M, m)`` raw values in the order of the training
-dataset's ``task_parameter_bounds``; trajectories are ``(M, T, n)`` in the dataset's units.
+dataset's ``task_parameter_bounds``; every method's :meth:`Method.predict` answers with a
+:class:`~nfmp.methods.prediction.MethodPrediction` (trajectories ``(M, T, n)`` in the dataset's units, their times,
+every solution, and the test-time optimisation and out-of-distribution verdict where the method has them).
+
+What the layers above need to know of a method it declares as class attributes (:attr:`Method.label`,
+:attr:`Method.scene_modalities`, :attr:`Method.cost_rank`, ...) and offers as methods with a default for the
+methods without the capability (:meth:`Method.configure_inference`, :meth:`Method.to_device`,
+:meth:`Method.reconstructions`, ...), so that nothing above ``methods/`` asks which method it holds.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -21,29 +29,47 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from nfmp.config import dataclass_from_dict
-from nfmp.data import DemonstrationSet
+from nfmp.config import dataclass_from_dict, with_overrides
+from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
-from nfmp.runs import MODEL_FILE, check_run_folder, dataset_summary, read_run, write_run
+from nfmp.methods.prediction import MethodPrediction
+from nfmp.runs import MODEL_FILE, check_run_folder, read_run, write_run
 from nfmp.scenes import scene_modality
 
 
 class Method(ABC):
     """A learning-from-demonstration method: fit on demonstrations, predict trajectories for new scenes.
 
-    Subclasses set :attr:`name`, :attr:`presets` (``demo`` and ``paper`` at least, all of one frozen dataclass
-    type), :attr:`deterministic` when fitting ignores the seed, and implement :meth:`fit`, :meth:`predict`,
-    :meth:`_tensors` and :meth:`_restore`.
+    Subclasses set :attr:`name`, :attr:`label`, :attr:`family`, :attr:`presets` (``demo`` and ``paper`` at least,
+    all of one frozen dataclass type) and the other class attributes where the default does not fit, and implement
+    :meth:`fit`, :meth:`predict`, :meth:`_tensors` and :meth:`_restore`.
 
     Attributes:
         config: the method's frozen configuration.
-        dataset: summary of the dataset it was fitted on (:func:`nfmp.runs.dataset_summary`), ``None`` before.
+        dataset: summary of the dataset it was fitted on (:class:`nfmp.data.DatasetSummary`), ``None`` before.
         training: what :meth:`fit` returned (steps, chosen step, seconds, ...), saved with the model.
     """
 
     name: ClassVar[str]
+    """The registry key, written in run folders."""
+    label: ClassVar[str]
+    """The display name in tables and figures."""
+    family: ClassVar[str]
+    """Which per-family options of a benchmark configure it (``nfmp``, ``cnmp`` or ``reference``:
+    :meth:`nfmp.eval.benchmark.BenchmarkConfig.overrides`)."""
     presets: ClassVar[dict[str, Any]]
     deterministic: ClassVar[bool] = False
+    """Whether fitting ignores the seed (a benchmark then fits it once)."""
+    scene_modalities: ClassVar[tuple[str, ...] | None] = None
+    """The scene modalities :meth:`fit` accepts (``None``: any registered one)."""
+    cost_rank: ClassVar[int] = 3
+    """How costly a fit is, costliest 0: a benchmark starts the costly runs first so parallel workers finish close
+    together."""
+    judges_scenes: ClassVar[bool] = False
+    """Whether :meth:`predict` judges each scene in or out of distribution (:attr:`MethodPrediction.verdict`) once
+    the run is calibrated (:attr:`is_calibrated`)."""
+    renders_scenes: ClassVar[bool] = False
+    """Whether the method reconstructs scenes (:meth:`training_reconstructions`, :meth:`reconstructions`)."""
 
     def __init__(self, config: Any = None) -> None:
         config = self.presets["paper"] if config is None else config
@@ -52,7 +78,7 @@ class Method(ABC):
             raise ConfigError(f"{self.name} takes a {expected.__name__}, got {type(config).__name__}")
         config.validate()
         self.config = config
-        self.dataset: dict | None = None
+        self.dataset: DatasetSummary | None = None
         self.training: dict = {}
 
     @classmethod
@@ -62,6 +88,26 @@ class Method(ABC):
             raise ConfigError(f"{cls.name} has no preset {preset!r}; choose one of {', '.join(cls.presets)}")
         return cls(cls.presets[preset])
 
+    @classmethod
+    def accepts(cls, modality: str) -> bool:
+        """Whether :meth:`fit` takes datasets of the scene ``modality``."""
+        return cls.scene_modalities is None or modality in cls.scene_modalities
+
+    def with_overrides(self, assignments: Sequence[str]) -> Method:
+        """A fresh, unfitted method of this class whose config is this one's with the ``option=value`` assignments
+        (``section.option=value`` for a config in sections, as NFMP's) applied; :class:`ConfigError` names an
+        unknown option or a bad value."""
+        return type(self)(with_overrides(self.config, list(assignments)))
+
+    def fit_key(self, dataset: DemonstrationSet) -> dict:
+        """The config as plain data that decides a fit on ``dataset``, without the training seed: a finished run
+        whose key equals a fresh method's can stand for its fit."""
+        return json.loads(json.dumps(dataclasses.asdict(self.config)))
+
+    def check_device(self, device: str) -> None:
+        """Refuse a config that cannot run on ``device`` of this machine, before anything is generated or trained
+        (every option runs anywhere unless a method says otherwise)."""
+
     @abstractmethod
     def fit(
         self, dataset: DemonstrationSet, run_dir: Path, *, seed: int = 0, device: str = "cpu", show_progress: bool = True
@@ -69,8 +115,11 @@ class Method(ABC):
         """Fit on ``dataset``, save into ``run_dir`` and return the training info (steps, best step, seconds)."""
 
     @abstractmethod
-    def predict(self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
-        """Trajectories for M ``scenes`` / ``task_parameters (M, m)``: ``(M, steps, n)`` float64."""
+    def predict(
+        self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
+    ) -> MethodPrediction:
+        """The motions for M ``scenes`` / ``task_parameters (M, m)`` at ``steps`` time steps: trajectories
+        ``(M, steps, n)`` float64 and every solution (``show_progress``: a progress bar where prediction optimises)."""
 
     @abstractmethod
     def _tensors(self) -> dict[str, torch.Tensor]:
@@ -85,6 +134,26 @@ class Method(ABC):
         """Change inference options (``section.option=value``) of a fitted method; a method without any refuses."""
         if assignments:
             raise ConfigError(f"{self.name} has no inference options to set (got {', '.join(assignments)})")
+
+    def to_device(self, device: str) -> None:
+        """Move a fitted method's model to ``device``; a method that predicts on the CPU only refuses another."""
+        if device != "cpu":
+            raise ConfigError(f"{self.name} predicts on the CPU only, not on {device!r}")
+
+    @property
+    def is_calibrated(self) -> bool:
+        """Whether the fitted run can judge scenes out of distribution (see :attr:`judges_scenes`)."""
+        return False
+
+    def training_reconstructions(self, index: np.ndarray) -> list[Any]:
+        """The training scenes ``index (K,)`` as the fitted method reconstructs them (:attr:`renders_scenes`),
+        in their scene modality's export form (RGB: ``(H, W, 3)`` uint8 images)."""
+        raise ConfigError(f"{self.name} reconstructs no scenes")
+
+    def reconstructions(self, prediction: MethodPrediction) -> list[Any]:
+        """The M scenes of ``prediction`` as the method explained them when it predicted their motion
+        (:attr:`renders_scenes`), in their scene modality's export form."""
+        raise ConfigError(f"{self.name} reconstructs no scenes")
 
     def save(self, run_dir: Path) -> None:
         """Write ``run_dir/model.safetensors`` (and ``run.json``)."""
@@ -103,7 +172,7 @@ class Method(ABC):
         try:
             config = dataclass_from_dict(type(cls.presets["paper"]), meta["config"], "config")
             method = cls(config)
-            method.dataset = dict(meta["dataset"])
+            method.dataset = DatasetSummary.from_dict(meta["dataset"], str(path))
             method.training = dict(meta.get("training", {}))
         except (KeyError, TypeError, ConfigError) as err:
             raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
@@ -113,25 +182,30 @@ class Method(ABC):
     # Helpers shared by the methods.
 
     def _begin_fit(self, dataset: DemonstrationSet, run_dir: Path, trajectory_steps: int) -> DemonstrationSet:
-        """Validate ``dataset``, refuse a folder that already holds a run, remember the dataset summary, and return
-        the dataset with one trajectory per demo (:meth:`DemonstrationSet.one_trajectory_per_demo`)."""
+        """Validate ``dataset``, refuse a scene modality the method does not take (:attr:`scene_modalities`) and a
+        folder that already holds a run, remember the dataset summary, and return the dataset with one trajectory
+        per demo (:meth:`DemonstrationSet.one_trajectory_per_demo`)."""
         dataset.validate("training dataset")
+        if not self.accepts(dataset.scene_modality):
+            raise DatasetError(
+                "training dataset", f"{self.name} reads {' or '.join(self.scene_modalities)} scenes, not {dataset.scene_modality!r} scenes"
+            )
         check_run_folder(run_dir)
         if (Path(run_dir) / MODEL_FILE).exists():
             raise CheckpointError(run_dir, "already holds a run; choose a new folder")
         dataset = dataset.one_trajectory_per_demo()
-        self.dataset = dataset_summary(dataset, trajectory_steps)
+        self.dataset = DatasetSummary.of(dataset, trajectory_steps)
         return dataset
 
     def _meta(self) -> dict:
         return {
             "method": self.name,
             "config": dataclasses.asdict(self.config),
-            "dataset": self._fitted(),
+            "dataset": self._fitted().to_dict(),
             "training": self.training,
         }
 
-    def _fitted(self) -> dict:
+    def _fitted(self) -> DatasetSummary:
         if self.dataset is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
         return self.dataset
@@ -141,16 +215,16 @@ class Method(ABC):
         info = self._fitted()
         if scenes is None:
             raise DatasetError("scenes", f"{self.name} needs the scene observations, got None")
-        scene_modality(info["scene_modality"]).check_compatible(scenes, info["scene_signature"], "scenes")
+        scene_modality(info.scene_modality).check_compatible(scenes, info.scene_signature, "scenes")
         return scenes
 
     def _stacked_scenes(self, scenes: Sequence[Any] | None) -> np.ndarray:
         """:meth:`_check_scenes`, then the scenes as one array ``(M, ...)`` (their modality's :meth:`stack`)."""
-        return scene_modality(self._fitted()["scene_modality"]).stack(self._check_scenes(scenes))
+        return scene_modality(self._fitted().scene_modality).stack(self._check_scenes(scenes))
 
     def _check_task_parameters(self, task_parameters: np.ndarray | None, scenes: np.ndarray | None) -> np.ndarray:
         """``(M, m)`` float64 raw task parameters (M = number of scenes, when given), or a :class:`DatasetError`."""
-        names = list(self._fitted()["task_parameter_bounds"])
+        names = self._fitted().task_parameter_names
         if task_parameters is None:
             raise DatasetError("task parameters", f"{self.name} needs the task parameters {names} of every scene, got None")
         values = np.asarray(task_parameters, dtype=np.float64)

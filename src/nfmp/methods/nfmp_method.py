@@ -10,6 +10,7 @@ losses) to its metadata.
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -19,11 +20,13 @@ import torch
 
 from nfmp.config import PRESETS, Config, with_overrides
 from nfmp.data import DemonstrationSet
+from nfmp.device import precision_context, resolve_device
 from nfmp.errors import ConfigError
-from nfmp.infer import Prediction, TrainedRun, load_run, predict
+from nfmp.infer import TrainedRun, load_run, predict, render_scenes
 from nfmp.methods.base import Method, register
+from nfmp.methods.prediction import MethodPrediction
 from nfmp.ood import calibration_state
-from nfmp.train import train
+from nfmp.train import resolved_config, train
 
 
 @register
@@ -35,7 +38,12 @@ class NFMPMethod(Method):
     """
 
     name = "nfmp"
+    label = "NFMP"
+    family = "nfmp"
     presets: ClassVar[dict[str, Config]] = PRESETS
+    cost_rank = 0
+    judges_scenes = True
+    renders_scenes = True
 
     def __init__(self, config: Config | None = None) -> None:
         super().__init__(config)
@@ -73,17 +81,49 @@ class NFMPMethod(Method):
         if self.run is not None:
             self.run.config = self.config
 
-    def infer(self, scenes: Sequence[Any], steps: int, init: np.ndarray | None = None, show_progress: bool = False) -> Prediction:
-        """Test-time optimisation on M ``scenes``, then the motion at ``steps`` time steps: the whole
-        :class:`nfmp.infer.Prediction` (best trajectories ``(M, steps, n)``, every solution with its cost, TTO
-        embeddings and reconstruction errors)."""
+    def fit_key(self, dataset: DemonstrationSet) -> dict:
+        """The config resolved for ``dataset`` (:func:`nfmp.train.resolved_config`), without ``train.seed`` and with
+        the demos a step actually trains (0 and anything above the dataset's size both mean all of them)."""
+        config = resolved_config(self.config, dataset)
+        key = json.loads(json.dumps(dataclasses.asdict(config)))
+        key["train"].pop("seed")
+        key["train"]["demos_per_step"] = min(config.train.demos_per_step or len(dataset), len(dataset))
+        return key
+
+    def check_device(self, device: str) -> None:
+        """Refuse a training or TTO precision that ``device`` of this machine lacks
+        (:func:`nfmp.device.precision_context`)."""
+        for section in ("train", "tto"):
+            precision_context(resolve_device(device), getattr(self.config, section).precision, f"{section}.precision")
+
+    def to_device(self, device: str) -> None:
+        """Move the fitted model to ``device`` (``cpu``, ``cuda``)."""
+        self.run.model.to(resolve_device(device))
+
+    @property
+    def is_calibrated(self) -> bool:
+        """Whether the run has its out-of-distribution calibration (training adds it; ``nfmp calibrate`` too)."""
+        return self.run is not None and self.run.calibration is not None
+
+    def predict(
+        self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
+    ) -> MethodPrediction:
+        """Test-time optimisation on M ``scenes``, then the motion at ``steps`` time steps (:func:`nfmp.infer.predict`):
+        the best trajectories ``(M, steps, n)``, every solution with its cost, the TTO result (embeddings, weights,
+        reconstruction errors) and, for a calibrated run, the out-of-distribution verdict. NFMP ignores
+        ``task_parameters``."""
         if self.run is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
-        return predict(self.run, self._check_scenes(scenes), steps, init=init, show_progress=show_progress)
+        found = predict(self.run, self._check_scenes(scenes), steps, show_progress=show_progress)
+        return MethodPrediction(found.trajectories, found.times, found.solutions, found.tto, found.verdict)
 
-    def predict(self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
-        """The best trajectory ``(M, steps, n)`` for each of M ``scenes``; NFMP ignores ``task_parameters``."""
-        return self.infer(scenes, steps).trajectories
+    def training_reconstructions(self, index: np.ndarray) -> list[Any]:
+        """The scene field rendered at the learned embeddings of the training scenes ``index (K,)``."""
+        return render_scenes(self.run, self.run.model.embeddings.detach()[index])
+
+    def reconstructions(self, prediction: MethodPrediction) -> list[Any]:
+        """The scene field rendered at the TTO embeddings of ``prediction``'s scenes."""
+        return render_scenes(self.run, prediction.tto.embeddings)
 
     def _meta(self) -> dict:
         """Besides the common entries, what :class:`nfmp.infer.TrainedRun` needs (model spec, final step, the
@@ -92,7 +132,7 @@ class NFMPMethod(Method):
             **super()._meta(),
             "spec": self.run.model.spec.to_dict(),
             "kind": "model",
-            "step": self.run.config.train.optimiser_steps(len(self.run.dataset["demo_names"])),
+            "step": self.run.config.train.optimiser_steps(len(self.run.dataset.demo_names)),
             **calibration_state(self.run.calibration)[1],
         }
 

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import time
 from abc import abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -21,6 +22,7 @@ from scipy.interpolate import RBFInterpolator
 from nfmp.data import DemonstrationSet, resample_trajectory
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
 from nfmp.methods.base import Method, normalise_task_parameters, register, require_task_parameters, require_tensor
+from nfmp.methods.prediction import MethodPrediction
 
 RBF_KERNELS = ("thin_plate_spline", "cubic", "quintic", "linear")
 
@@ -68,6 +70,7 @@ class _StoredTrajectories(Method):
     """Keeps the training trajectories ``(N, T, n)`` float64 plus one array of keys ``(N, ...)`` to match against."""
 
     key_name: ClassVar[str]
+    family = "reference"
     deterministic = True
 
     def __init__(self, config: object = None) -> None:
@@ -117,6 +120,7 @@ class NearestDemo(_StoredTrajectories):
     """Returns the trajectory of the training demo whose scene is closest in pixel L2 (ties: the first)."""
 
     name = "nearest"
+    label = "nearest demo"
     presets: ClassVar[dict[str, NearestConfig]] = {"demo": NearestConfig(preset="demo"), "paper": NearestConfig()}
     key_name = "scenes"
 
@@ -127,9 +131,11 @@ class NearestDemo(_StoredTrajectories):
         """Index of the closest training scene for each of ``scenes (M, H, W, 3)``: ``(M,)`` int."""
         return nearest_scene_indices(self.keys, self._stacked_scenes(scenes))
 
-    def predict(self, scenes: np.ndarray, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
+    def predict(
+        self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
+    ) -> MethodPrediction:
         """The nearest training demo's trajectory per scene, resampled to ``steps``: ``(M, steps, n)``."""
-        return _resample_all(self.trajectories[self.nearest(scenes)], steps)
+        return MethodPrediction.single_valued(_resample_all(self.trajectories[self.nearest(scenes)], steps))
 
 
 @register
@@ -137,6 +143,7 @@ class TaskParameterInterpolation(_StoredTrajectories):
     """RBF interpolation of the flattened training trajectories over the normalised task parameters."""
 
     name = "tp-interp"
+    label = "TP-interp (oracle)"
     presets: ClassVar[dict[str, InterpolationConfig]] = {"demo": InterpolationConfig(preset="demo"), "paper": InterpolationConfig()}
     key_name = "task_parameters"
 
@@ -146,7 +153,7 @@ class TaskParameterInterpolation(_StoredTrajectories):
 
     def _dataset_keys(self, dataset: DemonstrationSet) -> np.ndarray:
         require_task_parameters(dataset, self.name)
-        return normalise_task_parameters(dataset.task_parameter_matrix(), self._fitted()["task_parameter_bounds"])
+        return normalise_task_parameters(dataset.task_parameter_matrix(), self._fitted().task_parameter_bounds)
 
     def _prepare(self) -> None:
         count = len(self.trajectories)
@@ -159,10 +166,12 @@ class TaskParameterInterpolation(_StoredTrajectories):
                 "training dataset", f"cannot interpolate {count} demos over {self.keys.shape[1]} task parameter(s): {err}"
             ) from None
 
-    def predict(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None, steps: int) -> np.ndarray:
+    def predict(
+        self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
+    ) -> MethodPrediction:
         """Interpolated trajectories for ``task_parameters (M, m)`` (raw units), resampled: ``(M, steps, n)``."""
         if self.interpolator is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
-        values = normalise_task_parameters(self._check_task_parameters(task_parameters, scenes), self._fitted()["task_parameter_bounds"])
+        values = normalise_task_parameters(self._check_task_parameters(task_parameters, scenes), self._fitted().task_parameter_bounds)
         flat = self.interpolator(values)
-        return _resample_all(flat.reshape(len(values), *self.trajectories.shape[1:]), steps)
+        return MethodPrediction.single_valued(_resample_all(flat.reshape(len(values), *self.trajectories.shape[1:]), steps))

@@ -136,7 +136,7 @@ def _predict_with_run(run_dir: Path, dataset) -> np.ndarray:
 
     method = load_method(run_dir)
     parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
-    return method.predict(dataset.scene_list(), parameters, dataset.metadata.get("trajectory_steps", 100))
+    return method.predict(dataset.scene_list(), parameters, dataset.metadata.get("trajectory_steps", 100)).trajectories
 
 
 def _guarded(run) -> int:

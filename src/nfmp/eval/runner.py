@@ -1,0 +1,131 @@
+"""The benchmark runner: what the generalisation, multi-valued and surface benchmarks and the sweep share.
+
+Build a method (:func:`build_method`), generate or reuse a dataset (:func:`generated_dataset`), fit a method in a
+run folder or reuse the run there (:func:`fit_or_reuse`), score it on sets of scenes and keep the scores beside the
+run (:func:`score_sets`, :func:`is_scored`), claim an output folder for one set of settings (:func:`claim_folder`)
+and open a simulator world (:func:`simulator_world`). A run folder of a benchmark holds the run
+(:mod:`nfmp.runs`) and :data:`EVALUATION_FILE`: per set, its scores.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from nfmp.data import DemonstrationSet, load_dataset
+from nfmp.errors import ConfigError
+from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
+from nfmp.methods import METHODS, Method, load_method
+from nfmp.runs import MODEL_FILE
+
+TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall", "tilted-box")
+"""The simulated tasks (:mod:`nfmp.sim.tasks`)."""
+EVALUATION_FILE = "evaluation.json"
+
+
+def build_method(name: str, preset: str, overrides: Sequence[str] = ()) -> Method:
+    """A fresh, unfitted method ``name`` of :data:`nfmp.methods.METHODS` configured by its ``preset`` and the
+    ``option=value`` ``overrides`` (:meth:`nfmp.methods.Method.with_overrides`)."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r}; choose one of {', '.join(METHODS)}")
+    return METHODS[name].from_preset(preset).with_overrides(overrides)
+
+
+def claim_folder(out: Path, file: str, settings: dict, what: str) -> None:
+    """Write ``settings`` to ``out/file``, or refuse a folder whose data and runs were made with other settings
+    (naming them; ``what``: ``benchmark``, ``sweep``)."""
+    path = out / file
+    settings = json.loads(json.dumps(settings))
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if stored != settings:
+            changed = sorted(k for k in settings.keys() | stored.keys() if settings.get(k) != stored.get(k))
+            raise ConfigError(f"{out} holds a {what} made with other settings ({', '.join(changed)}); choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(settings, indent=2) + "\n")
+
+
+def generated_dataset(folder: Path, task: str, options: dict, image_size: int, progress: bool) -> DemonstrationSet:
+    """The dataset in ``folder`` when one is there (it must match ``options``), otherwise generate it
+    (:func:`nfmp.sim.generate.generate` with ``options``)."""
+    if (folder / "manifest.json").exists():
+        dataset = load_dataset(folder)
+        wanted = {**options, "image_size": image_size}
+        found = {key: dataset.metadata.get(key) for key in wanted}
+        if dataset.task != task or found != wanted:
+            raise ConfigError(f"{folder} holds {dataset.task} {found}, not {task} {wanted}; remove it or choose another --out")
+        return dataset
+    from nfmp.sim.generate import generate
+
+    return generate(task, folder, image_size=image_size, progress=progress, **options)
+
+
+def simulator_world(task: str):
+    """One simulator world (:class:`nfmp.sim.world.World`) for all replays of ``task``."""
+    from nfmp.sim.tasks import get_task
+    from nfmp.sim.world import World
+
+    return World(get_task(task).robot_config())
+
+
+def fit_or_reuse(fresh: Method, train_set: DemonstrationSet, run_dir: Path, seed: int, device: str, progress: bool) -> Method:
+    """The finished run in ``run_dir``, or a fit of the unfitted ``fresh`` there (a run interrupted before it
+    finished is started over).
+
+    A finished run made with another config than ``fresh``'s (a preset changed since) is refused rather than reused
+    (:meth:`nfmp.methods.Method.fit_key`).
+    """
+    if (run_dir / MODEL_FILE).exists():
+        method = load_method(run_dir)
+        if method.fit_key(train_set) != fresh.fit_key(train_set):
+            raise ConfigError(f"{run_dir} was fitted with another {fresh.name} config than this benchmark's; remove it or choose another --out")
+        return method
+    if run_dir.exists():
+        print(f"{run_dir}: unfinished run, starting it again")
+        shutil.rmtree(run_dir)
+    method = fresh
+    method.fit(train_set, run_dir, seed=seed, device=device, show_progress=progress)
+    return method
+
+
+def is_scored(run_dir: Path, datasets: dict[str, DemonstrationSet]) -> bool:
+    """Whether ``run_dir`` holds a finished run scored on every set of ``datasets``."""
+    path = run_dir / EVALUATION_FILE
+    return (run_dir / MODEL_FILE).exists() and path.exists() and set(datasets) <= set(json.loads(path.read_text()))
+
+
+def score_sets(method: Method, datasets: dict[str, DemonstrationSet], task: str | None, world, run_dir: Path) -> dict[str, dict]:
+    """:func:`score` on every set, reusing (and extending) ``run_dir/evaluation.json``."""
+    path = run_dir / EVALUATION_FILE
+    done = json.loads(path.read_text()) if path.exists() else {}
+    for name, dataset in datasets.items():
+        if name not in done:
+            done[name] = score(method, dataset, task, world)
+            path.write_text(json.dumps(done, indent=2) + "\n")
+    return {name: done[name] for name in datasets}
+
+
+def score(method: Method, dataset: DemonstrationSet, task: str | None, world=None) -> dict:
+    """Predict every scene of ``dataset`` at the training resolution, score it against the expert and replay it in
+    the simulated ``task`` (``None``: no replay).
+
+    Returns ``joint_error_deg`` and ``joint_mae_deg`` (means over scenes, and joints for the MAE; against the nearest
+    demonstrated trajectory of a scene that has several; degrees for angles, the dataset's units otherwise),
+    ``success_rate`` (fraction of scenes the replayed prediction solves; only with a ``task``) and
+    ``predict_seconds`` (the whole set, TTO included).
+    """
+    steps = method.dataset.trajectory_steps
+    started = time.perf_counter()
+    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps).trajectories  # (S, T, n)
+    seconds = time.perf_counter() - started
+    expected = nearest_trajectories(predicted, dataset.trajectory_groups(steps))
+    factor, _ = unit_factor(dataset.units)
+    scores = {"joint_error_deg": float(joint_error(predicted, expected).mean() * factor), "joint_mae_deg": float(joint_mae(predicted, expected).mean() * factor)}
+    if task is not None:
+        from nfmp.sim.execute import execute_trajectories
+
+        scores["success_rate"] = execute_trajectories(task, dataset, predicted, world=world).success_rate
+    return {**scores, "predict_seconds": seconds}
