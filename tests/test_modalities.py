@@ -3,7 +3,6 @@ modality and the registries."""
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import torch

@@ -19,6 +19,7 @@ import torch
 from nfmp.auto import resolved_config
 from nfmp.checkpoint import load_module_state
 from nfmp.config import Config, TTOConfig
+from nfmp.data import DatasetSummary
 from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
@@ -37,7 +38,8 @@ class TrainedRun:
     Attributes:
         model: the network, in eval mode, parameters frozen.
         config: the run's configuration.
-        dataset: dataset summary (:func:`nfmp.runs.dataset_summary`: task, joint names, units, scene signature, ...).
+        dataset: what the run was trained on (:class:`nfmp.data.DatasetSummary`: task, joint names, units, scene
+            signature, ...).
         path: the weights file it came from.
         calibration: the out-of-distribution calibration (:mod:`nfmp.ood`; ``None``: a run from before
             calibration, or trained on a single scene; ``nfmp calibrate`` adds it).
@@ -45,7 +47,7 @@ class TrainedRun:
 
     model: NFMP
     config: Config
-    dataset: dict
+    dataset: DatasetSummary
     path: Path
     calibration: Calibration | None = None
 
@@ -56,7 +58,7 @@ class TrainedRun:
             config = Config.from_dict(meta["config"])
             config = resolved_config(config, config.model.scene.name)  # an old run's tto.objective may still be auto
             spec = ModelSpec(**meta["spec"])
-            dataset = dict(meta["dataset"])
+            dataset = DatasetSummary.from_dict(meta["dataset"], str(path))
         except (KeyError, TypeError, ConfigError) as err:
             raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
         try:
@@ -123,10 +125,10 @@ def predict(
 ) -> Prediction:
     """TTO on M ``scenes`` (observations of the run's scene modality) then the motion at ``steps`` time steps
     (default: the training resolution); ``init (M, steps, n)`` as :func:`decode_motion`'s."""
-    steps = run.dataset["trajectory_steps"] if steps is None else steps
+    steps = run.dataset.trajectory_steps if steps is None else steps
     if steps < 2:
         raise ConfigError(f"need at least 2 time steps, got {steps}")
-    run.modality.check_compatible(scenes, run.dataset["scene_signature"], "scene")
+    run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
     batch = SceneBatch(run.modality, scenes)
     tto = run.config.tto if tto is None else resolved_config(run.config.replace(tto=tto), run.modality.name).tto
     result = test_time_optimise(run.model, batch, tto, show_progress=show_progress)
@@ -160,4 +162,4 @@ def render_scenes(run: TrainedRun, embeddings: torch.Tensor, signature: list | N
         return run.model.scene(coords.to(run.device).expand(len(embeddings), -1, -1), embeddings)[0]
 
     with torch.no_grad():
-        return run.modality.export(field, list(signature or run.dataset["scene_signature"]))
+        return run.modality.export(field, list(signature or run.dataset.scene_signature))

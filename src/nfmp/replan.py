@@ -87,7 +87,7 @@ class Replanner:
 
     def __init__(self, run: TrainedRun, config: ReplanConfig | None = None, time_steps: int | None = None) -> None:
         self.run, self.config = run, config or ReplanConfig()
-        self.time_steps = run.dataset["trajectory_steps"] if time_steps is None else time_steps
+        self.time_steps = run.dataset.trajectory_steps if time_steps is None else time_steps
         if self.time_steps < 2:
             raise ConfigError(f"need at least 2 time steps, got {self.time_steps}")
         self.warm_tto = dataclasses.replace(
@@ -104,7 +104,7 @@ class Replanner:
         """Plan one frame ``scene`` (an observation of the run's scene modality, e.g. an ``(H, W, 3)`` image)."""
         started = time.perf_counter()
         run = self.run
-        run.modality.check_compatible([scene], run.dataset["scene_signature"], "scene")
+        run.modality.check_compatible([scene], run.dataset.scene_signature, "scene")
         batch = SceneBatch(run.modality, [scene])
         if run.config.tto.objective == "blend" and self._basis is None:
             self._basis = blend_basis(run.model, batch, run.config.tto)

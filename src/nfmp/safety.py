@@ -9,11 +9,21 @@ speed limit in normalised time and does not depend on the output resolution). A 
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from nfmp.errors import UnsafeOutputError
+
+
+class DeclaresLimits(Protocol):
+    """What declares motion limits: a :class:`nfmp.data.DemonstrationSet` or a run's
+    :class:`nfmp.data.DatasetSummary`."""
+
+    joint_limits: Mapping[str, Sequence[float]]
+    max_joint_step: float | None
 
 STEP_ROWS = 100
 """The resolution at which ``max_joint_step`` is stated."""
@@ -27,16 +37,11 @@ class MotionLimits:
     max_joint_step: float | None
 
     @classmethod
-    def of(cls, summary: dict) -> MotionLimits:
-        """The limits a dataset (or a run's dataset summary) declares; none when it declares none."""
-        limits = {str(k): (float(v[0]), float(v[1])) for k, v in (summary.get("joint_limits") or {}).items()}
-        step = summary.get("max_joint_step")
+    def of(cls, declared: DeclaresLimits) -> MotionLimits:
+        """The limits a dataset or a run's dataset summary declares; none when it declares none."""
+        limits = {str(k): (float(v[0]), float(v[1])) for k, v in declared.joint_limits.items()}
+        step = declared.max_joint_step
         return cls(limits, None if step is None else float(step))
-
-    @classmethod
-    def of_dataset(cls, dataset) -> MotionLimits:
-        """The limits a :class:`nfmp.data.DemonstrationSet` declares."""
-        return cls(dict(dataset.joint_limits), dataset.max_joint_step)
 
     def violations(self, trajectories: np.ndarray, joint_names: list[str], scene_names: list[str]) -> list[str]:
         """One line per trajectory of ``trajectories (S, T, n)`` that leaves the limits, naming scene and joint."""

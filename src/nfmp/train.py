@@ -24,7 +24,7 @@ from nfmp.auto import resolved_config
 from nfmp.calibration import calibrate
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
-from nfmp.data import DemonstrationSet
+from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError
 from nfmp.model import NFMP, ModelSpec
@@ -34,7 +34,6 @@ from nfmp.runs import (
     MODEL_FILE,
     STATE_FILE,
     check_run_folder,
-    dataset_summary,
     read_state,
     stamped,
     write_run,
@@ -110,7 +109,7 @@ class Trainer:
             "method": "nfmp",
             "config": config.to_dict(),
             "spec": self.model.spec.to_dict(),
-            "dataset": dataset_summary(dataset, config.train.trajectory_steps),
+            "dataset": DatasetSummary.of(dataset, config.train.trajectory_steps).to_dict(),
         }
 
     def losses(self, demo_index: torch.Tensor, progress: float) -> dict[str, torch.Tensor]:

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nfmp.errors import ConfigError
 from nfmp.codecs.depth import DepthView
 from nfmp.codecs.mesh import SurfaceMesh, marching_cubes, require
 from nfmp.codecs.surface import SurfaceSamples
+from nfmp.errors import ConfigError
 
 
 @dataclass(frozen=True)

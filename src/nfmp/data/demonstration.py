@@ -8,8 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from nfmp.errors import ConfigError, DatasetError
 from nfmp.codecs import SceneCodec, scene_codec
+from nfmp.errors import ConfigError, DatasetError
+from nfmp.safety import MotionLimits
 
 
 @dataclass
@@ -199,8 +200,6 @@ class DemonstrationSet:
 
 def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
     """Declared motion limits must be well formed, cover every joint, and hold for every demonstrated trajectory."""
-    from nfmp.safety import MotionLimits
-
     if dataset.joint_limits:
         if sorted(dataset.joint_limits) != sorted(dataset.joint_names):
             raise DatasetError(where, f"joint_limits names {sorted(dataset.joint_limits)}, but the joints are {dataset.joint_names}")
@@ -210,7 +209,7 @@ def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
     step = dataset.max_joint_step
     if step is not None and not (np.isfinite(step) and step > 0):
         raise DatasetError(where, f"max_joint_step must be a positive number, got {step}")
-    limits = MotionLimits.of_dataset(dataset)
+    limits = MotionLimits.of(dataset)
     for demo in dataset.demos:
         for trajectory in demo.trajectories:
             found = limits.violations(trajectory.values[None], dataset.joint_names, [f"demo {demo.name!r}"])

@@ -45,9 +45,9 @@ from typing import Any
 
 import numpy as np
 
+from nfmp.codecs import SceneCodec, scene_codec
 from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory, normalise_times
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.codecs import SceneCodec, scene_codec
 
 MANIFEST_NAME = "manifest.json"
 FORMAT_NAME = "nfmp-dataset"

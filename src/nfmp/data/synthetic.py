@@ -14,10 +14,10 @@ import itertools
 
 import numpy as np
 
-from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory
+from nfmp.codecs import SurfaceSamples
 from nfmp.codecs.fusion import FusionConfig, signed_distance_samples
 from nfmp.codecs.mesh import marching_cubes
-from nfmp.codecs import SurfaceSamples
+from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory
 
 JOINT_NAMES = ["joint_1", "joint_2", "joint_3"]
 BOUNDS = {"x": (0.0, 1.0), "y": (0.0, 1.0)}

@@ -127,7 +127,7 @@ def _run_execute(args: argparse.Namespace, predict_run: PredictRun) -> int:
         if trajectories is not None:
             from nfmp.safety import MotionLimits
 
-            limits = MotionLimits.of_dataset(dataset)
+            limits = MotionLimits.of(dataset)
             trajectories = check_trajectories(trajectories, len(dataset), dataset.num_joints)
             for warning in limits.enforce(trajectories, dataset.joint_names, [d.name for d in dataset.demos], args.force):
                 print(f"warning (--force): {warning}", file=sys.stderr)

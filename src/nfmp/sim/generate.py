@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from nfmp.codecs.fusion import FusionConfig, fuse_scene
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset_folder, write_dataset
 from nfmp.errors import ConfigError
 from nfmp.safety import STEP_ROWS
-from nfmp.codecs.fusion import FusionConfig, fuse_scene
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
 from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds
