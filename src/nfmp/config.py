@@ -9,8 +9,11 @@ named. This module knows no modality: plug-ins register their option sections wi
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import typing
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 from nfmp.errors import ConfigError
@@ -409,3 +412,16 @@ def _parse_like(current: object, declared: object, raw: str, key: str) -> object
     except ValueError:
         expected = "number or 'auto'" if isinstance(current, str) and current == AUTO else type(current).__name__
         raise ConfigError(f"option {key!r} expects a {expected}, got {raw!r}") from None
+
+
+def read_config_file(path: str | os.PathLike) -> Config:
+    """The full config in the JSON file ``path`` (:meth:`Config.to_dict` output), strictly checked
+    (:meth:`Config.from_dict`); :class:`ConfigError` naming the file otherwise."""
+    try:
+        config = Config.from_dict(json.loads(Path(path).read_text()))
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{path}: not valid JSON ({err})") from None
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+    config.validate()
+    return config

@@ -23,6 +23,7 @@ A scene is ``in_distribution`` when it passes both (:class:`Verdict`). The run s
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
@@ -114,6 +115,20 @@ class Verdict:
                 "showed there, or less than any demonstration did)"
             )
         return "; ".join(reasons)
+
+    @staticmethod
+    def concatenate(verdicts: Sequence[Verdict]) -> Verdict:
+        """One verdict of the scenes of several (of one run: the bound and limit of the first)."""
+        first = verdicts[0]
+        novelty = None if first.novelty is None else np.concatenate([v.novelty for v in verdicts])
+        return Verdict(np.concatenate([v.error for v in verdicts]), first.error_bound, novelty, first.novelty_limit)
+
+    def describe(self, index: int) -> str:
+        """Scene ``index``'s flag in words after its error, e.g. ``, novelty 0.002 (bound 3.10e-03, novelty limit
+        0.01): in distribution`` or ``...: OUT OF DISTRIBUTION, <why>``."""
+        novelty = "" if self.novelty is None else f", novelty {self.novelty[index]:.3g}"
+        reason = self.reason(index)
+        return f"{novelty} ({self.limits()}): " + (f"OUT OF DISTRIBUTION, {reason}" if reason else "in distribution")
 
     def limits(self) -> str:
         """The run's limits in words, e.g. ``bound 3.10e-03, novelty limit 0.01``."""

@@ -112,3 +112,11 @@ def _is_sidecar(path: Path) -> bool:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return False
     return isinstance(content, dict) and {"joint_names", "units", "times", "scenes"} <= set(content) and "trajectories" not in content
+
+
+def every_mode(solutions: list[MotionSolutions], scene_names: list[str]) -> tuple[np.ndarray, list[str]]:
+    """Every mode of every scene as one array ``(sum K_i, T, n)``, with a label for each (``scene (mode k)``),
+    for the motion-limit checks of a ``--modes all`` prediction."""
+    trajectories = np.concatenate([s.trajectories for s in solutions])
+    labels = [f"{name} (mode {k})" for name, s in zip(scene_names, solutions) for k in range(len(s.costs))]
+    return trajectories, labels

@@ -6,12 +6,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from nfmp.errors import ConfigError
+from nfmp.data import DatasetSummary, load_dataset, read_scene_file
+from nfmp.errors import ConfigError, DatasetError
 from nfmp.predict import Prediction, TrainedRun, decoded_prediction
 from nfmp.scenes.batch import SceneBatch
 from nfmp.tto import blend_basis, test_time_optimise
@@ -119,3 +121,22 @@ class Replanner:
         prediction = decoded_prediction(run, batch, result, self.time_steps)
         start = "cold" if result.warm is None else "warm" if result.warm[0] else "demo"
         return ReplanFrame(prediction, time.perf_counter() - started, start)
+
+
+def read_frames(folder: Path, trained_on: DatasetSummary) -> tuple[list[str], list[Any], np.ndarray | None]:
+    """The frames in ``folder`` for a run trained on ``trained_on``: their names, scenes and the expert trajectories
+    ``(F, T, n)`` at the run's time steps, from a dataset folder (its demos in order) or, for a run on images,
+    the ``.png`` files in name order (no trajectories: ``None``); :class:`DatasetError` naming the folder otherwise."""
+    if not folder.is_dir():
+        raise DatasetError(folder, "no such folder of frames")
+    if (folder / "manifest.json").exists():
+        dataset = load_dataset(folder)
+        if dataset.joint_names != list(trained_on.joint_names):
+            raise DatasetError(folder, f"its joints {dataset.joint_names} are not the run's {trained_on.joint_names}")
+        return [d.name for d in dataset.demos], dataset.scene_list(), dataset.trajectories(trained_on.trajectory_steps)
+    if trained_on.scene_modality != "rgb":
+        raise DatasetError(folder, f"a run on {trained_on.scene_modality} scenes replays a dataset folder, not images")
+    images = sorted(folder.glob("*.png"))
+    if not images:
+        raise DatasetError(folder, "neither a dataset folder (manifest.json) nor a folder of .png frames")
+    return [p.name for p in images], [read_scene_file(p, "rgb") for p in images], None

@@ -13,10 +13,11 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from nfmp.codecs.depth import DepthView
+from nfmp.codecs.depth import DepthView, read_cameras
 from nfmp.codecs.mesh import SurfaceMesh, marching_cubes, require
 from nfmp.codecs.surface import SurfaceSamples
 from nfmp.errors import ConfigError
@@ -154,3 +155,15 @@ def fuse_scene(views: Sequence[DepthView], bounds: np.ndarray, config: FusionCon
     if mesh.empty:
         raise ConfigError(f"the depth views show no surface inside the box {np.asarray(bounds).tolist()}; check the camera poses and the box")
     return signed_distance_samples(mesh_signed_distance(mesh), mesh, bounds, config)
+
+
+def fuse_folder(depth_dir: Path, cameras: Path | None = None, bounds: np.ndarray | None = None, config: FusionConfig = FusionConfig()) -> tuple[SurfaceSamples, int]:
+    """The surface scene of the depth images of ``depth_dir`` (:func:`fuse_scene`), as ``cameras``
+    (default ``depth_dir/cameras.json``) lists them, in the fusion box ``bounds (2, 3)`` (default: the file's), and
+    how many views it fused; :class:`ConfigError` for bounds whose low is not below their high."""
+    views, listed = read_cameras(cameras or depth_dir / "cameras.json", depth_dir)
+    if bounds is not None:
+        bounds = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+        if not (bounds[1] > bounds[0]).all():
+            raise ConfigError(f"bounds: every low must be below its high, got {bounds.tolist()}")
+    return fuse_scene(views, listed if bounds is None else bounds, config), len(views)

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from nfmp.data import DemonstrationSet
 from nfmp.errors import DatasetError
 from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
-from nfmp.methods import Method, MethodPrediction
+from nfmp.methods import Method, MethodPrediction, load_method
 
 
 @dataclass
@@ -119,3 +120,12 @@ def evaluate(method: Method, dataset: DemonstrationSet, show_progress: bool = Fa
         prediction=prediction,
         seconds=time.perf_counter() - started,
     )
+
+
+def trajectories_of_run(run_dir: Path, dataset: DemonstrationSet) -> np.ndarray:
+    """``(S, T, n)``: what the method trained in ``run_dir`` predicts for every scene of ``dataset`` (its best mode
+    where it has several) at the dataset's resolution (its ``trajectory_steps``, else 100), for
+    ``nfmp execute --trajectories RUN_DIR``."""
+    method = load_method(run_dir)
+    parameters = dataset.task_parameter_matrix() if dataset.task_parameter_bounds else None
+    return method.predict(dataset.scene_list(), parameters, dataset.metadata.get("trajectory_steps", 100)).trajectories

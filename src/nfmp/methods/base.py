@@ -34,6 +34,7 @@ from nfmp.config import dataclass_from_dict, with_overrides
 from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
 from nfmp.methods.prediction import MethodPrediction
+from nfmp.registry import Registry
 from nfmp.runs import MODEL_FILE, check_run_folder, read_run, write_run
 
 
@@ -98,6 +99,13 @@ class Method(ABC):
         (``section.option=value`` for a config in sections, as NFMP's) applied; :class:`ConfigError` names an
         unknown option or a bad value."""
         return type(self)(with_overrides(self.config, list(assignments)))
+
+    def with_steps(self, steps: int) -> Method:
+        """A fresh, unfitted method of this class trained for ``steps`` steps; :class:`ConfigError` for a method that
+        trains nothing."""
+        if "steps" not in {field.name for field in dataclasses.fields(self.config)}:
+            raise ConfigError(f"{self.name} trains nothing, so it takes no --steps")
+        return type(self)(dataclasses.replace(self.config, steps=steps))
 
     def fit_key(self, dataset: DemonstrationSet) -> dict:
         """The config as plain data that decides a fit on ``dataset``, without the training seed: a finished run
@@ -263,14 +271,13 @@ def require_tensor(tensors: dict[str, torch.Tensor], key: str, where: str) -> to
     return tensors[key]
 
 
-METHODS: dict[str, type[Method]] = {}
+METHODS = Registry("method")
 """Every registered method by name (filled by :func:`register`)."""
 
 
 def register(cls: type[Method]) -> type[Method]:
     """Class decorator adding a method to :data:`METHODS`."""
-    METHODS[cls.name] = cls
-    return cls
+    return METHODS.register(cls)
 
 
 def load_method(run_dir: str | os.PathLike) -> Method:

@@ -74,6 +74,10 @@ class NFMPMethod(Method):
         if self.run is not None:
             self.run.config = self.config
 
+    def with_steps(self, steps: int) -> NFMPMethod:
+        """A fresh, unfitted NFMP trained for ``steps`` passes over the demos (``train.steps``)."""
+        return NFMPMethod(self.config.replace(train=dataclasses.replace(self.config.train, steps=steps)))
+
     def fit_key(self, dataset: DemonstrationSet) -> dict:
         """The config resolved for ``dataset`` (:func:`nfmp.auto.resolved_config`), without ``train.seed`` and with
         the demos a step actually trains (0 and anything above the dataset's size both mean all of them)."""
