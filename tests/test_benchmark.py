@@ -75,7 +75,7 @@ def test_train_command_fits_baselines(train_folder, tmp_path, capsys, method, st
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--method", "gp"], "unknown method 'gp'; known: nfmp"),
+        (["--method", "gp"], "unknown method 'gp'; known: tp-cnmp"),
         (["--method", "tp-cnmp", "--set", "train.steps=3"], "--set is for nfmp only"),
         (["--method", "tp-cnmp", "--resume"], "--resume is for nfmp only"),
         (["--method", "tp-cnmp", "--preset", "official"], "choose one of demo, paper"),
