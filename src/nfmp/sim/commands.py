@@ -29,9 +29,9 @@ PredictRun = Callable[[Path, "DemonstrationSet"], np.ndarray]
 of ``dataset`` (its best mode where it has several)."""
 
 
-def register(subparsers, predict_run: PredictRun) -> None:
+def register(subparsers, predict_run: PredictRun | None = None) -> None:
     """Add the ``generate`` and ``execute`` parsers to an ``argparse`` subparsers object; ``execute`` replays
-    ``predict_run``'s trajectories when ``--trajectories`` is a run folder.
+    ``predict_run``'s trajectories when ``--trajectories`` is a run folder (without one, it refuses a folder).
 
     Each parser's ``func`` default takes the parsed arguments and returns an exit code.
     """
@@ -114,13 +114,15 @@ def _run_generate(args: argparse.Namespace) -> int:
     return _guarded(run)
 
 
-def _run_execute(args: argparse.Namespace, predict_run: PredictRun) -> int:
+def _run_execute(args: argparse.Namespace, predict_run: PredictRun | None) -> int:
     def run() -> int:
         from nfmp.data import load_dataset
         from nfmp.sim.execute import check_trajectories, execute_trajectories, load_trajectories
 
         dataset = load_dataset(args.data)
         if args.trajectories is not None and args.trajectories.is_dir():
+            if predict_run is None:
+                raise NfmpError(f"{args.trajectories}: a run folder; this command line replays trajectory files only (nfmp execute predicts with runs)")
             trajectories = predict_run(args.trajectories, dataset)
         else:
             trajectories = load_trajectories(args.trajectories) if args.trajectories else None
