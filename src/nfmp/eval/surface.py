@@ -262,7 +262,7 @@ def run_surface(out: Path, config, machine: str, device: str = "cpu", progress: 
         "summary": seed_statistics(results, METRICS),
         "fusion": {name: {k: v for k, v in scores.items() if k != "scenes"} for name, scores in fusion.items()},
         "surface": surface,
-        "surface_summary": seed_statistics({"nfmp": surface}, SURFACE_METRICS)["nfmp"] if surface else {},
+        "surface_summary": seed_statistics({"surface": surface}, SURFACE_METRICS)["surface"] if surface else {},
     }
     report["table"] = format_surface_table(report)
     return report
