@@ -19,7 +19,7 @@ from nfmp.eval.sweep import SweepConfig, run_sweep
 
 TINY_NFMP = (
     "train.steps=4", "train.pixels_per_scene=64", "train.checkpoint_every=4", "tto.steps=2", "tto.pixels_per_scene=64",
-    "model.template.hidden_width=16", "model.motion.hidden_width=16", "model.deformation.hidden_width=8", "model.hyper.hidden_width=8",
+    "model.template.hidden_width=16", "model.motion_field.hidden_width=16", "model.deformation.hidden_width=8", "model.hyper.hidden_width=8",
 )
 SCORES = ("joint_error_deg", "joint_mae_deg", "success_rate")
 """What must be identical across backends (the seconds are not)."""

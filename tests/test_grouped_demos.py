@@ -59,7 +59,7 @@ def test_bad_trajectory_lists_are_refused(tmp_path, entry, message):
         load_dataset(tmp_path / "data")
 
 
-GROUPED_OPTIONS = ["train.trajectory_steps=20", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "model.motion.hidden_width=32"]
+GROUPED_OPTIONS = ["train.trajectory_steps=20", "train.lr_networks=3e-3", "train.lr_embeddings=1e-2", "model.motion_field.hidden_width=32"]
 
 
 def fit_grouped(folder, config, seed: int = 0) -> tuple[NFMPMethod, np.ndarray, np.ndarray]:

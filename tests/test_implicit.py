@@ -228,7 +228,10 @@ def test_a_run_of_format_3_keeps_extracting_with_a_free_start(two_way_dir, tmp_p
     shutil.copytree(two_way_dir, folder)
     tensors, meta = load_checkpoint(folder / "model.safetensors")
     meta["run_version"] = 3
-    del meta["config"]["model"]["implicit"]["hold_start"]
+    model = meta["config"]["model"]  # back to the shape of format 3: every modality's section beside the names
+    motion = model.pop("motion")
+    model.update(scene_modality=model.pop("scene")["name"], motion_modality=motion.pop("name"), motion=model.pop("motion_field"), implicit=motion)
+    del model["implicit"]["hold_start"]
     save_checkpoint(folder / "model.safetensors", tensors, meta)
     assert load_run(folder).model.motion_field.settings.hold_start is False
     assert load_run(two_way_dir).model.motion_field.settings.hold_start is True

@@ -108,7 +108,7 @@ def mixture_errors(run) -> tuple[np.ndarray, np.ndarray]:
         def field_distance(points, code=targets[index]):
             with torch.no_grad():
                 values = model.scene(frame.to_field(points).unsqueeze(0), code.unsqueeze(0))[0]
-            return values[0, :, 0].numpy() * modality.surface.truncation
+            return values[0, :, 0].numpy() * modality.truncation
 
         config = FusionConfig(near_samples=6000, uniform_samples=2000, seed=100 + index)
         scenes.append(signed_distance_samples(field_distance, mesh, SURFACE_BOUNDS, config))

@@ -20,7 +20,7 @@ from nfmp.predict import load_run
 
 TINY_SWEEP = (
     "train.steps=4", "train.pixels_per_scene=64", "train.trajectory_steps=20", "train.checkpoint_every=4",
-    "tto.steps=2", "tto.pixels_per_scene=64", "model.template.hidden_width=16", "model.motion.hidden_width=16",
+    "tto.steps=2", "tto.pixels_per_scene=64", "model.template.hidden_width=16", "model.motion_field.hidden_width=16",
     "model.deformation.hidden_width=8", "model.hyper.hidden_width=8",
 )
 
@@ -126,7 +126,7 @@ def test_train_config_file_refuses_wrong_types(sweep_data, tmp_path, capsys):
     config["train"]["steps"] = "many"
     (tmp_path / "config.json").write_text(json.dumps(config))
     assert main(["train", str(sweep_data[0]), "--config", str(tmp_path / "config.json"), "--out", str(tmp_path / "run")]) == 2
-    assert "config.train.steps must be a int, got 'many'" in capsys.readouterr().err
+    assert "config.train.steps must be of type int, got 'many'" in capsys.readouterr().err
 
 
 def test_sweep_has_help(capsys):

@@ -69,8 +69,10 @@ def test_execute_with_a_trained_run_folder(peg_dir, tmp_path, capsys):
     from nfmp.cli import main
 
     assert main(["train", str(peg_dir), "--out", str(tmp_path / "run"), "--method", "nearest"]) == 0
-    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "run") == 0
+    assert main(["execute", "peg-in-hole", "--data", str(peg_dir), "--trajectories", str(tmp_path / "run")]) == 0
     assert "success: 4/4 = 100.0 %" in capsys.readouterr().out  # the nearest demo of a training scene is its own
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", tmp_path / "run") == 2  # the simulator's
+    assert "replays trajectory files only" in capsys.readouterr().err  # own parser knows no methods
 
 
 def test_execute_without_trajectories_replays_the_experts(peg, peg_dir):
