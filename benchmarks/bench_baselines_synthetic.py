@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from nfmp.data.synthetic import grid_dataset
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.methods import CNMP_PRESETS, METHODS
 
 VALIDATION = dataclasses.replace(CNMP_PRESETS["demo"], selection="validation", lr_decay="none")

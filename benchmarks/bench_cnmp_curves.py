@@ -28,7 +28,7 @@ import torch
 
 from nfmp.config import with_overrides
 from nfmp.data import load_dataset
-from nfmp.eval.metrics import joint_error, unit_factor
+from nfmp.metrics import joint_error, unit_factor
 from nfmp.eval.statistics import machine
 from nfmp.methods import METHODS, CNMPConfig
 

@@ -54,7 +54,7 @@ KINDS = (
 def score(bench: Path, runs: Path, task: str, seed: int) -> list[dict]:
     torch.set_num_threads(1)
     from nfmp.data import load_dataset
-    from nfmp.eval.metrics import joint_error
+    from nfmp.metrics import joint_error
     from nfmp.motions import best_trajectories
     from nfmp.predict import decode_motion, load_run
     from nfmp.sim.execute import execute_trajectories

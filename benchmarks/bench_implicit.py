@@ -24,7 +24,7 @@ import numpy as np
 from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, grid_points
 from nfmp.eval.statistics import machine
-from nfmp.eval.metrics import joint_error, match_modes
+from nfmp.metrics import joint_error, match_modes
 from nfmp.predict import decode_motion, load_run, predict
 from nfmp.train import train
 

@@ -21,7 +21,7 @@ import torch
 
 from nfmp.config import preset, with_overrides
 from nfmp.data import load_dataset
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.eval.oracle import fit_hull_to_motion
 from nfmp.motions import best_trajectories
 from nfmp.predict import decode_motion, load_run

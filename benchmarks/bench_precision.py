@@ -60,7 +60,7 @@ def score_unit(bench: Path, out: Path, task: str, variant: Variant, seed: int, s
     torch.set_num_threads(1)
     from nfmp.config import preset, with_overrides
     from nfmp.data import load_dataset
-    from nfmp.eval.metrics import joint_error
+    from nfmp.metrics import joint_error
     from nfmp.eval.oracle import fit_hull_to_motion
     from nfmp.motions import best_trajectories
     from nfmp.predict import decode_motion, load_run

@@ -28,7 +28,7 @@ from nfmp.config import preset
 from nfmp.data import load_dataset
 from nfmp.errors import NfmpError
 from nfmp.eval.statistics import machine
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.predict import load_run
 from nfmp.replan import ReplanConfig, Replanner
 from nfmp.sim.generate import generate

@@ -44,7 +44,7 @@ from nfmp.data.synthetic import grid_dataset, render_scene  # noqa: E402
 from nfmp.eval.statistics import machine  # noqa: E402
 from nfmp.eval.demo import nearest_demo_error  # noqa: E402
 from nfmp.eval.evaluate import evaluate  # noqa: E402
-from nfmp.eval.metrics import joint_error  # noqa: E402
+from nfmp.metrics import joint_error  # noqa: E402
 from nfmp.methods import METHODS, NFMPMethod  # noqa: E402
 from nfmp.motions import register_motion_modality  # noqa: E402
 from nfmp.predict import load_run, predict  # noqa: E402

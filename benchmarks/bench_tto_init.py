@@ -18,7 +18,7 @@ import numpy as np
 
 from nfmp.config import preset, with_overrides
 from nfmp.data.synthetic import grid_dataset
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.motions import best_trajectories
 from nfmp.predict import decode_motion, load_run
 from nfmp.train import train

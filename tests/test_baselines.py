@@ -13,7 +13,7 @@ import torch
 from nfmp.checkpoint import save_checkpoint
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.methods import CCNMP_PRESETS, CNMP_PRESETS, METHODS, TPCNMP, Method, load_method
 
 DEG = 180.0 / np.pi

@@ -13,7 +13,7 @@ from nfmp.data import Demonstration, DemonstrationSet, Trajectory, load_dataset,
 from nfmp.data.synthetic import expert_motion, grid_points, render_scene
 from nfmp.errors import DatasetError
 from nfmp.eval.evaluate import evaluate
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.methods import METHODS, NFMPMethod
 
 OFFSET = np.array([0.2, 0.0, 0.0])  # the second motion of every scene: the first one shifted on joint 1

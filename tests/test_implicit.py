@@ -15,7 +15,7 @@ from nfmp.config import ModelConfig, with_overrides
 from nfmp.data import Trajectory
 from nfmp.data.synthetic import TWO_WAY_IMPLICIT, expert_motion, grid_dataset, make_dataset
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.eval.metrics import match_modes
+from nfmp.metrics import match_modes
 from nfmp.motions import ImplicitMotion, ImplicitOptions, motion_modality
 from nfmp.motions.implicit import distance_costs
 from nfmp.predict import load_run, predict
@@ -128,7 +128,7 @@ def train_two_way(run_dir, config, seed: int = 0):
 
 def two_way_errors(run) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Over the :data:`UNSEEN` scenes: the mean per-step joint distance (rad) from each side's expert to the mode
-    matched to it (:func:`nfmp.eval.metrics.match_modes`), the same to the mode matched to the other side, and the
+    matched to it (:func:`nfmp.metrics.match_modes`), the same to the mode matched to the other side, and the
     number of modes found."""
     result = predict(run, make_dataset(UNSEEN, sides=(-1, 1)).scene_list())
     right, wrong, counts = [], [], []

@@ -12,7 +12,7 @@ from nfmp.data import write_dataset
 from nfmp.data.synthetic import make_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.figures import save_png
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.replan import ReplanConfig, Replanner
 from nfmp.tto import test_time_optimise as optimise_scenes
 

@@ -15,7 +15,7 @@ from nfmp.config import preset, with_overrides
 from nfmp.data import load_dataset, write_dataset
 from nfmp.data.synthetic import SURFACE_BOUNDS, grid_points, sphere, surface_dataset, surface_scene
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.predict import decode_motion, load_run, render_scenes
 from nfmp.tto import test_time_optimise as optimise_scenes
 from nfmp.motions import best_trajectories

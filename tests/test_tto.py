@@ -9,7 +9,7 @@ import torch
 from nfmp.auto import resolved_config
 from nfmp.config import preset
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.eval.metrics import joint_error
+from nfmp.metrics import joint_error
 from nfmp.eval.oracle import fit_hull_to_motion
 from nfmp.methods import NFMPMethod
 from nfmp.motions import best_trajectories

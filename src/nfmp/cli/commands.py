@@ -185,7 +185,7 @@ def evaluate(args: argparse.Namespace) -> int:
 
 
 def replan(args: argparse.Namespace) -> int:
-    from nfmp.eval.metrics import joint_error
+    from nfmp.metrics import joint_error
     from nfmp.ood import Verdict
     from nfmp.predict import load_run
     from nfmp.predictions import check_output_path, write_predictions

@@ -3,7 +3,7 @@
 For every task: generate (or reuse) a training grid and the test sets, fit every method with every seed, predict
 the trajectory of every scene of the training grid (**reconstruction**: the demos the method was fitted on) and of
 every test set (**generalisation**: unseen scenes), score the joint error and the joint MAE
-(:mod:`nfmp.eval.metrics`, degrees), replay every prediction in simulation (:func:`nfmp.sim.execute.execute_trajectories`)
+(:mod:`nfmp.metrics`, degrees), replay every prediction in simulation (:func:`nfmp.sim.execute.execute_trajectories`)
 and write the table, the results and the figures. The output folder::
 
     benchmark.json                   the settings that decide the data and the runs (another benchmark's are refused)

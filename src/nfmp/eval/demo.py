@@ -18,9 +18,9 @@ from nfmp.config import Config, preset
 from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.eval.evaluate import Evaluation, evaluate
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
-from nfmp.eval.metrics import joint_error, unit_factor
 from nfmp.methods import Method, load_method
 from nfmp.methods.reference import nearest_scene_indices
+from nfmp.metrics import joint_error, unit_factor
 from nfmp.train import train
 
 DEMO_TASK = "peg-in-hole"

@@ -13,8 +13,8 @@ import numpy as np
 
 from nfmp.data import DemonstrationSet
 from nfmp.errors import DatasetError
-from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
 from nfmp.methods import Method, MethodPrediction, load_method
+from nfmp.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
 
 
 @dataclass

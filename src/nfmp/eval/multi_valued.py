@@ -28,10 +28,10 @@ import numpy as np
 
 from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import bordered, image_grid, save_png
-from nfmp.eval.metrics import match_modes
 from nfmp.eval.runner import fit_or_reuse, generated_dataset, simulator_world
 from nfmp.eval.statistics import mean_std, seed_statistics
 from nfmp.methods import Method, MethodPrediction, load_method
+from nfmp.metrics import match_modes
 from nfmp.predict import decode_motion
 
 TASK = "pick-place-wall"

@@ -11,9 +11,9 @@ import numpy as np
 
 from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
-from nfmp.eval.metrics import unit_factor
 from nfmp.eval.statistics import mean_std
 from nfmp.methods import METHODS, Method
+from nfmp.metrics import unit_factor
 
 FIGURE_SCENES = 6
 """Scenes per set shown in the reconstruction figure."""

@@ -17,8 +17,8 @@ from pathlib import Path
 
 from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.errors import ConfigError
-from nfmp.eval.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
 from nfmp.methods import METHODS, Method, load_method
+from nfmp.metrics import joint_error, joint_mae, nearest_trajectories, unit_factor
 from nfmp.runs import MODEL_FILE
 
 TASK_NAMES = ("peg-in-hole", "wall-avoidance", "pick-place-wall", "tilted-box")

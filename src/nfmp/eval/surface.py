@@ -36,10 +36,10 @@ from nfmp.codecs import scene_codec
 from nfmp.codecs.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
 from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import image_grid, plot_trajectories, save_png
-from nfmp.eval.metrics import unit_factor
 from nfmp.eval.runner import fit_or_reuse, generated_dataset, score_sets, simulator_world
 from nfmp.eval.statistics import mean_std, seed_statistics
 from nfmp.methods import METHODS, Method, load_method
+from nfmp.metrics import unit_factor
 from nfmp.scenes.sdf import BoxFrame
 
 TASK = "tilted-box"

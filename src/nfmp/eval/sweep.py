@@ -36,7 +36,6 @@ from nfmp.config import Config, preset, with_overrides
 from nfmp.data import DemonstrationSet, load_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.backends import Backend, Unit, run_units
-from nfmp.eval.metrics import unit_factor
 from nfmp.eval.runner import (
     EVALUATION_FILE,
     TASK_NAMES,
@@ -48,6 +47,7 @@ from nfmp.eval.runner import (
 )
 from nfmp.eval.statistics import machine, mean_std, metric_statistics
 from nfmp.methods import METHODS
+from nfmp.metrics import unit_factor
 from nfmp.runs import RUN_FILE
 
 SETTINGS_FILE = "sweep.json"

@@ -18,7 +18,6 @@ from nfmp.checkpoint import load_module_state
 from nfmp.data import DemonstrationSet
 from nfmp.device import resolve_device
 from nfmp.errors import ConfigError, DatasetError
-from nfmp.eval.metrics import joint_error
 from nfmp.methods.base import (
     Method,
     normalise_task_parameters,
@@ -31,6 +30,7 @@ from nfmp.methods.cnmp.encoders import ImageEncoder, image_normalisation
 from nfmp.methods.cnmp.network import CNMP
 from nfmp.methods.cnmp.training import CNMPTrainer
 from nfmp.methods.prediction import MethodPrediction
+from nfmp.metrics import joint_error
 
 _MIN_TRAJECTORY_SCALE = 1e-3
 _PREDICT_BATCH = 64
