@@ -226,6 +226,14 @@ def test_fuse_command_writes_a_scene_the_modality_reads(views, tmp_path, capsys)
     assert np.allclose(written.vertices, scene.mesh.vertices) and len(written.faces) > 10000
     assert main(["fuse", str(tmp_path / "scan"), "--out", str(tmp_path / "bad"), "--bounds", "0", "0", "0", "0", "1", "1"]) == 2
     assert "every low must be below its high" in capsys.readouterr().err
+    spec = json.loads((tmp_path / "scan" / "cameras.json").read_text())
+    del spec["bounds"]  # a camera file without the box: --bounds gives it (it was demanded from the file first)
+    (tmp_path / "scan" / "cameras.json").write_text(json.dumps(spec))
+    assert main(["fuse", str(tmp_path / "scan"), "--out", str(tmp_path / "none"), "--samples", "3000", "1000"]) == 2
+    assert "gives no fusion bounds" in capsys.readouterr().err and not (tmp_path / "none").exists()
+    box = [str(v) for v in np.asarray(FUSION_BOUNDS).ravel()]
+    assert main(["fuse", str(tmp_path / "scan"), "--out", str(tmp_path / "boxed"), "--samples", "3000", "1000", "--bounds", *box]) == 0
+    assert np.array_equal(scene_modality("sdf").read(tmp_path / "boxed" / "sdf.npz").bounds, FUSION_BOUNDS)
 
 
 def test_meshes_of_a_trained_surface_field_have_the_right_volume(surface_run):

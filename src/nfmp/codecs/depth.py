@@ -136,9 +136,10 @@ def write_depth(depth: np.ndarray, path: str | os.PathLike) -> None:
     Image.fromarray(np.clip(millimetres, 0, 65535).astype(np.uint16)).save(path)
 
 
-def read_cameras(path: str | os.PathLike, depth_dir: str | os.PathLike | None = None) -> tuple[list[DepthView], np.ndarray]:
+def read_cameras(path: str | os.PathLike, depth_dir: str | os.PathLike | None = None) -> tuple[list[DepthView], np.ndarray | None]:
     """The depth views a ``cameras.json`` lists (depth files relative to ``depth_dir``, default its folder) and
-    its fusion box ``bounds (2, 3)``; :class:`DatasetError` naming the file and entry on any problem."""
+    its fusion box ``bounds (2, 3)`` (``None`` where the file gives none: the caller names the box); a
+    :class:`DatasetError` naming the file and entry on any problem."""
     path = Path(path)
     folder = Path(depth_dir) if depth_dir is not None else path.parent
     if not path.is_file():
@@ -149,7 +150,7 @@ def read_cameras(path: str | os.PathLike, depth_dir: str | os.PathLike | None = 
         raise DatasetError(path, f"not valid JSON ({err})") from None
     if not isinstance(spec, dict) or spec.get("format") != CAMERAS_FORMAT or spec.get("version") != CAMERAS_VERSION:
         raise DatasetError(path, f"expected an object with format {CAMERAS_FORMAT!r} and version {CAMERAS_VERSION}")
-    bounds = _bounds(spec.get("bounds"), path)
+    bounds = None if spec.get("bounds") is None else _bounds(spec["bounds"], path)
     cameras = spec.get("cameras")
     if not isinstance(cameras, list) or not cameras:
         raise DatasetError(path, "cameras must be a non-empty list")

@@ -160,8 +160,12 @@ def fuse_scene(views: Sequence[DepthView], bounds: np.ndarray, config: FusionCon
 def fuse_folder(depth_dir: Path, cameras: Path | None = None, bounds: np.ndarray | None = None, config: FusionConfig = FusionConfig()) -> tuple[SurfaceSamples, int]:
     """The surface scene of the depth images of ``depth_dir`` (:func:`fuse_scene`), as ``cameras``
     (default ``depth_dir/cameras.json``) lists them, in the fusion box ``bounds (2, 3)`` (default: the file's), and
-    how many views it fused; :class:`ConfigError` for bounds whose low is not below their high."""
-    views, listed = read_cameras(cameras or depth_dir / "cameras.json", depth_dir)
+    how many views it fused; :class:`ConfigError` for bounds whose low is not below their high, or for no bounds
+    in either place."""
+    path = cameras or depth_dir / "cameras.json"
+    views, listed = read_cameras(path, depth_dir)
+    if bounds is None and listed is None:
+        raise ConfigError(f"{path} gives no fusion bounds; name the box to fuse in (nfmp fuse --bounds X0 Y0 Z0 X1 Y1 Z1, m)")
     if bounds is not None:
         bounds = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
         if not (bounds[1] > bounds[0]).all():
