@@ -214,3 +214,14 @@ def test_cnmp_stops_when_validation_stops_improving_and_keeps_the_best_weights(d
     predicted = method.predict(None, data[0].task_parameter_matrix()[held_out], STEPS).trajectories
     error = joint_error(predicted, data[0].trajectories(STEPS)[held_out]).mean()
     assert error == pytest.approx(info["best_validation_error"], rel=1e-5)
+
+
+def test_evaluate_names_a_position_error_in_metres_and_a_joint_error_in_degrees(tmp_path):
+    from nfmp.eval.evaluate import evaluate
+
+    joints, positions = grid_dataset(2, 8, 20), grid_dataset(2, 8, 20)
+    positions.units = "m"  # tool positions, as the multi-valued task learns them
+    for name, dataset, header in (("joints", joints, "| demo | joint error (deg) |"), ("positions", positions, "| demo | position error (m) |")):
+        method = METHODS["nearest"].from_preset("demo")
+        method.fit(dataset, tmp_path / name, show_progress=False)
+        assert evaluate(method, dataset).table().startswith(header)

@@ -73,7 +73,8 @@ class Evaluation:
     def table(self) -> str:
         """A Markdown table: one row per demo and an overall row."""
         u, scene, flags = self.unit, self.reconstruction_error is not None, self.in_distribution
-        header = f"| demo | joint error ({u}) | " + " | ".join(f"{j} MAE" for j in self.joint_names) + (" | scene MSE" if scene else "")
+        what = "joint error" if u == "deg" else "position error"  # tool positions (m) are no joints
+        header = f"| demo | {what} ({u}) | " + " | ".join(f"{j} MAE" for j in self.joint_names) + (" | scene MSE" if scene else "")
         header += " | in distribution |" if flags is not None else " |"
         rule = "|" + "---|" * (2 + len(self.joint_names) + scene + (flags is not None))
         count = len(self.demo_names)
