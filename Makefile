@@ -4,27 +4,38 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 # The CPU build of torch; override e.g. TORCH_SPEC='torch>=2.4' to take whatever your index offers.
 TORCH_SPEC ?= torch==2.13.0
-STAMP := $(VENV)/.nfmp-installed
+# What each target needs: the demo the simulator alone; the tests every extra (surfaces, Ray, pytest).
+DEMO_EXTRAS := sim
+TEST_EXTRAS := sim,surface,dev,cluster
+DEMO_STAMP := $(VENV)/.nfmp-installed-demo
+TEST_STAMP := $(VENV)/.nfmp-installed-test
 # Not named PIP_*: pip reads PIP_<OPTION> from the environment, and make exports command-line variables.
 PIP_FLAGS ?= -q
 
 .PHONY: demo test install benchmark clean
 
-install: $(STAMP)
+install: $(TEST_STAMP)
 
-$(STAMP): pyproject.toml
+$(PY):
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_FLAGS) "$(TORCH_SPEC)"
-	$(PY) -m pip install $(PIP_FLAGS) -e ".[sim,surface,dev,cluster]"
-	touch $(STAMP)
 
-demo: $(STAMP)
+$(DEMO_STAMP): pyproject.toml | $(PY)
+	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_FLAGS) "$(TORCH_SPEC)"
+	$(PY) -m pip install $(PIP_FLAGS) -e ".[$(DEMO_EXTRAS)]"
+	touch $(DEMO_STAMP)
+
+$(TEST_STAMP): pyproject.toml | $(PY)
+	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_FLAGS) "$(TORCH_SPEC)"
+	$(PY) -m pip install $(PIP_FLAGS) -e ".[$(TEST_EXTRAS)]"
+	touch $(TEST_STAMP) $(DEMO_STAMP)
+
+demo: $(DEMO_STAMP)
 	$(PY) -m nfmp demo --out demo_output
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(PY) -m pytest -q
 
-benchmark: $(STAMP)
+benchmark: $(TEST_STAMP)
 	$(PY) benchmarks/bench_core.py
 
 clean:
