@@ -68,6 +68,8 @@ def test_predict_rejects_unknown_format_and_missing_scene(run_dir, folders, tmp_
     assert "unknown output format" in capsys.readouterr().err
     assert main(["predict", str(run_dir), "--scene", str(tmp_path / "none.png"), "--out", str(tmp_path / "x.csv")]) == 2
     assert "none.png: scene file does not exist" in capsys.readouterr().err
+    assert main(["predict", str(run_dir), "--scene", str(tmp_path), "--out", str(tmp_path / "p.csv")]) == 2
+    assert "is a folder, not a scene file; a rgb scene is a file such as its scene.png" in capsys.readouterr().err
 
 
 def test_evaluate_writes_the_metrics(run_dir, folders, tmp_path, capsys):

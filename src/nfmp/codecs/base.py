@@ -31,6 +31,14 @@ class SceneCodec(ABC):
     file_name: ClassVar[str]
     one_signature: ClassVar[bool] = False
 
+    def check_file(self, path: Path) -> None:
+        """Refuse a ``path`` that is no file, saying whether it is missing or a folder (and which file of a demo
+        folder the scene is)."""
+        if path.is_dir():
+            raise DatasetError(path, f"is a folder, not a scene file; a {self.name} scene is a file such as its {self.file_name}")
+        if not path.is_file():
+            raise DatasetError(path, "scene file does not exist")
+
     @abstractmethod
     def read(self, path: Path) -> Any:
         """Read one observation file; raise :class:`DatasetError` naming ``path`` if it is missing or unreadable."""

@@ -22,8 +22,7 @@ class ImageCodec(SceneCodec):
     def read(self, path: Path) -> np.ndarray:
         """A PNG or JPEG file as ``(H, W, 3)`` uint8 (RGBA, grey and palette images are converted)."""
         path = Path(path)
-        if not path.is_file():
-            raise DatasetError(path, "scene file does not exist")
+        self.check_file(path)
         try:
             with Image.open(path) as image:
                 image.load()

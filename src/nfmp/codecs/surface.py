@@ -63,8 +63,7 @@ class SurfaceCodec(SceneCodec):
     def read(self, path: Path) -> SurfaceSamples:
         """``sdf.npz`` (never unpickled) and the ``mesh.ply`` beside it, if any."""
         path = Path(path)
-        if not path.is_file():
-            raise DatasetError(path, "scene file does not exist")
+        self.check_file(path)
         try:
             with np.load(path, allow_pickle=False) as archive:
                 missing = [name for name in _ARRAYS if name not in archive.files]
