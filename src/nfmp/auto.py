@@ -31,13 +31,13 @@ def resolved_config(config: Config, scene_modality: str) -> Config:
         scene = SceneOptions.defaults(scene_modality)
     elif scene.name != scene_modality:
         raise ConfigError(f"model.scene.name is {scene.name!r} but the dataset's scenes are {scene_modality!r}")
-    blendable = SCENE_MODALITIES.lookup(scene.name).blendable
+    modality = SCENE_MODALITIES.lookup(scene.name)
     train, tto = config.train, config.tto
     if train.final_lr_fraction == AUTO:
         measured = scene.name == "rgb" and config.model.motion.name == "explicit"
         train = dataclasses.replace(train, final_lr_fraction=AUTO_FINAL_LR_FRACTION if measured else 1.0)
     if tto.objective == AUTO:
-        tto = dataclasses.replace(tto, objective="blend" if blendable else "field")
-    elif tto.objective == "blend" and not blendable:
-        raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {scene.name!r} scene modality has none: use 'field' or 'auto'")
+        tto = dataclasses.replace(tto, objective="blend" if modality.blendable else "field")
+    elif tto.objective == "blend":
+        modality.require_blendable()
     return config.replace(model=dataclasses.replace(config.model, scene=scene), train=train, tto=tto)

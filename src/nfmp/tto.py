@@ -31,7 +31,7 @@ from nfmp.device import precision_context
 from nfmp.errors import ConfigError
 from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP
-from nfmp.scenes import SceneBank, SceneModality
+from nfmp.scenes import SceneBank
 from nfmp.scenes.batch import SceneBatch
 
 WARM_START_FLOOR = 1e-6
@@ -135,11 +135,6 @@ def test_time_optimise(
     )
 
 
-def _check_blendable(modality: SceneModality) -> None:
-    if not modality.blendable:
-        raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {modality.name!r} scene modality has none: use 'field' or 'auto'")
-
-
 def _warm_start_logits(weights: np.ndarray | torch.Tensor, count: int, train_count: int, config: TTOConfig) -> torch.Tensor:
     """Logits ``(count, train_count)`` whose softmax is ``weights`` (floored at :data:`WARM_START_FLOOR`), or a
     :class:`ConfigError` naming what is wrong with them."""
@@ -217,7 +212,7 @@ def blend_basis(model: NFMP, scenes: SceneBatch, config: TTOConfig) -> torch.Ten
     ``modality.blend_features`` (blur ``config.blur``). Computed once per model and scene size, and reused for
     every scene (:class:`nfmp.replan.Replanner` keeps it)."""
     modality = scenes.modality
-    _check_blendable(modality)
+    modality.require_blendable()
     codes = model.embeddings.detach()
     coords, _ = scenes.bank.everything(0)
     with torch.no_grad(), precision_context(codes.device, config.precision, "tto.precision")():

@@ -19,7 +19,7 @@ import torch
 
 from nfmp.codecs import SceneCodec
 from nfmp.config import SceneOptions
-from nfmp.errors import CheckpointError
+from nfmp.errors import CheckpointError, ConfigError
 
 FieldEvaluator = Callable[[torch.Tensor], torch.Tensor]
 """``coords (P, coord_dim) -> values (M, P, value_dim)``: a trained scene field for M embeddings."""
@@ -43,6 +43,12 @@ class SceneModality(SceneCodec):
         """``settings``: the ``model.scene`` section of a config (``None``: the defaults, enough to read, write and
         validate observations), checked to be this modality's by :meth:`nfmp.config.ModalityOptions.taken_by`."""
         self.settings = type(self).options.taken_by(settings, self.name)
+
+    @classmethod
+    def require_blendable(cls) -> None:
+        """Refuse the ``blend`` TTO objective for a modality without :meth:`blend_features`."""
+        if not cls.blendable:
+            raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {cls.name!r} scene modality has none: use 'field' or 'auto'")
 
     @abstractmethod
     def bank(self, observations: Sequence[Any]) -> SceneBank:
