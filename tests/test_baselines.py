@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from nfmp.checkpoint import save_checkpoint
+from nfmp.data import Trajectory
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
 from nfmp.metrics import joint_error
@@ -225,3 +226,21 @@ def test_evaluate_names_a_position_error_in_metres_and_a_joint_error_in_degrees(
         method = METHODS["nearest"].from_preset("demo")
         method.fit(dataset, tmp_path / name, show_progress=False)
         assert evaluate(method, dataset).table().startswith(header)
+
+
+def test_cnmp_predicts_a_column_that_never_varies_as_its_constant(data, tmp_path):
+    train, _ = data
+    constant = dataclasses.replace(
+        train,
+        joint_names=[*train.joint_names, "held"],
+        demos=[
+            dataclasses.replace(d, trajectories=[Trajectory(np.column_stack([t.values, np.full(len(t.values), 0.25)]), t.times) for t in d.trajectories])
+            for d in train.demos
+        ],
+    )
+    method = TPCNMP(dataclasses.replace(TPCNMP.presets["demo"], steps=30))
+    method.fit(constant, tmp_path / "run", show_progress=False)
+    assert method.varying.tolist() == [True, True, True, False]
+    assert method.model.decoder.shape.out_dim == 6  # mean and deviation of the 3 varying columns
+    predicted = load_method(tmp_path / "run").predict(None, constant.task_parameter_matrix(), 20).trajectories
+    assert predicted.shape == (9, 20, 4) and np.all(predicted[..., 3] == np.float32(0.25))

@@ -104,3 +104,15 @@ def test_a_format_7_run_kept_its_learning_rates_constant():
     del old["train"]["final_lr_fraction"]
     upgraded = upgrade_meta({"run_version": 7, "method": "nfmp", "config": old, "dataset": {}}, "old-run")
     assert upgraded["run_version"] == RUN_VERSION and Config.from_dict(upgraded["config"]).train.final_lr_fraction == 1.0
+
+
+def test_a_format_9_run_learned_the_recorded_columns():
+    old = json.loads(json.dumps(preset("demo").to_dict()))
+    del old["model"]["motion_space"]
+    upgraded = upgrade_meta({"run_version": 9, "method": "nfmp", "config": old, "dataset": {}}, "old-run")
+    assert Config.from_dict(upgraded["config"]).model.motion_space == "recorded"
+    cnmp = upgrade_meta({"run_version": 9, "method": "tp-cnmp", "config": {"steps": 5}, "dataset": {}}, "old-run")
+    assert cnmp["config"]["motion_space"] == "recorded"
+    nearest = upgrade_meta({"run_version": 9, "method": "nearest", "config": {"preset": "demo"}, "dataset": {}}, "old-run")
+    assert "motion_space" not in nearest["config"]
+    assert load_method(LEGACY / "tp-cnmp").config.motion_space == "recorded"  # and it loads with every column learned

@@ -5,7 +5,10 @@ inference override still holds one).
 - ``train.final_lr_fraction``: :data:`AUTO_FINAL_LR_FRACTION` for explicit motion from RGB images, 1 (constant
   learning rates) otherwise;
 - ``tto.objective``: ``blend`` where the scene modality is :attr:`nfmp.scenes.SceneModality.blendable` (RGB
-  images), ``field`` otherwise.
+  images), ``field`` otherwise;
+- ``tto.motion``: ``vertices`` for the ``blend`` objective with the explicit motion field, ``embedding`` otherwise;
+- ``motion_space`` of every method that has one (:func:`resolved_motion_space`): ``tool`` for a dataset with a
+  robot description, ``recorded`` otherwise.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 from nfmp.config import AUTO, Config, SceneOptions
+from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
 from nfmp.scenes import SCENE_MODALITIES
 
@@ -40,4 +44,16 @@ def resolved_config(config: Config, scene_modality: str) -> Config:
         tto = dataclasses.replace(tto, objective="blend" if modality.blendable else "field")
     elif tto.objective == "blend":
         modality.require_blendable()
+    if tto.motion == AUTO:
+        tto = dataclasses.replace(tto, motion="vertices" if tto.objective == "blend" and config.model.motion.name == "explicit" else "embedding")
     return config.replace(model=dataclasses.replace(config.model, scene=scene), train=train, tto=tto)
+
+
+def resolved_motion_space(requested: str, dataset: DemonstrationSet) -> str:
+    """``recorded`` or ``tool`` for a method asked for ``requested`` (:data:`nfmp.config.MOTION_SPACES`) on
+    ``dataset``: ``auto`` learns tool poses where the dataset has a robot description (the peg-in-hole task is
+    linear in the tool's space, not in joint space: BENCHMARKS.md, "Tool space"). ``tool`` without a robot
+    description is refused when the method builds its :class:`nfmp.kinematics.tool_space.ToolSpace`."""
+    if requested == AUTO:
+        return "tool" if dataset.robot is not None else "recorded"
+    return requested

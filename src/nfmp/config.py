@@ -21,6 +21,9 @@ from nfmp.fields.config import FieldConfig, HyperConfig
 
 AUTO = "auto"
 """The value of an option that is chosen at training from the data (:func:`nfmp.auto.resolved_config`)."""
+MOTION_SPACES = (AUTO, "recorded", "tool")
+"""What a method's motion model learns (``model.motion_space`` of NFMP, ``motion_space`` of the CNMP baselines):
+the dataset's own columns, or tool poses (:mod:`nfmp.kinematics`); ``auto`` chooses by the dataset."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,12 @@ class ModelConfig:
     coarse-to-fine schedule (:class:`nfmp.fields.CoarseToFine`) is open. All fields share one schedule in absolute
     frequency: band j of any field opens when band j of the field with the most bands does, so the deformation's
     few bands open early.
+
+    ``motion_space`` is what the motion field learns: ``recorded`` the dataset's own columns (joint angles, or the
+    positions of a position dataset), ``tool`` the tool poses forward kinematics gives for a joint dataset with a
+    robot description (:mod:`nfmp.kinematics`; prediction turns them back into joints by inverse kinematics);
+    ``auto`` (the default) is ``tool`` for a dataset with a robot description and ``recorded`` otherwise
+    (:func:`nfmp.auto.resolved_motion_space`).
     """
 
     scene: SceneOptions = SceneOptions()
@@ -118,6 +127,7 @@ class ModelConfig:
     motion_field: FieldConfig = FieldConfig(128, 3, 8)
     hyper: HyperConfig = HyperConfig()
     open_bands_at: float = 1.0 / 3.0
+    motion_space: str = AUTO
 
 
 @dataclass(frozen=True)
@@ -178,6 +188,7 @@ class TrainConfig:
 
 TTO_INITS = ("uniform", "best-demo")
 TTO_OBJECTIVES = ("auto", "field", "blend")
+TTO_MOTIONS = ("auto", "embedding", "vertices")
 
 
 @dataclass(frozen=True)
@@ -200,6 +211,12 @@ class TTOConfig:
     a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``blend``
     needs scenes on one grid (RGB images); ``auto`` (the default) is resolved at training
     (:func:`nfmp.auto.resolved_config`): ``blend`` for them and ``field`` otherwise.
+
+    ``motion`` is how the motion follows from the weights ``w``: ``embedding`` (the paper's) decodes the motion
+    field at the hull embedding ``w · Z``; ``vertices`` decodes it at every training embedding and blends those
+    motions with ``w``, as the ``blend`` objective blends their scenes, so that the motion is as linear between the
+    demonstrations as the scene's explanation (single-valued motion fields only). ``auto``: ``vertices`` for the
+    ``blend`` objective with the explicit motion field, ``embedding`` otherwise.
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -214,7 +231,10 @@ class TTOConfig:
     seed: int = 0
     precision: str = "fp32"
     objective: str = AUTO
-    blur: float = 0.08
+    # 0.16 of the side reads the peg-in-hole box position to 2-5 mm (median), against 4-9 mm at the 0.08 chosen
+    # before motions were learned in tool space (BENCHMARKS.md, "Tool space"); wall avoidance succeeds alike.
+    blur: float = 0.16
+    motion: str = AUTO
 
 
 @dataclass(frozen=True)
@@ -245,6 +265,7 @@ class Config:
         checks = [
             (m.embedding_dim >= 1, "model.embedding_dim must be >= 1"),
             (0.0 < m.open_bands_at <= 1.0, "model.open_bands_at must be in (0, 1]"),
+            (m.motion_space in MOTION_SPACES, f"model.motion_space must be one of {', '.join(MOTION_SPACES)}, got {m.motion_space!r}"),
             (t.steps >= 1, "train.steps must be >= 1"),
             (t.pixels_per_scene >= 1, "train.pixels_per_scene must be >= 1"),
             (t.trajectory_steps >= 2, "train.trajectory_steps must be >= 2"),
@@ -260,6 +281,7 @@ class Config:
             (o.starts >= 1, "tto.starts must be >= 1"),
             (o.objective in TTO_OBJECTIVES, f"tto.objective must be one of {TTO_OBJECTIVES}, got {o.objective!r}"),
             (0.0 < o.blur <= 1.0, f"tto.blur must be in (0, 1] (a share of the scene's size), got {o.blur}"),
+            (o.motion in TTO_MOTIONS, f"tto.motion must be one of {TTO_MOTIONS}, got {o.motion!r}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
         problems = [message for ok, message in checks if not ok]

@@ -22,6 +22,7 @@ from nfmp.config import Config, TTOConfig
 from nfmp.data import DatasetSummary
 from nfmp.device import resolve_device
 from nfmp.errors import CheckpointError, ConfigError
+from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.model import NFMP, ModelSpec
 from nfmp.motions import MotionSolutions, best_trajectories
 from nfmp.ood import Calibration, Verdict
@@ -43,6 +44,8 @@ class TrainedRun:
         path: the weights file it came from.
         calibration: the out-of-distribution calibration (:mod:`nfmp.ood`; ``None``: a run from before
             calibration, or trained on a single scene; ``nfmp calibrate`` adds it).
+        tool_space: for a run whose motion field learned tool poses, their kinematics (:meth:`ToolSpace.joint_motion`
+            turns :func:`predict`'s tool paths into joints); ``None`` for one that learned the dataset's columns.
     """
 
     model: NFMP
@@ -50,6 +53,7 @@ class TrainedRun:
     dataset: DatasetSummary
     path: Path
     calibration: Calibration | None = None
+    tool_space: ToolSpace | None = None
 
     @classmethod
     def restore(cls, tensors: dict[str, torch.Tensor], meta: dict, path: Path, device: str = "cpu") -> TrainedRun:
@@ -59,6 +63,7 @@ class TrainedRun:
             config = resolved_config(config, config.model.scene.name)  # an old run's tto.objective may still be auto
             spec = ModelSpec(**meta["spec"])
             dataset = DatasetSummary.from_dict(meta["dataset"], str(path))
+            tool_space = ToolSpace.from_state(meta["tool_space"], str(path)) if "tool_space" in meta else None
         except (KeyError, TypeError, ConfigError) as err:
             raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
         try:
@@ -71,7 +76,7 @@ class TrainedRun:
         load_module_state(model, tensors, "model.", str(path))
         model.eval().requires_grad_(False)
         calibration = Calibration.from_state(tensors, meta, model.scene_modality, str(path))
-        return cls(model.to(resolve_device(device)), config, dataset, path, calibration)
+        return cls(model.to(resolve_device(device)), config, dataset, path, calibration, tool_space)
 
     @property
     def modality(self) -> SceneModality:
@@ -84,7 +89,8 @@ class TrainedRun:
 
 @dataclass
 class Prediction:
-    """Motions decoded for M scenes.
+    """Motions decoded for M scenes, in the run's motion space (tool poses ``(M, T, 9)`` for a run with a
+    :attr:`TrainedRun.tool_space`).
 
     Attributes:
         trajectories: ``(M, T, n)`` the best (lowest-cost) trajectory of each scene at ``times (T,)``.
@@ -132,14 +138,23 @@ def predict(
     batch = SceneBatch(run.modality, scenes)
     tto = run.config.tto if tto is None else resolved_config(run.config.replace(tto=tto), run.modality.name).tto
     result = test_time_optimise(run.model, batch, tto, show_progress=show_progress)
-    return decoded_prediction(run, batch, result, steps, init)
+    return decoded_prediction(run, batch, result, steps, init, tto)
 
 
-def decoded_prediction(run: TrainedRun, scenes: SceneBatch, result: TTOResult, steps: int, init: np.ndarray | None = None) -> Prediction:
-    """The :class:`Prediction` of M ``scenes`` from their TTO ``result``: the motions at ``steps`` time steps
-    (:func:`decode_motion`, from ``init (M, steps, n)`` where given) and, for a calibrated run, the
-    out-of-distribution verdict."""
-    solutions, times = decode_motion(run.model, result.embeddings, steps, init)
+def decoded_prediction(
+    run: TrainedRun, scenes: SceneBatch, result: TTOResult, steps: int, init: np.ndarray | None = None, tto: TTOConfig | None = None
+) -> Prediction:
+    """The :class:`Prediction` of M ``scenes`` from their TTO ``result``: the motions at ``steps`` time steps and,
+    for a calibrated run, the out-of-distribution verdict. The motions follow ``tto.motion`` (default: the run's):
+    :func:`decode_motion` at the TTO embeddings (from ``init (M, steps, n)`` where given), or
+    :func:`blended_motion` of the TTO weights."""
+    motion = (run.config.tto if tto is None else tto).motion
+    if motion == "vertices":
+        if init is not None:
+            raise ConfigError("tto.motion 'vertices' blends the training scenes' motions and takes no init trajectory")
+        solutions, times = blended_motion(run.model, result.weights, steps)
+    else:
+        solutions, times = decode_motion(run.model, result.embeddings, steps, init)
     calibration = run.calibration
     verdict = None if calibration is None else calibration.judge(scenes, result.reconstruction_error)
     return Prediction(best_trajectories(solutions), times, result, solutions, verdict)
@@ -151,6 +166,17 @@ def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int, init: np.nd
     if steps < 2:
         raise ConfigError(f"need at least 2 time steps, got {steps}")
     return model.motion_field.decode(embeddings, steps, init), np.linspace(0.0, 1.0, steps)
+
+
+def blended_motion(model: NFMP, weights: np.ndarray, steps: int) -> tuple[list[MotionSolutions], np.ndarray]:
+    """``tto.motion`` ``vertices``: the motion decoded at every training embedding, blended with each scene's convex
+    ``weights (M, N_train)``, one trajectory per scene (cost 0), and the times ``(steps,)``; a motion field that
+    gives several trajectories per scene is refused."""
+    vertices, times = decode_motion(model, model.embeddings.detach(), steps)
+    if any(len(solution.costs) != 1 for solution in vertices):
+        raise ConfigError(f"tto.motion 'vertices' blends one motion per training scene; the {model.motion_field.name} motion field gives several (use tto.motion=embedding)")
+    blended = np.tensordot(np.asarray(weights, dtype=np.float64), best_trajectories(vertices), 1)
+    return [MotionSolutions(trajectory[None], np.zeros(1)) for trajectory in blended], times
 
 
 def render_scenes(run: TrainedRun, embeddings: torch.Tensor, signature: list | None = None) -> list[Any]:

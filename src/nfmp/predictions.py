@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from nfmp.errors import ConfigError, UnsafeOutputError
+from nfmp.kinematics import TOOL_POSE_NAMES
+from nfmp.kinematics.tool_space import JointMotion
 from nfmp.motions import MotionSolutions
 from nfmp.ood import Verdict
 
@@ -40,6 +42,7 @@ def write_predictions(
     time_unit: str = "normalised",
     verdict: Verdict | None = None,
     modes: list[MotionSolutions] | None = None,
+    tool_motion: JointMotion | None = None,
 ) -> list[Path]:
     """Write ``trajectories (S, T, n)`` (joint values in ``units``) at ``times (T,)`` (in ``time_unit``:
     ``normalised`` for [0, 1], or ``s``); returns the files written. Non-finite trajectories are refused
@@ -49,14 +52,18 @@ def write_predictions(
     test-time optimisation, convex weights on the training embeddings); other methods have neither.
     ``verdict`` is the out-of-distribution flag of a calibrated NFMP run (:class:`nfmp.ood.Verdict`).
     ``modes``: every mode of each scene (:class:`nfmp.motions.MotionSolutions`, best first, ``trajectories`` then
-    being each scene's first) to write them all, with their costs.
+    being each scene's first) to write them all, with their costs. ``tool_motion``: for a method fitted in tool
+    space, the predicted tool path of each scene's ``trajectories`` and the inverse kinematics' residual per row.
 
     - ``.json``: ``{"joint_names", "units", "times", "trajectories" (S, T, n), "scenes": [{"scene",
       "reconstruction_mse", "scene_error_bound", "novelty_limit", "novelty", "in_distribution", "weights"}]}``
       (``novelty`` and its limit where the run has a scene support); with ``modes``, each scene also has
-      ``"modes": [{"cost", "trajectory" (T, n)}, ...]``;
+      ``"modes": [{"cost", "trajectory" (T, n)}, ...]``; with ``tool_motion``, ``"tool_pose_names"`` and per scene
+      ``"tool_path" (T, 9)``, ``"ik_position_residual_m" (T,)`` and ``"ik_rotation_residual_rad" (T,)``;
     - ``.csv``: long format, one row per scene and time step: ``scene, [mode, cost,] [reconstruction_mse,
-      [in_distribution,]] t, <joints...>`` (``in_distribution`` is ``true`` or ``false``; ``mode`` 0 is the best);
+      [in_distribution,]] t, <joints...>[, <tool pose...>, ik_position_residual_m, ik_rotation_residual_rad]``
+      (``in_distribution`` is ``true`` or ``false``; ``mode`` 0 is the best; the tool columns with ``tool_motion``
+      and one trajectory per scene);
     - ``.npy``: the ``(S, T, n)`` array, with the scene names, times and errors in a sidecar ``<name>.json`` (which
       replaces an earlier sidecar, but never another file); one trajectory per scene only (no ``modes``).
     """
@@ -74,10 +81,13 @@ def write_predictions(
             **({**verdict.bounds(), **verdict.entry(i)} if verdict is not None else {}),
             **({"weights": weights[i].tolist()} if weights is not None else {}),
             **({"modes": [{"cost": float(c), "trajectory": m.tolist()} for m, c in zip(modes[i].trajectories, modes[i].costs)]} if modes is not None else {}),
+            **(_tool_entry(tool_motion, i) if tool_motion is not None else {}),
         }
         for i, name in enumerate(scene_names)
     ]
     summary = {"joint_names": joint_names, "units": units, "time_unit": time_unit, "times": times.tolist(), "scenes": scenes}
+    if tool_motion is not None:
+        summary["tool_pose_names"] = list(TOOL_POSE_NAMES)
     if suffix == ".json":
         path.write_text(json.dumps({**summary, "trajectories": trajectories.tolist()}) + "\n")
         return [path]
@@ -91,14 +101,30 @@ def write_predictions(
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
         columns = [key for key in ("reconstruction_mse", "in_distribution") if scenes and key in scenes[0]]
-        writer.writerow(["scene", *(["mode", "cost"] if modes is not None else []), *columns, "t", *joint_names])
+        tool = tool_motion is not None and modes is None
+        tool_columns = [*TOOL_POSE_NAMES, "ik_position_residual_m", "ik_rotation_residual_rad"] if tool else []
+        writer.writerow(["scene", *(["mode", "cost"] if modes is not None else []), *columns, "t", *joint_names, *tool_columns])
         for index, (entry, paths) in enumerate(zip(scenes, every)):
             for mode, trajectory in enumerate(paths):
                 numbered = [str(mode), repr(float(modes[index].costs[mode]))] if modes is not None else []
                 scene = [entry["scene"], *numbered, *(_csv_cell(entry[key]) for key in columns)]
-                for stamp, row in zip(times, trajectory):
-                    writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row)])
+                extra = (
+                    np.column_stack([tool_motion.tool_paths[index], tool_motion.position_residuals[index], tool_motion.rotation_residuals[index]])
+                    if tool
+                    else np.zeros((len(trajectory), 0))
+                )
+                for stamp, row, more in zip(times, trajectory, extra):
+                    writer.writerow([*scene, repr(float(stamp)), *(repr(float(v)) for v in row), *(repr(float(v)) for v in more)])
     return [path]
+
+
+def _tool_entry(motion: JointMotion, index: int) -> dict:
+    """Scene ``index``'s tool path and inverse-kinematics residuals, for its JSON entry."""
+    return {
+        "tool_path": motion.tool_paths[index].tolist(),
+        "ik_position_residual_m": motion.position_residuals[index].tolist(),
+        "ik_rotation_residual_rad": motion.rotation_residuals[index].tolist(),
+    }
 
 
 def _csv_cell(value: float | bool) -> str:

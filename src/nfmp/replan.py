@@ -14,6 +14,7 @@ import torch
 
 from nfmp.data import DatasetSummary, load_dataset, read_scene_file
 from nfmp.errors import ConfigError, DatasetError
+from nfmp.kinematics.tool_space import JointMotion
 from nfmp.predict import Prediction, TrainedRun, decoded_prediction
 from nfmp.scenes.batch import SceneBatch
 from nfmp.tto import blend_basis, test_time_optimise
@@ -64,16 +65,19 @@ class ReplanFrame:
         seconds: wall time of :meth:`Replanner.plan` for it: TTO, decoding and the out-of-distribution verdict.
         start: ``cold`` (the first frame after a reset: the run's TTO), ``warm`` (from the previous frame's
             weights) or ``demo`` (the recheck found a training demo that explains it better and started there).
+        tool_motion: for a run in tool space, the frame's tool path and its inverse kinematics (M = 1;
+            :class:`nfmp.kinematics.tool_space.JointMotion`), ``None`` otherwise.
     """
 
     prediction: Prediction
     seconds: float
     start: str
+    tool_motion: JointMotion | None = None
 
     @property
     def trajectory(self) -> np.ndarray:
-        """``(T, n)`` the frame's best trajectory."""
-        return self.prediction.trajectories[0]
+        """``(T, n)`` the frame's best trajectory in the dataset's joints."""
+        return self.prediction.trajectories[0] if self.tool_motion is None else self.tool_motion.joints[0]
 
 
 class Replanner:
@@ -119,8 +123,9 @@ class Replanner:
             )
         self._weights = result.weights
         prediction = decoded_prediction(run, batch, result, self.time_steps)
+        tool_motion = None if run.tool_space is None else run.tool_space.joint_motion(prediction.trajectories)
         start = "cold" if result.warm is None else "warm" if result.warm[0] else "demo"
-        return ReplanFrame(prediction, time.perf_counter() - started, start)
+        return ReplanFrame(prediction, time.perf_counter() - started, start, tool_motion)
 
 
 def read_frames(folder: Path, trained_on: DatasetSummary) -> tuple[list[str], list[Any], np.ndarray | None]:

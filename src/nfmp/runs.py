@@ -29,8 +29,9 @@ MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 9
-"""9: ``model.scene`` / ``model.motion`` sections of the named modalities, ``model.motion_field``, ``auto``
+RUN_VERSION = 10
+"""10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
+``tool_space``, ``tto.motion``; 9: ``model.scene`` / ``model.motion`` sections of the named modalities, ``model.motion_field``, ``auto``
 spelled as such; 8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
 ``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config
 (2: modalities named in the config, ``scene_signature`` in the dataset summary; 1: RGB and explicit only)."""
@@ -174,7 +175,26 @@ def _from_v8(meta: dict) -> dict:
     return meta
 
 
-_UPGRADES = {1: _from_v1, 3: _from_v3, 5: _from_v5, 6: _from_v6, 7: _from_v7, 8: _from_v8}
+CNMP_METHODS_AT_V9 = ("tp-cnmp", "tp-cnmp-encoder", "c-cnmp", "c-cnmp-dcgan")
+"""The methods whose config was a CNMP config when format 10 added ``motion_space`` to it."""
+
+
+def _from_v9(meta: dict) -> dict:
+    """v9: every method learned the dataset's own columns (``motion_space`` ``recorded``), and NFMP decoded the motion
+    at the hull embedding (``tto.motion`` ``embedding``)."""
+    config = meta.get("config")
+    if not isinstance(config, dict):
+        return meta
+    if meta.get("method", "nfmp") == "nfmp" and isinstance(config.get("model"), dict):
+        config["model"].setdefault("motion_space", "recorded")
+        if isinstance(config.get("tto"), dict):
+            config["tto"].setdefault("motion", "embedding")
+    elif meta.get("method") in CNMP_METHODS_AT_V9:
+        config.setdefault("motion_space", "recorded")
+    return meta
+
+
+_UPGRADES = {1: _from_v1, 3: _from_v3, 5: _from_v5, 6: _from_v6, 7: _from_v7, 8: _from_v8, 9: _from_v9}
 """The step that brings metadata of format ``k`` to ``k + 1`` (a format missing here needs none)."""
 
 

@@ -20,13 +20,14 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from nfmp.auto import resolved_config
+from nfmp.auto import resolved_config, resolved_motion_space
 from nfmp.calibration import calibrate
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError
+from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.model import NFMP, ModelSpec
 from nfmp.ood import Calibration, calibration_state
 from nfmp.runs import (
@@ -74,7 +75,9 @@ class Trainer:
     """Trains NFMP on a dataset into a run folder; :meth:`run` can resume an interrupted run exactly.
 
     :meth:`run` trains and writes the training state; the model itself is written by :meth:`save_model`, which
-    :func:`train` calls once the run is complete, after calibrating it.
+    :func:`train` calls once the run is complete, after calibrating it. With ``model.motion_space`` resolving to
+    ``tool`` (:func:`nfmp.auto.resolved_motion_space`) the motion field learns the demos' tool poses
+    (:attr:`tool_space`, kept in the run's metadata); the run's dataset summary stays the dataset's own.
     """
 
     def __init__(self, dataset: DemonstrationSet, config: Config, run_dir: str | os.PathLike, device: str = "cpu") -> None:
@@ -87,9 +90,12 @@ class Trainer:
         self.config = config
         self.run_dir = Path(run_dir)
         self.device = resolve_device(device)
-        self.model = build_model(config, dataset).to(self.device)
+        tool = resolved_motion_space(config.model.motion_space, dataset) == "tool"
+        self.tool_space = ToolSpace.of_dataset(dataset) if tool else None
+        learned = dataset if self.tool_space is None else self.tool_space.learned_dataset(dataset)
+        self.model = build_model(config, learned).to(self.device)
         self.bank: SceneBank = self.model.scene_modality.bank(dataset.scene_list()).to(self.device)
-        self.motion_targets = self.model.motion_field.prepare([d.trajectories for d in dataset.demos], config.train, self.device)
+        self.motion_targets = self.model.motion_field.prepare([d.trajectories for d in learned.demos], config.train, self.device)
         self.optimizer = torch.optim.Adam(
             [
                 {"params": self.model.network_parameters(), "lr": config.train.lr_networks},
@@ -110,6 +116,7 @@ class Trainer:
             "config": config.to_dict(),
             "spec": self.model.spec.to_dict(),
             "dataset": DatasetSummary.of(dataset, config.train.trajectory_steps).to_dict(),
+            **({"tool_space": self.tool_space.state()} if self.tool_space is not None else {}),
         }
 
     def losses(self, demo_index: torch.Tensor, progress: float) -> dict[str, torch.Tensor]:

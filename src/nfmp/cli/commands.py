@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nfmp.errors import ConfigError, NfmpError, OutOfDistributionError
+from nfmp.errors import ConfigError, NfmpError, OutOfDistributionError, UnsafeOutputError
 
 if TYPE_CHECKING:
     from nfmp.data import DemonstrationSet
@@ -38,7 +38,6 @@ def validate(args: argparse.Namespace) -> int:
 
 def train(args: argparse.Namespace) -> int:
     from nfmp.config import preset, read_config_file, with_overrides
-    from nfmp.data import load_dataset
     from nfmp.train import train as train_nfmp
 
     if args.method != "nfmp":
@@ -47,23 +46,40 @@ def train(args: argparse.Namespace) -> int:
         raise ConfigError("--config holds a full config; give --preset or --config, not both")
     options = [f"train.{k}={v}" for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None]
     config = with_overrides(preset(args.preset or "demo") if args.config is None else read_config_file(args.config), options + args.set)
-    result = train_nfmp(load_dataset(args.data), config, args.out, device=args.device, resume=args.resume, show_progress=not args.quiet)
+    result = train_nfmp(_training_dataset(args), config, args.out, device=args.device, resume=args.resume, show_progress=not args.quiet)
     losses = ", ".join(f"{k} {v:.4g}" for k, v in result.final_losses.items())
     print(f"trained {result.steps} steps in {result.seconds:.1f} s -> {args.out}  ({losses})")
     return 0
 
 
-def _train_baseline(args: argparse.Namespace) -> int:
+def _training_dataset(args: argparse.Namespace) -> DemonstrationSet:
+    """``DATA_DIR``, with the robot description of ``--robot`` / ``--tool-frame`` where given (checked against its
+    joints)."""
     from nfmp.data import load_dataset
+    from nfmp.kinematics import read_robot_description
+
+    if (args.robot is None) != (args.tool_frame is None):
+        raise ConfigError("--robot and --tool-frame go together: the URDF and the frame the tool poses refer to")
+    dataset = load_dataset(args.data)
+    if args.robot is None:
+        return dataset
+    dataset = dataclasses.replace(dataset, robot=read_robot_description(args.robot, args.tool_frame))
+    dataset.robot.check(dataset.joint_names)
+    return dataset
+
+
+def _train_baseline(args: argparse.Namespace) -> int:
     from nfmp.methods import METHODS
 
-    for given, option in ((args.set, "--set"), (args.resume, "--resume"), (args.config, "--config")):
+    for given, option in ((args.resume, "--resume"), (args.config, "--config")):
         if given:
             raise ConfigError(f"{option} is for nfmp only, not {args.method}")
     method = METHODS.lookup(args.method).from_preset(args.preset or "demo")
+    if args.set:
+        method = method.with_overrides(args.set)
     if args.steps is not None:
         method = method.with_steps(args.steps)
-    info = method.fit(load_dataset(args.data), args.out, seed=args.seed or 0, device=args.device, show_progress=not args.quiet)
+    info = method.fit(_training_dataset(args), args.out, seed=args.seed or 0, device=args.device, show_progress=not args.quiet)
     print(f"fitted {args.method} ({info['steps']} steps, kept step {info['best_step']}) in {info['seconds']:.1f} s -> {args.out}")
     return 0
 
@@ -110,13 +126,29 @@ def predict(args: argparse.Namespace) -> int:
     checked, labels = (trajectories, names) if modes is None else every_mode(modes, names)
     for warning in MotionLimits.of(info).enforce(checked, info.joint_names, labels, args.force):
         print(f"warning (--force): {warning}", file=sys.stderr)
+    if prediction.tool_motion is not None:
+        _report_inverse_kinematics(prediction.tool_motion if modes is None else prediction.tool_modes, labels, args.force, args.out)
     if args.duration is not None:
         times = times * args.duration
     time_unit = "normalised" if args.duration is None else "s"
-    written = write_predictions(args.out, trajectories, times, names, info.joint_names, info.units, errors, weights, time_unit, verdict, modes)
+    written = write_predictions(
+        args.out, trajectories, times, names, info.joint_names, info.units, errors, weights, time_unit, verdict, modes, prediction.tool_motion
+    )
     counts = "" if modes is None else " (" + ", ".join(f"{len(m.costs)} mode(s)" for m in modes) + ")"
     print(f"{method.name}: wrote " + ", ".join(str(p) for p in written) + counts)
     return 0
+
+
+def _report_inverse_kinematics(motion, labels: list[str], force: bool, out: Path) -> None:
+    """Print the inverse kinematics' largest residual of the ``motion`` (:class:`nfmp.kinematics.tool_space.JointMotion`)
+    to be written; refuse (or with ``force`` warn of) every trajectory ``labels`` names with a row it could not
+    reach within tolerance."""
+    print(f"inverse kinematics: largest residual {1000 * motion.position_residuals.max():.3f} mm, {np.degrees(motion.rotation_residuals.max()):.3f} deg")
+    missed = motion.unreachable(labels)
+    if missed and not force:
+        raise UnsafeOutputError(f"{out}: not written; the tool path cannot be followed (--force to write it anyway): " + "; ".join(missed))
+    for warning in missed:
+        print(f"warning (--force): {warning}", file=sys.stderr)
 
 
 def _check_calibrated(method: Method, run_dir: Path) -> None:
@@ -185,6 +217,7 @@ def evaluate(args: argparse.Namespace) -> int:
 
 
 def replan(args: argparse.Namespace) -> int:
+    from nfmp.kinematics.tool_space import JointMotion
     from nfmp.metrics import joint_error
     from nfmp.ood import Verdict
     from nfmp.predict import load_run
@@ -214,11 +247,15 @@ def replan(args: argparse.Namespace) -> int:
     if args.out is not None:
         for warning in MotionLimits.of(info).enforce(trajectories, info.joint_names, names, args.force):
             print(f"warning (--force): {warning}", file=sys.stderr)
+        tool_motion = None if frames[0].tool_motion is None else JointMotion.concatenate([f.tool_motion for f in frames])
+        if tool_motion is not None:
+            _report_inverse_kinematics(tool_motion, names, args.force, args.out)
         tto = [f.prediction.tto for f in frames]
         verdict = None if frames[0].prediction.verdict is None else Verdict.concatenate([f.prediction.verdict for f in frames])
         written = write_predictions(
             args.out, trajectories, frames[0].prediction.times, names, info.joint_names, info.units,
             np.concatenate([t.reconstruction_error for t in tto]), np.concatenate([t.weights for t in tto]), verdict=verdict,
+            tool_motion=tool_motion,
         )
         print("wrote " + ", ".join(str(p) for p in written))
     return 0
@@ -264,6 +301,8 @@ def benchmark(args: argparse.Namespace) -> int:
     changes = {k: tuple(name.strip() for name in v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
     if args.set:
         changes["nfmp_overrides"] = tuple(args.set)
+    if args.cnmp_set:
+        changes["cnmp_overrides"] = tuple(args.cnmp_set)
     config = dataclasses.replace(BENCHMARK_PRESETS["quick" if args.quick else "default"], **changes)
     report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet, backend=_backend(args))
     print((args.out / "table.md").read_text())

@@ -36,7 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, help="random seed (default: the preset's, 0)")
     train.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     train.add_argument("--resume", action="store_true", help="continue an interrupted run in RUN_DIR from its last checkpoint, or extend a run with a larger --steps (its coarse-to-fine schedule keeps its length; nfmp only)")
-    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override an nfmp config option, e.g. train.pixels_per_scene=2048 (repeatable; nfmp only)")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config option, e.g. train.pixels_per_scene=2048 or model.motion_space=recorded for nfmp, motion_space=recorded for a CNMP baseline (repeatable)")
+    train.add_argument("--robot", type=Path, metavar="URDF", help="the robot description whose joints DATA_DIR's columns are (instead of, or over, the manifest's \"robot\"); with it the motions are learned as tool poses (motion_space auto)")
+    train.add_argument("--tool-frame", metavar="FRAME", help="the URDF link (or joint) the tool poses refer to, with --robot")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(func=handlers.train)
 
@@ -54,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--duration", type=float, metavar="SECONDS", help="write times in seconds over a motion of this length (default: normalised time in [0, 1])")
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
-    predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
+    predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step, or whose tool path inverse kinematics cannot reach within 1 mm and 0.5 deg (with a warning), instead of refusing")
     predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or its novelty above the limit: a patch showing what no demonstration showed there, or less than any did (nfmp only)")
     predict.set_defaults(func=handlers.predict)
 
@@ -165,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmark.add_argument("--quick", action="store_true", help="small (peg-in-hole, 1 seed, NFMP demo budget, CNMP 1000 steps, test grid 4 and 5 random scenes): about 5 minutes")
     benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     benchmark.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an nfmp config option for every NFMP run, e.g. train.precision=bf16 (repeatable; a benchmark folder keeps the options it was made with)")
+    benchmark.add_argument("--cnmp-set", action="append", default=[], metavar="KEY=VALUE", help="a config option for every CNMP baseline run, e.g. motion_space=recorded to learn joint angles instead of tool poses (repeatable)")
     add_backend_options(benchmark)
     benchmark.add_argument("--quiet", action="store_true", help="no progress output")
     benchmark.set_defaults(func=handlers.benchmark)

@@ -10,6 +10,7 @@ import numpy as np
 
 from nfmp.codecs import SceneCodec, scene_codec
 from nfmp.errors import ConfigError, DatasetError
+from nfmp.kinematics import RobotDescription
 from nfmp.safety import MotionLimits
 
 
@@ -73,6 +74,8 @@ class DemonstrationSet:
         metadata: free-form JSON-serialisable information (generator settings, provenance).
         joint_limits: optional ``{joint: (low, high)}`` for every joint, in ``units`` (:mod:`nfmp.safety`).
         max_joint_step: optional largest change of any joint per step of a 100-row trajectory (:mod:`nfmp.safety`).
+        robot: optional robot description (URDF and tool frame) whose joints the trajectory columns are; with it a
+            method can learn the motions as tool poses (:mod:`nfmp.kinematics`, ``motion_space``).
     """
 
     task: str
@@ -84,6 +87,7 @@ class DemonstrationSet:
     metadata: dict = field(default_factory=dict)
     joint_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
     max_joint_step: float | None = None
+    robot: RobotDescription | None = None
 
     def __len__(self) -> int:
         return len(self.demos)
@@ -162,6 +166,8 @@ class DemonstrationSet:
                 f"{n} [{lo:.3g}, {hi:.3g}]" for n, lo, hi in zip(self.joint_names, values.min(0), values.max(0))
             ),
         ]
+        if self.robot is not None:
+            lines.append(f"robot: {self.robot.source}   tool frame: {self.robot.tool_frame}")
         if self.task_parameter_bounds:
             lines.append("task parameters: " + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in self.task_parameter_bounds.items()))
         return "\n".join(lines)
@@ -196,6 +202,8 @@ class DemonstrationSet:
                     f"scene has {signature}, but the first demo's has {first}; all {codec.name} scenes must match",
                 )
         _validate_limits(self, where)
+        if self.robot is not None:
+            self.robot.check(self.joint_names)
 
 
 def _validate_limits(dataset: DemonstrationSet, where: str) -> None:

@@ -19,6 +19,8 @@ Layout::
      "metadata": {...},                                    # optional, free-form
      "joint_limits": {"shoulder_pan": [-6.28, 6.28], ...}, # optional, every joint (nfmp.safety)
      "max_joint_step": 0.109,                              # optional, per step of 100 rows (nfmp.safety)
+     "robot": {"urdf": "robot.urdf", "tool_frame": "tcp"}, # optional: the robot's URDF (beside the manifest or an
+                                                           # absolute path) and tool frame (nfmp.kinematics)
      "demos": [{"name": "demo_000", "scene": "demo_000/scene.png",
                 "trajectory": "demo_000/trajectory.csv",
                 "task_parameters": {"x": 0.5, ...}}, ...]}
@@ -48,10 +50,13 @@ import numpy as np
 from nfmp.codecs import SceneCodec, scene_codec
 from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory, normalise_times
 from nfmp.errors import ConfigError, DatasetError
+from nfmp.kinematics import RobotDescription, read_robot_description
 
 MANIFEST_NAME = "manifest.json"
 FORMAT_NAME = "nfmp-dataset"
 FORMAT_VERSION = 1
+ROBOT_FILE = "robot.urdf"
+"""Where :func:`write_dataset` writes a dataset's robot description."""
 TIME_COLUMNS = ("t", "time")
 _REQUIRED_KEYS = ("task", "scene_modality", "joint_names", "units", "demos")
 
@@ -77,6 +82,7 @@ def load_dataset(path: str | os.PathLike) -> DemonstrationSet:
         metadata=dict(manifest.get("metadata", {})),
         joint_limits=_parse_bounds(manifest.get("joint_limits", {}), manifest_path, "joint_limits"),
         max_joint_step=_parse_step(manifest.get("max_joint_step"), manifest_path),
+        robot=_read_robot(root, manifest.get("robot"), manifest_path),
     )
     dataset.validate(str(manifest_path))
     return dataset
@@ -147,8 +153,11 @@ def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str)
         "metadata": dataset.metadata,
         **({"joint_limits": {k: [float(lo), float(hi)] for k, (lo, hi) in dataset.joint_limits.items()}} if dataset.joint_limits else {}),
         **({"max_joint_step": dataset.max_joint_step} if dataset.max_joint_step is not None else {}),
+        **({"robot": {"urdf": ROBOT_FILE, "tool_frame": dataset.robot.tool_frame}} if dataset.robot is not None else {}),
         "demos": entries,
     }
+    if dataset.robot is not None:
+        (root / ROBOT_FILE).write_text(dataset.robot.urdf, encoding="utf-8")
     (root / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
 
 
@@ -229,6 +238,15 @@ def _parse_step(raw: object, manifest_path: Path) -> float | None:
     if not isinstance(raw, (int, float)) or isinstance(raw, bool):
         raise DatasetError(manifest_path, f"max_joint_step must be a number, got {raw!r}")
     return float(raw)
+
+
+def _read_robot(root: Path, raw: object, manifest_path: Path) -> RobotDescription | None:
+    """The manifest's ``robot`` entry, its URDF read (relative paths from the dataset folder), or ``None``."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or not isinstance(raw.get("urdf"), str) or not isinstance(raw.get("tool_frame"), str):
+        raise DatasetError(manifest_path, f'robot must be {{"urdf": FILE, "tool_frame": FRAME}}, got {raw!r}')
+    return read_robot_description(root / raw["urdf"], raw["tool_frame"])
 
 
 def _codec(name: object, where: Path) -> SceneCodec:

@@ -6,6 +6,8 @@ The surface variant (:func:`surface_dataset`, modality ``sdf``) shows the same t
 with x and whose radius grows with y, sampled from its exact signed distance.
 The two-way variant (``sides=(-1, 1)``) demonstrates two right motions per scene, the same reach with a detour of
 joint 2 one way or the other (as around either end of a wall), for multi-valued motion fields.
+The three joints are those of a planar arm (:func:`planar_arm`, links of :data:`LINK_LENGTHS` turning about z);
+``robot=True`` gives a dataset its description, so that a method can learn the motions as tool poses.
 """
 
 from __future__ import annotations
@@ -18,9 +20,33 @@ from nfmp.codecs import SurfaceSamples
 from nfmp.codecs.fusion import FusionConfig, signed_distance_samples
 from nfmp.codecs.mesh import marching_cubes
 from nfmp.data.demonstration import Demonstration, DemonstrationSet, Trajectory
+from nfmp.kinematics import RobotDescription
 
 JOINT_NAMES = ["joint_1", "joint_2", "joint_3"]
 BOUNDS = {"x": (0.0, 1.0), "y": (0.0, 1.0)}
+LINK_LENGTHS = (0.4, 0.3, 0.2)
+"""Lengths (m) of the planar arm's links, each along x of its joint's frame."""
+TOOL_FRAME = "tool"
+
+
+def planar_arm() -> RobotDescription:
+    """The synthetic task's robot: three revolute joints about z (:data:`JOINT_NAMES`, limits +-pi), links of
+    :data:`LINK_LENGTHS`, and the :data:`TOOL_FRAME` link at the end of the last. Joint 2 is mounted turned by a
+    quarter turn, so that the arm's singular (stretched or folded) poses, joint 2 at -+pi/2, lie outside every
+    demonstrated motion: IK then follows the demonstrations' branch."""
+    links = ["base", "link_1", "link_2", "link_3", TOOL_FRAME]
+    offsets = (0.0, *LINK_LENGTHS)
+    joints = []
+    for index, (parent, child, offset) in enumerate(zip(links, links[1:], offsets)):
+        kind = "fixed" if child == TOOL_FRAME else "revolute"
+        name = f"{child}_mount" if kind == "fixed" else JOINT_NAMES[index]
+        limit = '<limit lower="-3.14159" upper="3.14159" effort="10" velocity="2"/><axis xyz="0 0 1"/>' if kind == "revolute" else ""
+        joints.append(
+            f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{offset} 0 0" rpy="0 0 {np.pi / 2 if index == 1 else 0!r}"/>{limit}</joint>'
+        )
+    body = "".join(f'<link name="{link}"/>' for link in links) + "".join(joints)
+    return RobotDescription(f'<robot name="planar_arm">{body}</robot>', TOOL_FRAME, "synthetic planar arm")
 
 
 def render_scene(x: float, y: float, size: int = 32) -> np.ndarray:
@@ -73,9 +99,15 @@ def grid_points(grid: int) -> list[tuple[float, float]]:
 
 
 def make_dataset(
-    points: list[tuple[float, float]], size: int = 32, steps: int = 100, prefix: str = "demo", sides: tuple[int, ...] = (0,)
+    points: list[tuple[float, float]],
+    size: int = 32,
+    steps: int = 100,
+    prefix: str = "demo",
+    sides: tuple[int, ...] = (0,),
+    robot: bool = False,
 ) -> DemonstrationSet:
-    """A dataset with one demo per (x, y) point, one trajectory per entry of ``sides`` (see :func:`expert_motion`)."""
+    """A dataset with one demo per (x, y) point, one trajectory per entry of ``sides`` (see :func:`expert_motion`);
+    ``robot``: with the :func:`planar_arm` description."""
     demos = [
         Demonstration(
             f"{prefix}_{i:03d}", render_scene(x, y, size), [Trajectory(expert_motion(x, y, steps, side)) for side in sides], {"x": x, "y": y}
@@ -90,6 +122,7 @@ def make_dataset(
         demos=demos,
         task_parameter_bounds=dict(BOUNDS),
         metadata={"generator": "nfmp.data.synthetic", "image_size": size},
+        robot=planar_arm() if robot else None,
     )
 
 
@@ -129,6 +162,6 @@ def surface_dataset(points: list[tuple[float, float]], steps: int = 100, near: i
     )
 
 
-def grid_dataset(grid: int, size: int = 32, steps: int = 100, sides: tuple[int, ...] = (0,)) -> DemonstrationSet:
+def grid_dataset(grid: int, size: int = 32, steps: int = 100, sides: tuple[int, ...] = (0,), robot: bool = False) -> DemonstrationSet:
     """The ``grid x grid`` dataset (3: training grid; 4 and 5: test grids inside it)."""
-    return make_dataset(grid_points(grid), size, steps, sides=sides)
+    return make_dataset(grid_points(grid), size, steps, sides=sides, robot=robot)

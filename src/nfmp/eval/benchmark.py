@@ -73,6 +73,8 @@ class BenchmarkConfig:
         nfmp_overrides: ``section.option=value`` assignments applied to NFMP's preset (as ``nfmp train --set``).
         cnmp_steps: training steps of the CNMP baselines (``tp-cnmp``, ``c-cnmp`` and their variants; ``None``: their
             preset's).
+        cnmp_overrides: ``option=value`` assignments applied to every CNMP baseline's preset (e.g.
+            ``motion_space=recorded``: the joint angles instead of tool poses).
         train_grid: G of the training grid (G values per task parameter, ``G**m`` demos).
         test_grids: the test grids.
         random_scenes: off-grid test scenes drawn uniformly inside the bounds with ``random_seed`` (0: none).
@@ -86,6 +88,7 @@ class BenchmarkConfig:
     method_preset: str = "demo"
     nfmp_overrides: tuple[str, ...] = ()
     cnmp_steps: int | None = None
+    cnmp_overrides: tuple[str, ...] = ()
     train_grid: int = 3
     test_grids: tuple[int, ...] = (4, 5)
     random_scenes: int = 20
@@ -122,11 +125,11 @@ class BenchmarkConfig:
     def overrides(self, family: str) -> list[str]:
         """The ``option=value`` assignments this benchmark makes to the preset of a method of ``family``
         (:attr:`nfmp.methods.Method.family`): :attr:`nfmp_overrides` to NFMP's, ``steps`` = :attr:`cnmp_steps`
-        to a CNMP baseline's, none to a reference method's."""
+        and :attr:`cnmp_overrides` to a CNMP baseline's, none to a reference method's."""
         if family == "nfmp":
             return list(self.nfmp_overrides)
-        if family == "cnmp" and self.cnmp_steps is not None:
-            return [f"steps={self.cnmp_steps}"]
+        if family == "cnmp":
+            return ([f"steps={self.cnmp_steps}"] if self.cnmp_steps is not None else []) + list(self.cnmp_overrides)
         return []
 
     def method(self, name: str) -> Method:

@@ -74,7 +74,8 @@ def _caption(report: dict, seeds: int) -> str:
                 + _tto_words(budget["tto"])
             )
         elif family == "cnmp":
-            budgets.append(f"{label} `{budget['preset']}` preset: " + _cnmp_budget_words(report, name, budget))
+            overrides = f", overrides {', '.join(config['cnmp_overrides'])}" if config.get("cnmp_overrides") else ""
+            budgets.append(f"{label} `{budget['preset']}` preset{overrides}: " + _cnmp_budget_words(report, name, budget))
         else:
             budgets.append(f"{label}: nothing trained")
     per_run = [seed for methods in report["results"].values() for sets in methods.values() for seed in next(iter(sets.values())).values()]

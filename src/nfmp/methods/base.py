@@ -10,6 +10,12 @@ dataset's ``task_parameter_bounds``; every method's :meth:`Method.predict` answe
 :class:`~nfmp.methods.prediction.MethodPrediction` (trajectories ``(M, T, n)`` in the dataset's units, their times,
 every solution, and the test-time optimisation and out-of-distribution verdict where the method has them).
 
+A method may learn its motions as tool poses instead of the dataset's columns (its ``motion_space``,
+:func:`nfmp.auto.resolved_motion_space`): :meth:`Method._begin_fit` then hands it the dataset in tool space, the
+run keeps the :class:`~nfmp.kinematics.tool_space.ToolSpace` (metadata ``tool_space``), and :meth:`Method.predict`
+turns what :meth:`Method.predict_motion` gives back into joint trajectories by inverse kinematics, the same way for
+every method.
+
 What the layers above need to know of a method it declares as class attributes (:attr:`Method.label`,
 :attr:`Method.scene_modalities`, :attr:`Method.cost_rank`, ...) and offers as methods with a default for the
 methods without the capability (:meth:`Method.configure_inference`, :meth:`Method.to_device`,
@@ -29,10 +35,12 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from nfmp.auto import resolved_motion_space
 from nfmp.codecs import scene_codec
 from nfmp.config import dataclass_from_dict, with_overrides
 from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
+from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.methods.prediction import MethodPrediction
 from nfmp.registry import Registry
 from nfmp.runs import MODEL_FILE, check_run_folder, read_run, write_run
@@ -43,12 +51,15 @@ class Method(ABC):
 
     Subclasses set :attr:`name`, :attr:`label`, :attr:`family`, :attr:`presets` (``demo`` and ``paper`` at least,
     all of one frozen dataclass type) and the other class attributes where the default does not fit, and implement
-    :meth:`fit`, :meth:`predict`, :meth:`_tensors` and :meth:`_restore`.
+    :meth:`fit`, :meth:`predict_motion`, :meth:`_tensors` and :meth:`_restore`.
 
     Attributes:
         config: the method's frozen configuration.
-        dataset: summary of the dataset it was fitted on (:class:`nfmp.data.DatasetSummary`), ``None`` before.
+        dataset: summary of the dataset it was fitted on (:class:`nfmp.data.DatasetSummary`), ``None`` before; its
+            joints are what :meth:`predict` answers in, whichever space the method learned in.
         training: what :meth:`fit` returned (steps, chosen step, seconds, ...), saved with the model.
+        tool_space: the kinematics of a method fitted in tool space, ``None`` for one that learned the dataset's
+            own columns.
     """
 
     name: ClassVar[str]
@@ -81,6 +92,7 @@ class Method(ABC):
         self.config = config
         self.dataset: DatasetSummary | None = None
         self.training: dict = {}
+        self.tool_space: ToolSpace | None = None
 
     @classmethod
     def from_preset(cls, preset: str) -> Method:
@@ -122,12 +134,28 @@ class Method(ABC):
     ) -> dict:
         """Fit on ``dataset``, save into ``run_dir`` and return the training info (steps, best step, seconds)."""
 
-    @abstractmethod
+    def requested_motion_space(self) -> str:
+        """The ``motion_space`` the config asks for (:data:`nfmp.config.MOTION_SPACES`); a method without the option
+        learns the dataset's own columns."""
+        return "recorded"
+
     def predict(
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
         """The motions for M ``scenes`` / ``task_parameters (M, m)`` at ``steps`` time steps: trajectories
-        ``(M, steps, n)`` float64 and every solution (``show_progress``: a progress bar where prediction optimises)."""
+        ``(M, steps, n)`` float64 in the dataset's joints and every solution (``show_progress``: a progress bar where
+        prediction optimises). A method fitted in tool space predicts tool paths (:meth:`predict_motion`) and
+        answers with their inverse kinematics (:meth:`MethodPrediction.in_joints`, which keeps the tool paths and
+        the residuals)."""
+        motion = self.predict_motion(scenes, task_parameters, steps, show_progress=show_progress)
+        return motion if self.tool_space is None else motion.in_joints(self.tool_space)
+
+    @abstractmethod
+    def predict_motion(
+        self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
+    ) -> MethodPrediction:
+        """:meth:`predict` in the space the method learned: ``(M, steps, n)`` in the dataset's columns, or tool
+        poses ``(M, steps, 9)`` for a method fitted in tool space."""
 
     @abstractmethod
     def _tensors(self) -> dict[str, torch.Tensor]:
@@ -182,6 +210,7 @@ class Method(ABC):
             method = cls(config)
             method.dataset = DatasetSummary.from_dict(meta["dataset"], str(path))
             method.training = dict(meta.get("training", {}))
+            method.tool_space = ToolSpace.from_state(meta["tool_space"], str(path)) if "tool_space" in meta else None
         except (KeyError, TypeError, ConfigError) as err:
             raise CheckpointError(path, f"metadata is incomplete or foreign ({err})") from None
         method._restore(tensors, meta, str(path))
@@ -191,8 +220,9 @@ class Method(ABC):
 
     def _begin_fit(self, dataset: DemonstrationSet, run_dir: Path, trajectory_steps: int) -> DemonstrationSet:
         """Validate ``dataset``, refuse a scene modality the method does not take (:attr:`scene_modalities`) and a
-        folder that already holds a run, remember the dataset summary, and return the dataset with one trajectory
-        per demo (:meth:`DemonstrationSet.one_trajectory_per_demo`)."""
+        folder that already holds a run, remember the dataset summary and, in tool space, the
+        :attr:`tool_space`, and return what the method learns: the dataset with one trajectory per demo
+        (:meth:`DemonstrationSet.one_trajectory_per_demo`), in tool poses in tool space."""
         dataset.validate("training dataset")
         if not self.accepts(dataset.scene_modality):
             raise DatasetError(
@@ -203,7 +233,9 @@ class Method(ABC):
             raise CheckpointError(run_dir, "already holds a run; choose a new folder")
         dataset = dataset.one_trajectory_per_demo()
         self.dataset = DatasetSummary.of(dataset, trajectory_steps)
-        return dataset
+        tool = resolved_motion_space(self.requested_motion_space(), dataset) == "tool"
+        self.tool_space = ToolSpace.of_dataset(dataset) if tool else None
+        return dataset if self.tool_space is None else self.tool_space.learned_dataset(dataset)
 
     def _meta(self) -> dict:
         return {
@@ -211,6 +243,7 @@ class Method(ABC):
             "config": dataclasses.asdict(self.config),
             "dataset": self._fitted().to_dict(),
             "training": self.training,
+            **({"tool_space": self.tool_space.state()} if self.tool_space is not None else {}),
         }
 
     def _fitted(self) -> DatasetSummary:

@@ -63,7 +63,11 @@ class NFMPMethod(Method):
         result = train(dataset, config, run_dir, device=device, show_progress=show_progress)
         self.run = load_run(run_dir, device)
         self.config, self.dataset, self.training = self.run.config, self.run.dataset, result.training
+        self.tool_space = self.run.tool_space
         return self.training
+
+    def requested_motion_space(self) -> str:
+        return self.config.model.motion_space
 
     def configure_inference(self, assignments: list[str]) -> None:
         """Change test-time optimisation options, e.g. ``["tto.steps=150"]``; every other option is fixed by training."""
@@ -102,11 +106,11 @@ class NFMPMethod(Method):
         """Whether the run has its out-of-distribution calibration (training adds it; ``nfmp calibrate`` too)."""
         return self.run is not None and self.run.calibration is not None
 
-    def predict(
+    def predict_motion(
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
-        """Test-time optimisation on M ``scenes``, then the motion at ``steps`` time steps (:func:`nfmp.predict.predict`):
-        the best trajectories ``(M, steps, n)``, every solution with its cost, the TTO result (embeddings, weights,
+        """Test-time optimisation on M ``scenes``, then the motion at ``steps`` time steps (:func:`nfmp.predict.predict`,
+        in the run's motion space): the best trajectories ``(M, steps, n)``, every solution with its cost, the TTO result (embeddings, weights,
         reconstruction errors) and, for a calibrated run, the out-of-distribution verdict. NFMP ignores
         ``task_parameters``."""
         if self.run is None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
+from nfmp.kinematics.tool_space import JointMotion, ToolSpace
 from nfmp.motions import MotionSolutions
 from nfmp.ood import Verdict
 from nfmp.tto import TTOResult
@@ -25,6 +27,10 @@ class MethodPrediction:
             that optimises on the scene (NFMP); ``None`` otherwise.
         verdict: the out-of-distribution flag of each scene (:class:`nfmp.ood.Verdict`), for a method that judges
             scenes and a run that is calibrated; ``None`` otherwise.
+        tool_motion: for a method fitted in tool space, the predicted tool paths of :attr:`trajectories` and the
+            inverse kinematics' residual of every row (:class:`nfmp.kinematics.tool_space.JointMotion`).
+        tool_modes: the same for every solution of every scene, in order (``sum K_i`` rows, as
+            :func:`nfmp.predictions.every_mode` lists them).
     """
 
     trajectories: np.ndarray
@@ -32,6 +38,17 @@ class MethodPrediction:
     solutions: list[MotionSolutions]
     tto: TTOResult | None = None
     verdict: Verdict | None = None
+    tool_motion: JointMotion | None = None
+    tool_modes: JointMotion | None = None
+
+    def in_joints(self, tool_space: ToolSpace) -> MethodPrediction:
+        """This prediction of tool paths (``(M, T, 9)``, every solution too) as joint trajectories by inverse
+        kinematics (:meth:`ToolSpace.joint_motion`); every solution keeps its cost, the best is each scene's first."""
+        every = tool_space.joint_motion(np.concatenate([s.trajectories for s in self.solutions]))
+        firsts = np.cumsum([0] + [len(s.costs) for s in self.solutions])
+        best = JointMotion(*(getattr(every, field.name)[firsts[:-1]] for field in dataclasses.fields(JointMotion)))
+        solutions = [MotionSolutions(every.joints[a:b], s.costs) for a, b, s in zip(firsts[:-1], firsts[1:], self.solutions)]
+        return MethodPrediction(best.joints, self.times, solutions, self.tto, self.verdict, best, every)
 
     @classmethod
     def single_valued(cls, trajectories: np.ndarray) -> MethodPrediction:

@@ -131,7 +131,7 @@ class NearestDemo(_StoredTrajectories):
         """Index of the closest training scene for each of ``scenes (M, H, W, 3)``: ``(M,)`` int."""
         return nearest_scene_indices(self.keys, self._stacked_scenes(scenes))
 
-    def predict(
+    def predict_motion(
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
         """The nearest training demo's trajectory per scene, resampled to ``steps``: ``(M, steps, n)``."""
@@ -166,7 +166,7 @@ class TaskParameterInterpolation(_StoredTrajectories):
                 "training dataset", f"cannot interpolate {count} demos over {self.keys.shape[1]} task parameter(s): {err}"
             ) from None
 
-    def predict(
+    def predict_motion(
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
         """Interpolated trajectories for ``task_parameters (M, m)`` (raw units), resampled: ``(M, steps, n)``."""

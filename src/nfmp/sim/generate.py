@@ -21,12 +21,13 @@ import numpy as np
 from nfmp.codecs.fusion import FusionConfig, fuse_scene
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset_folder, write_dataset
 from nfmp.errors import ConfigError
+from nfmp.kinematics import RobotDescription
 from nfmp.safety import STEP_ROWS
 from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
 from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
-from nfmp.sim.robot import ARM_JOINT_NAMES, arm_joint_limits
+from nfmp.sim.robot import ARM_JOINT_NAMES, TCP_LINK, arm_joint_limits, kinematic_urdf
 from nfmp.sim.tasks import Task, get_task
 from nfmp.sim.world import World
 
@@ -163,11 +164,13 @@ def generate_dataset(
         metadata["depth_noise_mm"], metadata["depth_dropout"] = float(depth_noise_mm), float(depth_dropout)
     if distractors:
         metadata["distractor_objects"] = {demo.name: [item.to_dict() for item in extra] for demo, extra in zip(demos, extras)}
+    robot = None
     if task.motion_space == "position":
         names, units, limits = list(POSITION_NAMES), "m", task.workspace()
         step = MAX_TCP_SPEED * EXECUTION_TIME / (STEP_ROWS - 1)
     else:
         names, units = list(ARM_JOINT_NAMES), "rad"
+        robot = RobotDescription(kinematic_urdf(task.robot_config()), TCP_LINK, f"{task.name} robot")
         limits, velocities = arm_joint_limits()
         # the slowest joint's speed limit over one step of a 100-row trajectory replayed in EXECUTION_TIME seconds
         step = min(velocities.values()) * EXECUTION_TIME / (STEP_ROWS - 1)
@@ -181,6 +184,7 @@ def generate_dataset(
         metadata=metadata,
         joint_limits=limits,
         max_joint_step=step,
+        robot=robot,
     )
 
 

@@ -119,6 +119,27 @@ def build_urdf(config: RobotConfig) -> str:
     return ET.tostring(robot, encoding="unicode")
 
 
+WORLD_LINK = "simulation_world"
+"""The root link :func:`kinematic_urdf` adds: the simulator's world frame."""
+
+
+def kinematic_urdf(config: RobotConfig) -> str:
+    """The robot's kinematic tree as a URDF a dataset can carry: :func:`build_urdf` without meshes (no paths of this
+    machine), rooted at a :data:`WORLD_LINK` link with the URDF's root at ``config.base_position``, so that tool poses by
+    forward kinematics are in the simulator's world frame."""
+    robot = ET.fromstring(build_urdf(config))
+    for link in robot.findall("link"):
+        for element in link.findall("visual") + link.findall("collision"):
+            link.remove(element)
+    for element in robot.findall("material") + robot.findall("transmission") + robot.findall("gazebo"):
+        robot.remove(element)
+    children = {joint.find("child").get("link") for joint in robot.findall("joint")}
+    root = next(link.get("name") for link in robot.findall("link") if link.get("name") not in children)
+    robot.insert(0, ET.Element("link", name=WORLD_LINK))
+    _add_fixed_joint(robot, WORLD_LINK, root, config.base_position)
+    return ET.tostring(robot, encoding="unicode")
+
+
 def arm_joint_limits() -> tuple[dict[str, tuple[float, float]], dict[str, float]]:
     """The UR10's position limits ``{joint: (low, high)}`` (rad) and velocity limits ``{joint: rad/s}`` from its URDF."""
     urdf = _parse_urdf(assets.ur10_urdf_path())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from nfmp.config import AUTO, MOTION_SPACES
 from nfmp.errors import ConfigError
 from nfmp.methods.cnmp.encoders import IMAGE_BACKBONES
 
@@ -46,6 +47,10 @@ class CNMPConfig:
 
     Either way the error of the training demos (predicted from their start) is recorded every ``validate_every``
     steps in the training info's ``history``.
+
+    ``motion_space`` as NFMP's ``model.motion_space`` (:data:`nfmp.config.MOTION_SPACES`): the network learns the
+    recorded joint angles, or tool poses (turned back into joints by inverse kinematics); ``auto`` is ``tool``
+    for a dataset with a robot description.
     """
 
     preset: str = "paper"
@@ -71,6 +76,7 @@ class CNMPConfig:
     image_normalisation: str = "mean-image"
     image_encoder: str = "dcgan"
     trajectory_steps: int = 100
+    motion_space: str = AUTO
 
     def validate(self) -> None:
         checks = [
@@ -84,6 +90,7 @@ class CNMPConfig:
             (self.validation_every_nth >= 2, "validation_every_nth must be >= 2"),
             (self.patience >= 0, "patience must be >= 0"),
             (self.grad_clip >= 0, "grad_clip must be >= 0"),
+            (self.motion_space in MOTION_SPACES, f"motion_space must be one of {', '.join(MOTION_SPACES)}, got {self.motion_space!r}"),
             (self.selection in SELECTIONS, f"selection must be one of {', '.join(SELECTIONS)}, got {self.selection!r}"),
             (self.lr_decay in LR_DECAYS, f"lr_decay must be one of {', '.join(LR_DECAYS)}, got {self.lr_decay!r}"),
             (0 < self.final_lr_fraction <= 1, "final_lr_fraction must be in (0, 1]"),

@@ -17,7 +17,7 @@ from torch import nn
 from nfmp.checkpoint import load_module_state
 from nfmp.data import DemonstrationSet
 from nfmp.device import resolve_device
-from nfmp.errors import ConfigError, DatasetError
+from nfmp.errors import CheckpointError, ConfigError, DatasetError
 from nfmp.methods.base import (
     Method,
     normalise_task_parameters,
@@ -57,6 +57,11 @@ class _CNMPMethod(Method):
         self.trajectory_mean = torch.zeros(0)
         self.trajectory_scale = torch.ones(0)
         self.start = torch.zeros(0)
+        self.varying = torch.ones(0, dtype=torch.bool)
+        """``(n,)`` the columns the network learns; the others never vary in the training data and are predicted as
+        their constant (a Gaussian likelihood on a constant column pulls its deviation to ``min_std`` and lets its
+        gradient swamp the others': measured on peg-in-hole's tool poses, whose six rotation columns are constant,
+        BENCHMARKS.md "Tool space")."""
 
     @abstractmethod
     def _check_dataset(self, dataset: DemonstrationSet) -> None:
@@ -74,10 +79,13 @@ class _CNMPMethod(Method):
     def _predict_condition(self, scenes: np.ndarray | None, task_parameters: np.ndarray | None) -> torch.Tensor:
         """The conditioner's input for M new scenes: ``(M, ...)``."""
 
+    def requested_motion_space(self) -> str:
+        return self.config.motion_space
+
     def _build(self) -> CNMP:
         """A fresh network for the fitted dataset, kept as :attr:`model`."""
         conditioner, cond_dim = self._conditioner()
-        self.model = CNMP(conditioner, cond_dim, len(self._fitted().joint_names), self.config)
+        self.model = CNMP(conditioner, cond_dim, int(self.varying.sum()), self.config)
         return self.model
 
 
@@ -111,9 +119,12 @@ class _CNMPMethod(Method):
         raw = dataset.trajectories(config.trajectory_steps)  # (N, T, n)
         # Standardisation from every demo: only scale constants, no targets, reach the selection run.
         self.trajectory_mean = torch.from_numpy(raw.mean(axis=(0, 1))).float()
-        self.trajectory_scale = torch.from_numpy(np.maximum(raw.std(axis=(0, 1)), _MIN_TRAJECTORY_SCALE)).float()
+        spread = raw.std(axis=(0, 1))
+        self.trajectory_scale = torch.from_numpy(np.maximum(spread, _MIN_TRAJECTORY_SCALE)).float()
         self.start = torch.from_numpy(raw[:, 0].mean(axis=0)).float()
-        trajectories = ((torch.from_numpy(raw).float() - self.trajectory_mean) / self.trajectory_scale).to(target_device)
+        self.varying = torch.from_numpy(spread >= _MIN_TRAJECTORY_SCALE if (spread >= _MIN_TRAJECTORY_SCALE).any() else np.ones(len(spread), bool))
+        standardised = (torch.from_numpy(raw).float() - self.trajectory_mean) / self.trajectory_scale
+        trajectories = standardised[..., self.varying].to(target_device)
         condition = self._dataset_condition(dataset).to(target_device)
         every_demo = np.arange(len(dataset))
 
@@ -161,7 +172,7 @@ class _CNMPMethod(Method):
         device = next(model.parameters()).device
         was_training = model.training
         model.eval()
-        start = ((self.start - self.trajectory_mean) / self.trajectory_scale).to(device)
+        start = ((self.start - self.trajectory_mean) / self.trajectory_scale)[self.varying].to(device)
         times = torch.linspace(0.0, 1.0, steps, device=device)
         chunks = []
         for begin in range(0, len(condition), _PREDICT_BATCH):
@@ -171,12 +182,14 @@ class _CNMPMethod(Method):
             obs_q = start.expand(count, 1, -1)
             obs_mask = torch.ones(count, 1, dtype=torch.bool, device=device)
             mean, _ = model(part, obs_t, obs_q, obs_mask, times.expand(count, -1))
-            chunks.append(mean.cpu() * self.trajectory_scale + self.trajectory_mean)
+            full = self.trajectory_mean.expand(count, steps, -1).clone()
+            full[..., self.varying] = mean.cpu() * self.trajectory_scale[self.varying] + self.trajectory_mean[self.varying]
+            chunks.append(full)
         model.train(was_training)
         return torch.cat(chunks).double().numpy()
 
 
-    def predict(
+    def predict_motion(
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
         """Mean trajectories ``(M, steps, n)`` conditioned on the scenes' conditioning and the start configuration."""
@@ -188,13 +201,17 @@ class _CNMPMethod(Method):
 
     def _tensors(self) -> dict[str, torch.Tensor]:
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
-        tensors.update(trajectory_mean=self.trajectory_mean, trajectory_scale=self.trajectory_scale, start=self.start)
+        tensors.update(trajectory_mean=self.trajectory_mean, trajectory_scale=self.trajectory_scale, start=self.start, varying=self.varying)
         return tensors
 
     def _restore(self, tensors: dict[str, torch.Tensor], meta: dict, where: str) -> None:
         self.trajectory_mean = require_tensor(tensors, "trajectory_mean", where)
         self.trajectory_scale = require_tensor(tensors, "trajectory_scale", where)
         self.start = require_tensor(tensors, "start", where)
+        # a run from before constant columns were held out learned every column
+        self.varying = tensors.get("varying", torch.ones(len(self.trajectory_mean), dtype=torch.bool))
+        if self.varying.shape != self.trajectory_mean.shape or self.varying.dtype != torch.bool:
+            raise CheckpointError(where, f"its tensor 'varying' must be bool of shape {tuple(self.trajectory_mean.shape)}, got {self.varying.dtype} {tuple(self.varying.shape)}")
         self._build()
         load_module_state(self.model, tensors, "model.", where)
         self.model.eval().requires_grad_(False)
