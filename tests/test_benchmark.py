@@ -76,7 +76,8 @@ def test_train_command_fits_baselines(train_folder, tmp_path, capsys, method, st
     ("extra", "message"),
     [
         (["--method", "gp"], "unknown method 'gp'; known: tp-cnmp"),
-        (["--method", "tp-cnmp", "--set", "train.steps=3"], "--set is for nfmp only"),
+        (["--method", "tp-cnmp", "--set", "train.steps=3"], "unknown option 'train.steps': CNMPConfig has preset"),
+        (["--method", "nearest", "--set", "motion_space=tool"], "unknown option 'motion_space': NearestConfig has"),
         (["--method", "tp-cnmp", "--resume"], "--resume is for nfmp only"),
         (["--method", "tp-cnmp", "--preset", "official"], "choose one of demo, paper"),
         (["--method", "nearest", "--steps", "5"], "takes no --steps"),

@@ -95,7 +95,7 @@ def test_a_format_6_run_keeps_the_field_objective_it_was_scored_with():
         del old["tto"][key]
     upgraded = upgrade_meta({"run_version": 6, "method": "nfmp", "config": old, "dataset": {}}, "old-run")
     tto = Config.from_dict(upgraded["config"]).tto
-    assert upgraded["run_version"] == RUN_VERSION and tto.objective == "field" and tto.blur == preset("demo").tto.blur
+    assert upgraded["run_version"] == RUN_VERSION and tto.objective == "field" and tto.blur == 0.08  # the blur of formats 7-9
     assert preset("demo").tto.objective == "auto"
 
 

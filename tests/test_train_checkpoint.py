@@ -220,7 +220,7 @@ def test_presets_and_overrides():
         with_overrides(preset("demo"), ["model.hyper.form=giant"])
     with pytest.raises(ConfigError, match="tto.objective must be one of"):
         with_overrides(preset("demo"), ["tto.objective=magic"])
-    with pytest.raises(ConfigError, match=r"tto.blur must be in \(0, 1\]"):
+    with pytest.raises(ConfigError, match=r"tto.blur must be 'auto' or in \(0, 1\]"):
         with_overrides(preset("demo"), ["tto.blur=0"])
     for bad in ("1.5", "0"):  # 0 meant auto before format 9: refused rather than read as a decay to nothing
         with pytest.raises(ConfigError, match=r"train.final_lr_fraction must be 'auto' or in \(0, 1\]"):

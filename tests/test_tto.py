@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from nfmp.auto import resolved_config
-from nfmp.config import preset
+from nfmp.config import preset, with_overrides
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.metrics import joint_error
 from nfmp.eval.oracle import fit_hull_to_motion
@@ -189,3 +189,23 @@ def test_blend_results_do_not_depend_on_the_batch_and_other_modalities_are_refus
     assert resolved_config(fresh.replace(tto=auto), modality.name).tto.objective == "blend"
     with pytest.raises(ConfigError, match="tto.objective 'auto' is resolved when a run is trained"):
         optimise_scenes(model, scenes, auto)
+
+
+def test_vertices_motion_blends_the_training_motions_with_the_tto_weights(trained_run, synthetic_test):
+    config = dataclasses.replace(trained_run.config.tto, objective="blend", motion="vertices")
+    found = predict(trained_run, synthetic_test.scene_list(), 50, tto=config)
+    vertices = best_trajectories(decode_motion(trained_run.model, trained_run.model.embeddings.detach(), 50)[0])
+    np.testing.assert_allclose(found.trajectories, np.tensordot(found.tto.weights, vertices, 1), rtol=0, atol=1e-12)
+    at_embedding = predict(trained_run, synthetic_test.scene_list(), 50, tto=dataclasses.replace(config, motion="embedding"))
+    np.testing.assert_array_equal(at_embedding.tto.weights, found.tto.weights)
+    assert np.abs(at_embedding.trajectories - found.trajectories).max() > 1e-3
+
+
+def test_auto_motion_blends_vertices_only_for_the_blend_objective_and_an_explicit_field():
+    assert resolved_config(preset("demo"), "rgb").tto.motion == "vertices"
+    field = preset("demo").replace(tto=dataclasses.replace(preset("demo").tto, objective="field"))
+    assert resolved_config(field, "rgb").tto.motion == "embedding"
+    implicit = with_overrides(preset("demo"), ["model.motion.name=implicit"])
+    assert resolved_config(implicit, "rgb").tto.motion == "embedding"
+    with pytest.raises(ConfigError, match="tto.motion must be one of"):
+        with_overrides(preset("demo"), ["tto.motion=mean"]).validate()

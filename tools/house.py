@@ -20,7 +20,7 @@ from pathlib import Path
 MAX_LINES = 450
 METHOD_CLASS = "NFMPMethod"
 METHODS_PACKAGE = "nfmp.methods"
-TORCH_FREE = ("nfmp.data", "nfmp.codecs")
+TORCH_FREE = ("nfmp.data", "nfmp.codecs", "nfmp.kinematics", "nfmp.kinematics.tool_space")
 
 
 def module_names(root: Path) -> dict[str, Path]:

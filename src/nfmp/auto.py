@@ -7,6 +7,7 @@ inference override still holds one).
 - ``tto.objective``: ``blend`` where the scene modality is :attr:`nfmp.scenes.SceneModality.blendable` (RGB
   images), ``field`` otherwise;
 - ``tto.motion``: ``vertices`` for the ``blend`` objective with the explicit motion field, ``embedding`` otherwise;
+- ``tto.blur``: :data:`AUTO_BLUR` of that motion;
 - ``motion_space`` of every method that has one (:func:`resolved_motion_space`): ``tool`` for a dataset with a
   robot description, ``recorded`` otherwise.
 """
@@ -25,6 +26,14 @@ AUTO_FINAL_LR_FRACTION = 0.1
 (3 seeds) scored better with it on every wall-avoidance seed and set and lost no peg-in-hole seed to a late loss
 spike; on the two-way implicit test it widened the spread (one of six runs 0.45 rad against at most 0.29 with
 constant rates), and the surface and implicit benchmarks were not measured with it, so those keep constant rates."""
+
+
+AUTO_BLUR = {"vertices": 0.16, "embedding": 0.08}
+"""``tto.blur`` where ``auto`` chooses it, by ``tto.motion``. With the vertex blend in tool space 0.16 of the image
+side reads the peg-in-hole box position to a median 2-6 mm against 4-9 mm at 0.08 (3 seeds), and wall avoidance
+succeeds alike; task C's implicit field (decoded at the embedding, scenes with distractors) lost at 0.16 (seed 0:
+36.9 mm and 75 % with distractors, against 14-16 mm and 100 % at 0.08), so the embedding keeps the 0.08 it was
+measured with (BENCHMARKS.md, "Tool space")."""
 
 
 def resolved_config(config: Config, scene_modality: str) -> Config:
@@ -46,6 +55,8 @@ def resolved_config(config: Config, scene_modality: str) -> Config:
         modality.require_blendable()
     if tto.motion == AUTO:
         tto = dataclasses.replace(tto, motion="vertices" if tto.objective == "blend" and config.model.motion.name == "explicit" else "embedding")
+    if tto.blur == AUTO:
+        tto = dataclasses.replace(tto, blur=AUTO_BLUR[tto.motion])
     return config.replace(model=dataclasses.replace(config.model, scene=scene), train=train, tto=tto)
 
 

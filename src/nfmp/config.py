@@ -216,7 +216,8 @@ class TTOConfig:
     field at the hull embedding ``w · Z``; ``vertices`` decodes it at every training embedding and blends those
     motions with ``w``, as the ``blend`` objective blends their scenes, so that the motion is as linear between the
     demonstrations as the scene's explanation (single-valued motion fields only). ``auto``: ``vertices`` for the
-    ``blend`` objective with the explicit motion field, ``embedding`` otherwise.
+    ``blend`` objective with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is
+    :data:`nfmp.auto.AUTO_BLUR` of the resolved ``motion``.
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -231,9 +232,7 @@ class TTOConfig:
     seed: int = 0
     precision: str = "fp32"
     objective: str = AUTO
-    # 0.16 of the side reads the peg-in-hole box position to 2-5 mm (median), against 4-9 mm at the 0.08 chosen
-    # before motions were learned in tool space (BENCHMARKS.md, "Tool space"); wall avoidance succeeds alike.
-    blur: float = 0.16
+    blur: float | str = AUTO
     motion: str = AUTO
 
 
@@ -280,7 +279,7 @@ class Config:
             (o.init in TTO_INITS, f"tto.init must be one of {TTO_INITS}, got {o.init!r}"),
             (o.starts >= 1, "tto.starts must be >= 1"),
             (o.objective in TTO_OBJECTIVES, f"tto.objective must be one of {TTO_OBJECTIVES}, got {o.objective!r}"),
-            (0.0 < o.blur <= 1.0, f"tto.blur must be in (0, 1] (a share of the scene's size), got {o.blur}"),
+            (o.blur == AUTO or (isinstance(o.blur, float) and 0.0 < o.blur <= 1.0), f"tto.blur must be 'auto' or in (0, 1] (a share of the scene's size), got {o.blur!r}"),
             (o.motion in TTO_MOTIONS, f"tto.motion must be one of {TTO_MOTIONS}, got {o.motion!r}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]

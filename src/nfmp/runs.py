@@ -22,7 +22,6 @@ from pathlib import Path
 import torch
 
 from nfmp.checkpoint import load_checkpoint, save_checkpoint
-from nfmp.config import TTOConfig
 from nfmp.errors import CheckpointError
 
 MODEL_FILE = "model.safetensors"
@@ -143,7 +142,7 @@ def _from_v6(meta: dict) -> dict:
     tto = _section(meta, "tto")
     if tto is not None:
         tto.setdefault("objective", "field")
-        tto.setdefault("blur", TTOConfig.blur)
+        tto.setdefault("blur", 0.08)  # the default of formats 7-9
     return meta
 
 

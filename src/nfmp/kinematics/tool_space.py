@@ -110,7 +110,7 @@ class ToolSpace:
             )
         starts = np.stack([t.values[0] for d in dataset.demos for t in d.trajectories])
         space = cls(dataset.robot, dataset.joint_names, dataset.joint_limits, dataset.max_joint_step, starts)
-        space.kinematics  # noqa: B018 -- build it now: a bad URDF or frame fails before training starts
+        space.start_features()  # builds the chain now: a bad URDF or frame fails before training starts
         return space
 
     @property
@@ -125,6 +125,12 @@ class ToolSpace:
     def features(self, joints: np.ndarray) -> np.ndarray:
         """Joint rows ``(T, n)`` -> tool-pose features ``(T, 9)`` by forward kinematics."""
         return pose_features(*self.kinematics.forward(joints))
+
+    def start_features(self) -> np.ndarray:
+        """The tool poses ``(P, 9)`` of :attr:`start_joints`, computed once."""
+        if self._start_features is None:
+            self._start_features = self.features(self.start_joints)
+        return self._start_features
 
     def learned_dataset(self, dataset: DemonstrationSet) -> DemonstrationSet:
         """``dataset`` with every trajectory replaced by its tool poses (same times), the columns
@@ -141,14 +147,13 @@ class ToolSpace:
         """IK of tool paths ``(M, T, 9)``: each from the demonstrated start nearest its first row, every row
         within the joint limits and ``max_joint_step`` (scaled to ``T`` rows)."""
         tool_paths = np.asarray(tool_paths, dtype=np.float64)
-        if self._start_features is None:
-            self._start_features = self.features(self.start_joints)
+        starts = self.start_features()
         steps = tool_paths.shape[1]
         # a hair inside the bound, so that a step IK clipped to it passes the limit check (nfmp.safety) too
         max_step = None if self.max_joint_step is None else self.max_joint_step * (1 - 1e-9) * (STEP_ROWS - 1) / max(steps - 1, 1)
         joints, positions, rotations = [], [], []
         for path in tool_paths:
-            seed = self.start_joints[np.argmin(np.linalg.norm(self._start_features - path[0], axis=1))]
+            seed = self.start_joints[np.argmin(np.linalg.norm(starts - path[0], axis=1))]
             solution = self.kinematics.inverse(*feature_poses(path), seed, max_step)
             joints.append(solution.joints)
             positions.append(solution.position_residuals)
