@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nfmp.auto import AUTO_BLUR
+from nfmp.config import AUTO
 from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import bordered, image_grid, plot_trajectories, save_png
 from nfmp.eval.statistics import mean_std
@@ -58,7 +60,11 @@ def _tto_words(tto: dict) -> str:
     objective = tto.get("objective", "field")  # reports from before the objective existed: field
     if objective == "field":
         return steps
-    blend = f"TTO by the blend of the training embeddings' renders (blurred by {tto['blur']} of the image side)"
+    vertices = tto.get("motion", "embedding") in (AUTO, "vertices")  # auto: vertices with the blend and an explicit field
+    blur = tto["blur"] if tto["blur"] != AUTO else AUTO_BLUR["vertices" if vertices else "embedding"]
+    blend = f"TTO by the blend of the training embeddings' renders (blurred by {blur} of the image side)"
+    if vertices:
+        blend += ", the motion the same blend of their decoded motions"
     return f"{blend} on images, else {steps}" if objective == "auto" else blend
 
 
