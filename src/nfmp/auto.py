@@ -19,6 +19,7 @@ import dataclasses
 from nfmp.config import AUTO, Config, SceneOptions
 from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
+from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.scenes import SCENE_MODALITIES
 
 AUTO_FINAL_LR_FRACTION = 0.1
@@ -68,3 +69,9 @@ def resolved_motion_space(requested: str, dataset: DemonstrationSet) -> str:
     if requested == AUTO:
         return "tool" if dataset.robot is not None else "recorded"
     return requested
+
+
+def resolved_tool_space(requested: str, dataset: DemonstrationSet) -> ToolSpace | None:
+    """The :class:`ToolSpace` a method asked for ``requested`` learns ``dataset`` in (:func:`resolved_motion_space`),
+    or ``None`` where it learns the recorded columns."""
+    return ToolSpace.of_dataset(dataset) if resolved_motion_space(requested, dataset) == "tool" else None

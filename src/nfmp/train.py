@@ -20,14 +20,13 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from nfmp.auto import resolved_config, resolved_motion_space
+from nfmp.auto import resolved_config, resolved_tool_space
 from nfmp.calibration import calibrate
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.device import precision_context, resolve_device
 from nfmp.errors import CheckpointError
-from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.model import NFMP, ModelSpec
 from nfmp.ood import Calibration, calibration_state
 from nfmp.runs import (
@@ -90,8 +89,7 @@ class Trainer:
         self.config = config
         self.run_dir = Path(run_dir)
         self.device = resolve_device(device)
-        tool = resolved_motion_space(config.model.motion_space, dataset) == "tool"
-        self.tool_space = ToolSpace.of_dataset(dataset) if tool else None
+        self.tool_space = resolved_tool_space(config.model.motion_space, dataset)
         learned = dataset if self.tool_space is None else self.tool_space.learned_dataset(dataset)
         self.model = build_model(config, learned).to(self.device)
         self.bank: SceneBank = self.model.scene_modality.bank(dataset.scene_list()).to(self.device)

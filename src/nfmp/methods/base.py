@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from nfmp.auto import resolved_motion_space
+from nfmp.auto import resolved_tool_space
 from nfmp.codecs import scene_codec
 from nfmp.config import dataclass_from_dict, with_overrides
 from nfmp.data import DatasetSummary, DemonstrationSet
@@ -233,8 +233,7 @@ class Method(ABC):
             raise CheckpointError(run_dir, "already holds a run; choose a new folder")
         dataset = dataset.one_trajectory_per_demo()
         self.dataset = DatasetSummary.of(dataset, trajectory_steps)
-        tool = resolved_motion_space(self.requested_motion_space(), dataset) == "tool"
-        self.tool_space = ToolSpace.of_dataset(dataset) if tool else None
+        self.tool_space = resolved_tool_space(self.requested_motion_space(), dataset)
         return dataset if self.tool_space is None else self.tool_space.learned_dataset(dataset)
 
     def _meta(self) -> dict:
