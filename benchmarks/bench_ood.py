@@ -1,169 +1,186 @@
-"""How often the out-of-distribution flag (:mod:`nfmp.ood`) fires on scenes it should and should not flag.
+"""How often the out-of-distribution flag (:mod:`nfmp.ood`) fires on every task, and what its verdict is worth.
 
-For the NFMP runs of a finished generalisation benchmark (``nfmp benchmark generalisation --out DIR``), calibrates
-each run as training does (leave-one-out TTO of the training grid, the scene support) and predicts:
+For the NFMP runs of finished benchmarks (``nfmp benchmark generalisation --out DIR``; tasks C and D from their
+own benchmark folders), each run is copied and calibrated as training does today (:func:`nfmp.calibration.calibrate_run`),
+then predicts, and every prediction of a simulated scene is replayed in simulation:
 
-- in-range scenes, which should pass: the unseen test grids and random scenes of the benchmark, and 20 random
-  in-range scenes with two small distractor cubes each (:func:`nfmp.sim.probes.distractor_scenes`);
-- scenes that should be flagged: 20 with the task's objects well outside the training range
-  (:func:`nfmp.sim.probes.out_of_range_scenes`), and an all-white, an all-black and a uniform-noise image.
+- in-range scenes, which should pass: the unseen sets of the benchmark (task D: with depth noise too), in-range
+  scenes with distractors (tasks A, B: two cubes, :func:`nfmp.sim.probes.distractor_scenes`, images only; task C:
+  the benchmark's distractor set and a set with 5 distractors);
+- scenes that should be flagged: for every task parameter, each side of its range, scenes with that parameter at
+  ``--beyond`` shares of its range past the bounds (:func:`nfmp.sim.probes.beyond_range`, generated with
+  ``outside_range``), and for image tasks an all-white, an all-black and a uniform-noise image.
 
-Three tables:
+Tables (Markdown, to stdout; the raw numbers to ``--json``): per task and set, the judged reconstruction error as a
+multiple of the largest leave-one-out error (median, max), the share the whole flag (error or novelty) flags at
+each margin of ``--margins`` (computed from the same errors), the share it flags as calibrated (or at the margins
+of ``--judge-margin``), the novelty, and the success in simulation of the passed and of the flagged scenes.
 
-1. per task and scene set, the reconstruction MSE (median, max over seeds and scenes) and the novelty (median, min
-   and max), the share of scenes the error bound flags at the default margin and at other margins (computed from
-   the same errors), the share the novelty flags, and the share the whole flag (error or novelty) flags;
-2. with ``--beyond 0.04,0.08,...``: the flag rates on 20 out-of-range scenes at exactly each distance (m) beyond
-   the bounds;
-3. unless ``--novelty-probes 0``: the novelty alone (it needs no model) over 200 more probe scenes of each kind.
-
-    .venv/bin/python benchmarks/bench_ood.py --bench DIR [--seeds 0,1,2] [--margins 1.0,1.25,1.5] [--tasks ...]
-        [--beyond 0.04,0.08,0.16] [--novelty-probes 200] [--novelty-only]
+    .venv/bin/python benchmarks/bench_ood.py --bench DIR [--bench DIR ...] --out WORK [--seeds 0,1,2]
+        [--tasks ...] [--beyond 0.25,0.5] [--probes 5] [--margins 0.5,1.25,2.5,4] [--judge-margin rgb=4,sdf=0.5]
+        [--json FILE] [--from-json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import shutil
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from nfmp.calibration import calibrate
+from nfmp.calibration import calibrate_run
 from nfmp.data import load_dataset
 from nfmp.eval.statistics import machine
-from nfmp.predict import TrainedRun
-from nfmp.tto import test_time_optimise
 from nfmp.methods import load_method
-from nfmp.ood import DEFAULT_MARGIN, Calibration
-from nfmp.sim.probes import distractor_scenes, out_of_range_scenes
+from nfmp.sim.execute import execute_trajectories
+from nfmp.sim.generate import generate_dataset
+from nfmp.sim.probes import beyond_range, distractor_scenes
+from nfmp.sim.tasks import get_task
 
-PROBES = 20
-
-
-@dataclass
-class Calibrated:
-    """One seed's NFMP run of a task, calibrated as training does, and how long that took."""
-
-    run: TrainedRun
-    calibration: Calibration
-    seconds: float
-
-    def error_ratio(self, scenes: list[np.ndarray]) -> np.ndarray:
-        """``(M,)`` each scene's reconstruction error / the largest leave-one-out error."""
-        errors = test_time_optimise(self.run.model, scenes, self.run.config.tto).reconstruction_error
-        return errors / max(self.calibration.error.leave_one_out)
+STEPS = 100
 
 
-def calibrated_runs(bench: Path, task: str, seeds: list[int]) -> list[Calibrated]:
-    train = load_dataset(bench / "data" / task / "train_3")
-    runs = []
+def nfmp_runs(bench: Path, task: str, seeds: list[int], work: Path) -> tuple[list[Path], float]:
+    """Copies of the task's NFMP runs (an implicit one where the benchmark has it) calibrated as training does
+    now, and the median calibration time (s)."""
+    methods = bench / "runs" / task
+    method = next(name for name in ("nfmp-implicit", "nfmp") if (methods / name).is_dir())
+    train = load_dataset(next(f for f in sorted((bench / "data" / task).iterdir()) if f.name.startswith("train")))
+    copies, seconds = [], []
     for seed in seeds:
-        run = load_method(bench / "runs" / task / "nfmp" / f"seed_{seed}").run
+        copy = work / "runs" / task / f"seed_{seed}"
+        if copy.exists():
+            shutil.rmtree(copy)
+        shutil.copytree(methods / method / f"seed_{seed}", copy)
         started = time.perf_counter()
-        calibration = calibrate(run.model, train.scene_list(), run.config.tto)
-        runs.append(Calibrated(run, calibration, time.perf_counter() - started))
-    return runs
+        calibrate_run(copy, train)
+        seconds.append(time.perf_counter() - started)
+        copies.append(copy)
+    return copies, float(np.median(seconds))
 
 
-def scene_sets(data: Path, task: str, image_size: int) -> dict[str, tuple[list[np.ndarray], bool]]:
-    """``{name: (scenes, should_be_flagged)}`` for one task."""
-    sets = {f"unseen {f.name}": (load_dataset(f).scene_list(), False) for f in sorted(data.iterdir()) if f.name != "train_3"}
-    sets["in range + 2 distractor cubes"] = (distractor_scenes(task, PROBES, seed=0, image_size=image_size)[0], False)
-    sets["objects outside the range"] = (out_of_range_scenes(task, PROBES, seed=0, image_size=image_size)[0], True)
-    shape = (image_size, image_size, 3)
-    blank = [np.full(shape, 255, np.uint8), np.zeros(shape, np.uint8), np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8)]
-    sets["white, black, noise"] = (blank, True)
+def scene_sets(bench: Path, task_name: str, beyond: list[float], probes: int) -> dict[str, tuple[object, bool]]:
+    """``{name: (dataset or list of images, should_be_flagged)}`` for one task."""
+    data = bench / "data" / task_name
+    train = load_dataset(next(f for f in sorted(data.iterdir()) if f.name.startswith("train")))
+    size = int(train.metadata.get("image_size", 128))
+    sets: dict[str, tuple[object, bool]] = {f"unseen {f.name}": (load_dataset(f), False) for f in sorted(data.iterdir()) if not f.name.startswith("train")}
+    task = get_task(task_name)
+    if task_name in ("peg-in-hole", "wall-avoidance"):
+        sets["in range + 2 distractor cubes (images)"] = (distractor_scenes(task_name, 20, seed=0, image_size=size)[0], False)
+    if task_name == "pick-place-wall":
+        sets["in range + 5 distractors"] = (generate_dataset(task_name, grid=None, random=12, seed=5, distractors=5, image_size=size), False)
+    for parameter in task.parameters:
+        for side in ("+", "-"):
+            for fraction in beyond:
+                try:
+                    scenes = beyond_range(task_name, f"{side}{parameter.name}", fraction, probes, seed=len(sets))
+                except Exception:  # beyond what the simulator builds (e.g. a wall of 0 blocks)
+                    continue
+                dataset = generate_dataset(task_name, grid=None, scenes=scenes, outside_range=True, image_size=size)
+                sets[f"{parameter.name} {side}{fraction:g} of its range"] = (dataset, True)
+    if task.scene_modality == "rgb":
+        shape = (size, size, 3)
+        blank = [np.full(shape, 255, np.uint8), np.zeros(shape, np.uint8), np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8)]
+        sets["white, black, noise"] = (blank, True)
     return sets
 
 
-def rates(runs: list[Calibrated], scenes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Error ratios ``(seeds, M)``, novelty ``(seeds, M)`` (the same for every seed: it depends on the training images
-    alone) and whether the whole flag fires ``(seeds, M)`` at the default margin."""
-    ratio = np.stack([r.error_ratio(scenes) for r in runs])
-    support = runs[0].calibration.support
-    novelty = np.broadcast_to(support.novelty(np.stack(scenes)), ratio.shape)
-    return ratio, novelty, (ratio > DEFAULT_MARGIN) | (novelty > support.limit)
-
-
-def flag_table(task: str, data: Path, runs: list[Calibrated], margins: list[float]) -> None:
-    """Table 1 for one task."""
-    sets = scene_sets(data, task, runs[0].run.dataset.scene_signature[0])
-    leave_one_out = np.array([max(r.calibration.error.leave_one_out) for r in runs])
-    limit = runs[0].calibration.support.limit
+def measure(task_name: str, runs: list[Path], sets: dict) -> dict:
+    """Per set and seed: judged error / largest leave-one-out error, novelty, in distribution, success (or None)."""
+    results = {}
     for name, (scenes, should_flag) in sets.items():
-        ratio, novelty, flagged = rates(runs, scenes)
-        mse = ratio * leave_one_out[:, None]
-        by_margin = " | ".join(f"{100 * (ratio > m).mean():.0f} %" for m in margins)
-        print(f"| {task} | {name} ({len(scenes)} x {len(runs)} seeds) | {'yes' if should_flag else 'no'} | "
-              f"{1e4 * np.median(mse):.1f} ({1e4 * mse.max():.1f}) | {by_margin} | "
-              f"{_percent_spread(novelty)} | "
-              f"{100 * (novelty > limit).mean():.0f} % | {100 * flagged.mean():.0f} % |", flush=True)
-    print(f"| {task} | leave-one-out maximum per seed: {', '.join(f'{1e4 * v:.1f}' for v in leave_one_out)}; calibration "
-          f"{np.median([r.seconds for r in runs]):.1f} s per run; novelty limit {100 * limit:g} % of the image | | | " + " | " * (len(margins) + 3), flush=True)
+        rows = []
+        for run_dir in runs:
+            method = load_method(run_dir)
+            observations = scenes.scene_list() if hasattr(scenes, "scene_list") else scenes
+            prediction = method.predict(observations, None, STEPS)
+            verdict = prediction.verdict
+            largest = verdict.error_bound / method.run.calibration.error.margin
+            success = None
+            if hasattr(scenes, "scene_list"):
+                success = [s.success for s in execute_trajectories(task_name, scenes, prediction.trajectories).scenes]
+            rows.append(
+                {
+                    "ratio": (np.asarray(verdict.error) / largest).tolist(),
+                    "novelty": None if verdict.novelty is None else np.asarray(verdict.novelty).tolist(),
+                    "novelty_limit": verdict.novelty_limit,
+                    "in_distribution": verdict.in_distribution.tolist(),
+                    "success": success,
+                }
+            )
+        results[name] = {"should_flag": should_flag, "seeds": rows}
+        print(f"measured {task_name} / {name}", flush=True)
+    return results
 
 
-def beyond_table(task: str, runs: list[Calibrated], distances: list[float]) -> None:
-    """Table 2 for one task."""
-    size = runs[0].run.dataset.scene_signature[0]
-    for distance in distances:
-        scenes = out_of_range_scenes(task, PROBES, seed=0, image_size=size, beyond=(distance, distance))[0]
-        ratio, novelty, flagged = rates(runs, scenes)
-        limit = runs[0].calibration.support.limit
-        print(f"| {task} | {100 * distance:.0f} cm | {100 * (ratio > DEFAULT_MARGIN).mean():.0f} % | "
-              f"{100 * (novelty > limit).mean():.0f} % | {100 * flagged.mean():.0f} % |", flush=True)
-
-
-def novelty_table(bench: Path, task: str, count: int) -> None:
-    """Table 3 for one task (probe seed 1, other scenes than table 1's)."""
-    train = load_dataset(bench / "data" / task / "train_3")
-    support = train.modality.fit_support(train.scene_list())
-    size = train.demos[0].scene.shape[0]
-    for name, probe, should_flag in [("in range + 2 distractor cubes", distractor_scenes, False), ("objects outside the range", out_of_range_scenes, True)]:
-        novelty = support.novelty(np.stack(probe(task, count, seed=1, image_size=size)[0]))
-        print(f"| {task} | {name} ({count}) | {'yes' if should_flag else 'no'} | {_percent_spread(novelty)} | "
-              f"{100 * (novelty > support.limit).mean():.1f} % |", flush=True)
-
-
-def _percent_spread(novelty: np.ndarray) -> str:
-    """``median (min-max)`` of shares of the image, in percent."""
-    return f"{100 * np.median(novelty):.2f} ({100 * novelty.min():.2f}-{100 * novelty.max():.2f})"
+def print_tables(measured: dict, margins: list[float], judged: dict[str, float] | None = None) -> None:
+    """The tables of ``measured``; the passed scenes are those each run's calibration passed, or with ``judged``
+    (``{scene modality: margin}``) those within that margin of the largest leave-one-out error (and the novelty limit)."""
+    print("| task | scenes | should flag | error / largest leave-one-out, median (max) | " + " | ".join(f"flagged, margin {m:g}" for m in margins)
+          + " | flagged | novelty, % median (max) | novelty flags | success of passed | success of flagged |")
+    print("|---|---|---|---|" + "---|" * (len(margins) + 5))
+    for task, entry in measured.items():
+        for name, result in entry["sets"].items():
+            seeds = result["seeds"]
+            ratio = np.concatenate([s["ratio"] for s in seeds])
+            novelty = np.concatenate([s["novelty"] for s in seeds]) if seeds[0]["novelty"] is not None else np.zeros_like(ratio)
+            limit = seeds[0]["novelty_limit"] if seeds[0]["novelty"] is not None else np.inf
+            flags = [100 * ((ratio > m) | (novelty > limit)).mean() for m in margins]
+            cells = " | ".join(f"{f:.0f} %" for f in flags)
+            passed = np.concatenate([s["in_distribution"] for s in seeds])
+            modality = get_task(task).scene_modality
+            if judged is not None and modality in judged:
+                passed = (ratio <= judged[modality]) & (novelty <= limit)
+            cells += f" | **{100 * (~passed).mean():.0f} %**"
+            if seeds[0]["success"] is not None:
+                success = np.concatenate([s["success"] for s in seeds]).astype(bool)
+                of_passed = f"{100 * success[passed].mean():.0f} % of {passed.sum()}" if passed.any() else "none passed"
+                of_flagged = f"{100 * success[~passed].mean():.0f} % of {(~passed).sum()}" if (~passed).any() else "none flagged"
+            else:
+                of_passed = of_flagged = "(images only)"
+            novelty_cell = f"{100 * np.median(novelty):.2f} ({100 * novelty.max():.2f})" if seeds[0]["novelty"] is not None else "(none)"
+            nov_flags = f"{100 * (novelty > limit).mean():.0f} %" if seeds[0]["novelty"] is not None else "-"
+            print(f"| {task} | {name} ({len(seeds[0]['ratio'])} x {len(seeds)} seeds) | {'yes' if result['should_flag'] else 'no'} | "
+                  f"{np.median(ratio):.2f} ({ratio.max():.2f}) | {cells} | {novelty_cell} | {nov_flags} | {of_passed} | {of_flagged} |")
+        print(f"| {task} | calibration {entry['calibration_s']:.1f} s per run (median) | | | " + " | " * (len(margins) + 5))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bench", type=Path, required=True, help="a finished benchmark folder")
+    parser.add_argument("--bench", type=Path, action="append", default=[], help="a finished benchmark folder (repeat for several)")
+    parser.add_argument("--out", type=Path, help="work folder for the calibrated run copies")
     parser.add_argument("--seeds", default="0,1,2", help="NFMP runs to use (default 0,1,2)")
-    parser.add_argument("--margins", default="1.0,1.25,1.5", help="margins to report besides the default")
-    parser.add_argument("--tasks", help="comma-separated tasks (default: every task of the benchmark)")
-    parser.add_argument("--beyond", help="comma-separated distances (m) beyond the bounds for table 2 (default: no table 2)")
-    parser.add_argument("--novelty-probes", type=int, default=200, help="probe scenes per kind for table 3 (0: no table 3)")
-    parser.add_argument("--novelty-only", action="store_true", help="table 3 only (no model, minutes)")
+    parser.add_argument("--tasks", help="comma-separated tasks (default: every task of the benchmarks)")
+    parser.add_argument("--beyond", default="0.25,0.5", help="shares of a parameter's range beyond its bounds (default 0.25,0.5)")
+    parser.add_argument("--probes", type=int, default=5, help="scenes per parameter, side and distance (default 5)")
+    parser.add_argument("--margins", default="0.5,1.25,2.5,4", help="margins of the flag columns (computed from the same errors)")
+    parser.add_argument("--json", type=Path, help="write the raw numbers here")
+    parser.add_argument("--from-json", type=Path, help="print the tables of an earlier --json instead of measuring")
+    parser.add_argument("--judge-margin", help="e.g. rgb=4,sdf=0.5: count as passed the scenes within these margins (default: each run's calibration)")
     args = parser.parse_args()
-    seeds = [int(s) for s in args.seeds.split(",")]
-    margins = sorted({DEFAULT_MARGIN, *(float(m) for m in args.margins.split(","))})
-    tasks = sorted(t.name for t in (args.bench / "runs").iterdir()) if args.tasks is None else args.tasks.split(",")
+    margins = sorted(float(m) for m in args.margins.split(","))
+    judged = None if args.judge_margin is None else {k: float(v) for k, v in (item.split("=") for item in args.judge_margin.split(","))}
+    if args.from_json:
+        print_tables(json.loads(args.from_json.read_text()), margins, judged)
+        return
     print(machine("cpu"))
-    runs = {} if args.novelty_only else {task: calibrated_runs(args.bench, task, seeds) for task in tasks}
-    if runs:
-        print("\n| task | scenes | should flag | MSE x 1e-4 median (max) | " + " | ".join(f"error flags, margin {m:g}" for m in margins)
-              + " | novelty, % of the image, median (min-max) | novelty flags | flagged (error or novelty) |")
-        print("|---|---|---|---|" + "---|" * (len(margins) + 3))
-        for task in tasks:
-            flag_table(task, args.bench / "data" / task, runs[task], margins)
-    if runs and args.beyond:
-        print(f"\nObjects at exactly this distance beyond the bounds ({PROBES} scenes x {len(seeds)} seeds), default margin and limit:\n")
-        print("| task | beyond the bounds | error flags | novelty flags | flagged (error or novelty) |")
-        print("|---|---|---|---|---|")
-        for task in tasks:
-            beyond_table(task, runs[task], [float(d) for d in args.beyond.split(",")])
-    if args.novelty_probes:
-        print(f"\nNovelty over {args.novelty_probes} more probe scenes per kind (probe seed 1; no model involved):\n")
-        print("| task | scenes | should flag | novelty, % of the image, median (min-max) | flagged |")
-        print("|---|---|---|---|---|")
-        for task in tasks:
-            novelty_table(args.bench, task, args.novelty_probes)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    wanted = None if args.tasks is None else args.tasks.split(",")
+    measured = {}
+    for bench in args.bench:
+        for task in sorted(t.name for t in (bench / "runs").iterdir()):
+            if wanted is not None and task not in wanted:
+                continue
+            runs, seconds = nfmp_runs(bench, task, seeds, args.out)
+            sets = scene_sets(bench, task, [float(b) for b in args.beyond.split(",")], args.probes)
+            measured[task] = {"calibration_s": seconds, "sets": measure(task, runs, sets)}
+            if args.json:
+                args.json.write_text(json.dumps(measured) + "\n")
+    print_tables(measured, margins, judged)
 
 
 if __name__ == "__main__":

@@ -48,9 +48,10 @@ def test_novelty_is_zero_in_range_the_share_of_a_square_outside_and_small_for_a_
     dots[2:5, 2:5], dots[58:61, 58:61] = (255, 255, 255), (0, 0, 255)  # two 3x3 px distractors, apart
     novelty = support.novelty(np.stack([*in_range, *outside, straddling, dots]))
     assert novelty[:2].tolist() == [0.0, 0.0]
-    assert novelty[2:5] == pytest.approx([SQUARE] * 3)
-    assert novelty[5] == pytest.approx(SQUARE / 2)
-    assert novelty[6] == pytest.approx(9 / SIZE**2)  # the larger of the two dots, not their sum
+    # the square is red, a colour the demonstrations moved: its new pixels count twice (MOVED_WEIGHT)
+    assert novelty[2:5] == pytest.approx([2 * SQUARE] * 3)
+    assert novelty[5] == pytest.approx(SQUARE)
+    assert novelty[6] == pytest.approx(9 / SIZE**2)  # the larger of the two dots (colours of their own: once), not their sum
     assert (novelty <= support.limit).tolist() == [True, True, False, False, False, False, True]
 
 
@@ -114,8 +115,8 @@ def test_the_support_round_trips_through_its_state_and_refuses_damaged_or_earlie
     with pytest.raises(CheckpointError, match="earlier version.*nfmp calibrate"):
         rgb.restore_support(tensors, {"unit": 0.1, "least": 0.1, "limit": 0.25, "tolerance": 0.1}, SUPPORT_PREFIX, "here")
     with pytest.raises(ConfigError, match="limit"):
-        ImageSupport(support.low, support.high, support.reference, support.region, support.least, limit=-1.0)
+        ImageSupport(support.low, support.high, support.reference, support.region, support.least, support.palette, support.moved, limit=-1.0)
     with pytest.raises(ConfigError, match="least change"):
-        ImageSupport(support.low, support.high, support.reference, support.region, 1.5)
+        ImageSupport(support.low, support.high, support.reference, support.region, 1.5, support.palette, support.moved)
     with pytest.raises(ConfigError, match="least value above"):
-        ImageSupport(support.high, support.low, support.reference, support.region, support.least)
+        ImageSupport(support.high, support.low, support.reference, support.region, support.least, support.palette, support.moved)

@@ -14,11 +14,11 @@ from nfmp.cli import main
 from nfmp.data import write_dataset
 from nfmp.data.synthetic import render_scene
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT, CheckpointError, ConfigError
-from nfmp.ood import DEFAULT_MARGIN, SceneErrorBound, Verdict, without_calibration
+from nfmp.ood import SceneErrorBound, Verdict, without_calibration
 from nfmp.predict import load_run, predict
 from nfmp.runs import read_run, write_run
 from nfmp.scenes import scene_modality
-from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT
+from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, IMAGE_ERROR_MARGIN
 
 
 def odd_scenes(shape) -> dict[str, np.ndarray]:
@@ -31,8 +31,8 @@ def odd_scenes(shape) -> dict[str, np.ndarray]:
 
 def test_training_calibrates_the_bound_from_leave_one_out_fits(trained_run, synthetic_train):
     bound = trained_run.calibration.error
-    assert bound is not None and len(bound.leave_one_out) == len(synthetic_train) and bound.margin == DEFAULT_MARGIN
-    assert bound.bound == pytest.approx(DEFAULT_MARGIN * max(bound.leave_one_out))
+    assert bound is not None and len(bound.leave_one_out) == len(synthetic_train) and bound.margin == IMAGE_ERROR_MARGIN
+    assert bound.bound == pytest.approx(IMAGE_ERROR_MARGIN * max(bound.leave_one_out))
     own = predict(trained_run, synthetic_train.scene_list()).tto.reconstruction_error
     # a scene on the hull of the others is explained worse than on its own embedding
     assert (np.array(bound.leave_one_out) > own).all()
@@ -45,9 +45,10 @@ def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_r
     assert result.verdict.error_bound == trained_run.calibration.error.bound
     assert result.in_distribution[: len(scenes)].all(), result.tto.reconstruction_error
     assert not result.in_distribution[len(scenes) :].any(), result.tto.reconstruction_error[len(scenes) :]
-    # over seeds 0-4 and 1-2 threads (benchmarks/bench_test_spread.py --cases ood): unseen scenes at most 0.87 of
-    # the bound, blank and noise at least 5.5 times above it
-    assert result.tto.reconstruction_error[len(scenes) :].min() > 3 * result.verdict.error_bound
+    # over seeds 0-4 and 1-2 threads (benchmarks/bench_test_spread.py --cases ood, measured at margin 1.25): unseen
+    # scenes at most 0.70 of the largest leave-one-out error, blank and noise at least 6.9 times it (1.7 times the
+    # bound at the image margin 4)
+    assert result.tto.reconstruction_error[len(scenes) :].min() > 1.3 * result.verdict.error_bound
     assert (result.verdict.novelty[: len(scenes)] == 0).all()
 
 
@@ -67,7 +68,7 @@ def test_the_bound_is_checked_when_stored_and_read():
     with pytest.raises(ConfigError, match="margin"):
         SceneErrorBound((1e-3,), margin=0.0)
     with pytest.raises(ConfigError, match="finite"):
-        SceneErrorBound((1e-3, float("nan")))
+        SceneErrorBound((1e-3, float("nan")), 1.25)
     with pytest.raises(CheckpointError, match="scene_error_bound is malformed"):
         SceneErrorBound.from_dict({"leave_one_out": "x"}, "run/model.safetensors")
     bound = SceneErrorBound((1e-3, 2e-3), 1.5)
@@ -142,3 +143,38 @@ def test_calibrate_adds_the_bound_to_an_uncalibrated_run_and_strict_needs_it(cli
     assert "margin" in capsys.readouterr().err
     assert main(["calibrate", str(old), "--data", str(cli_run / "train"), "--novelty-limit", "nan"]) == 2
     assert "novelty limit" in capsys.readouterr().err
+
+
+def test_an_object_of_a_colour_of_its_own_leaves_the_error_and_a_known_colour_does_not(trained_run):
+    """A small patch of a colour no training image showed (a distractor) is foreign: the judged reconstruction error
+    leaves its pixels and their neighbours out, so the scene is judged about like the scene without it. The same
+    patch in the box's red is no foreign object: it stays in the error, and as a colour the demonstrations moved its
+    new pixels count twice in the novelty, which flags it."""
+    support = trained_run.calibration.support
+    plain = render_scene(0.3, 0.6)
+    foreign, known = plain.copy(), plain.copy()
+    foreign[2:5, 26:29] = (20, 230, 40)  # green: no training image has it
+    known[2:5, 26:29] = plain[plain[..., 0] > 200][0]  # the red of the box
+    marked = support.foreign(np.stack([plain, foreign, known]))
+    assert marked.shape == (3, 32 * 32) and marked[1].sum() == 25 and not marked[0].any() and not marked[2].any()
+    result = predict(trained_run, [plain, foreign, known])
+    judged, full, novelty = result.verdict.error, result.tto.reconstruction_error, result.verdict.novelty
+    assert judged[0] == full[0] and judged[2] == full[2] and judged[1] < full[1]
+    # measured: judged 1.2 times the plain scene's (the blend reads the blurred patch a little), full 2.2 times
+    assert judged[1] < 1.5 * judged[0] < full[1]
+    assert novelty[2] == pytest.approx(2 * novelty[1]) and novelty[1] < support.limit < novelty[2]
+    assert result.in_distribution.tolist() == [True, True, False]
+
+
+def test_a_scene_recorded_twice_is_left_out_with_its_twin(trained_run, synthetic_train):
+    """Several right motions recorded as separate demos of one scene must not tighten the bound: each copy is left
+    out together with the other (here training scene 1 replaced by a copy of scene 0), so both get the error of the
+    scene fitted without either."""
+    from nfmp.calibration import calibrate
+    from nfmp.tto import test_time_optimise
+
+    scenes = synthetic_train.scene_list()
+    twice = calibrate(trained_run.model, [scenes[0], scenes[0], *scenes[2:]], trained_run.config.tto)
+    without_both = test_time_optimise(trained_run.model, [scenes[0]], trained_run.config.tto, leave_out=[[0, 1]]).reconstruction_error[0]
+    assert twice.error.leave_one_out[0] == twice.error.leave_one_out[1] == pytest.approx(without_both)
+    assert twice.error.leave_one_out[2:] == trained_run.calibration.error.leave_one_out[2:]

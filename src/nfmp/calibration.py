@@ -18,7 +18,7 @@ from nfmp.config import TTOConfig
 from nfmp.data import DemonstrationSet
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP
-from nfmp.ood import DEFAULT_MARGIN, Calibration, SceneErrorBound, without_calibration
+from nfmp.ood import Calibration, SceneErrorBound, without_calibration
 from nfmp.predict import TrainedRun
 from nfmp.runs import read_run, write_run
 from nfmp.scenes.batch import SceneBatch
@@ -26,22 +26,31 @@ from nfmp.tto import test_time_optimise
 
 
 def calibrate(
-    model: NFMP, scenes: Sequence[Any], tto: TTOConfig, margin: float = DEFAULT_MARGIN, novelty_limit: float | None = None
+    model: NFMP, scenes: Sequence[Any], tto: TTOConfig, margin: float | None = None, novelty_limit: float | None = None
 ) -> Calibration | None:
     """Leave-one-out TTO of the N training ``scenes`` (observations of the model's scene modality, in training
-    order) on ``model`` and the modality's scene support (``novelty_limit``: its limit, ``None`` for the modality's
-    default); ``None`` with fewer than two training scenes (nothing to leave one out from)."""
+    order) on ``model`` with the bound's ``margin`` (``None``: the modality's
+    :attr:`~nfmp.scenes.SceneModality.error_margin`), and the modality's scene support (``novelty_limit``: its limit,
+    ``None`` for the modality's default); ``None`` with fewer than two distinct training scenes (nothing to leave one out from).
+
+    A scene is left out together with every training scene identical to it (the same scene recorded with several
+    right motions, one demo each): otherwise its twin would explain it exactly and tighten the bound."""
     if len(scenes) < 2:
         return None
     modality = model.scene_modality
     support = modality.fit_support(scenes, novelty_limit)  # first: a bad limit is refused before the long part
-    tto = dataclasses.replace(tto, starts=min(tto.starts, len(scenes) - 1))
-    result = test_time_optimise(model, SceneBatch(modality, scenes), tto, leave_out=list(range(len(scenes))))
-    return Calibration(SceneErrorBound(tuple(float(e) for e in result.reconstruction_error), float(margin)), support)
+    batch = SceneBatch(modality, scenes)
+    twins = [[j for j, other in enumerate(batch.digests) if other == digest] for digest in batch.digests]
+    if all(len(group) == len(scenes) for group in twins):
+        return None
+    tto = dataclasses.replace(tto, starts=min(tto.starts, len(scenes) - max(len(group) for group in twins)))
+    result = test_time_optimise(model, batch, tto, leave_out=twins)
+    margin = modality.error_margin if margin is None else float(margin)
+    return Calibration(SceneErrorBound(tuple(float(e) for e in result.reconstruction_error), margin), support)
 
 
 def calibrate_run(
-    run_dir: str | os.PathLike, dataset: DemonstrationSet, margin: float = DEFAULT_MARGIN, novelty_limit: float | None = None
+    run_dir: str | os.PathLike, dataset: DemonstrationSet, margin: float | None = None, novelty_limit: float | None = None
 ) -> Calibration:
     """Add (or redo) the calibration of the NFMP run in ``run_dir`` from its training ``dataset`` (the same demos,
     in the same order); the model's weights are rewritten unchanged, with the calibration beside them."""

@@ -8,7 +8,10 @@ explains badly (a blank or noisy image, objects where no training scene had them
 
 1. **Reconstruction error** (:class:`SceneErrorBound`): every training scene is fitted by TTO on the hull of the
    *other* training embeddings (leave-one-out), which imitates an unseen scene of the training distribution,
-   corners of the range included; the bound is ``margin`` x the largest of those errors (:data:`DEFAULT_MARGIN`).
+   corners of the range included; the bound is ``margin`` x the largest of those errors (by default the scene
+   modality's :attr:`~nfmp.scenes.SceneModality.error_margin`). The error judged is the reconstruction's without
+   the scene's foreign samples (:meth:`Calibration.foreign`: what no training scene showed anywhere, such as a
+   distractor of a colour of its own), which the novelty judges instead.
 2. **Novelty** (:class:`nfmp.scenes.SceneSupport`, where the scene modality has one): how much of the new scene
    shows what no training scene showed there, or how much less it changed than any training scene did (for images:
    :mod:`nfmp.scenes.image_support`). It catches what the error cannot when the training scenes are sparse: an
@@ -36,10 +39,6 @@ if TYPE_CHECKING:
     from nfmp.scenes import SceneModality, SceneSupport
     from nfmp.scenes.batch import SceneBatch
 
-DEFAULT_MARGIN = 1.25
-"""Bound = this x the largest leave-one-out error: above the worst unseen in-range scene on both tasks."""
-
-
 @dataclass(frozen=True)
 class SceneErrorBound:
     """The calibrated bound on the TTO scene reconstruction error (the scene modality's loss, e.g. RGB MSE).
@@ -50,7 +49,7 @@ class SceneErrorBound:
     """
 
     leave_one_out: tuple[float, ...]
-    margin: float = DEFAULT_MARGIN
+    margin: float
 
     def __post_init__(self) -> None:
         if not self.leave_one_out or not all(math.isfinite(e) and e >= 0 for e in self.leave_one_out):
@@ -123,10 +122,12 @@ class Verdict:
         novelty = None if first.novelty is None else np.concatenate([v.novelty for v in verdicts])
         return Verdict(np.concatenate([v.error for v in verdicts]), first.error_bound, novelty, first.novelty_limit)
 
-    def describe(self, index: int) -> str:
+    def describe(self, index: int, full_error: float | None = None) -> str:
         """Scene ``index``'s flag in words after its error, e.g. ``, novelty 0.002 (bound 3.10e-03, novelty limit
-        0.01): in distribution`` or ``...: OUT OF DISTRIBUTION, <why>``."""
-        novelty = "" if self.novelty is None else f", novelty {self.novelty[index]:.3g}"
+        0.01): in distribution`` or ``...: OUT OF DISTRIBUTION, <why>``; with its ``full_error`` (every sample's),
+        the judged error too where it differs (foreign samples left out)."""
+        judged = "" if full_error is None or self.error[index] == full_error else f", {self.error[index]:.3e} without foreign pixels"
+        novelty = judged + ("" if self.novelty is None else f", novelty {self.novelty[index]:.3g}")
         reason = self.reason(index)
         return f"{novelty} ({self.limits()}): " + (f"OUT OF DISTRIBUTION, {reason}" if reason else "in distribution")
 
@@ -156,9 +157,16 @@ class Calibration:
     error: SceneErrorBound
     support: SceneSupport | None = None
 
+    def foreign(self, scenes: SceneBatch) -> np.ndarray | None:
+        """``(M, P)`` bool: the samples of M ``scenes`` that show what no training scene showed anywhere
+        (:meth:`nfmp.scenes.SceneSupport.foreign`), which the judged reconstruction error leaves out; ``None``
+        without a support or where the modality tells none apart."""
+        return None if self.support is None else self.support.foreign(scenes.stacked)
+
     def judge(self, scenes: SceneBatch, errors: np.ndarray) -> Verdict:
         """The verdict on M ``scenes`` (valid observations of the run's scene modality) with TTO reconstruction
-        ``errors (M,)``; the novelty is measured on the batch's stacked observations (:attr:`SceneBatch.stacked`)."""
+        ``errors (M,)`` (without their :meth:`foreign` samples: :func:`nfmp.predict.judged_errors`); the novelty is
+        measured on the batch's stacked observations (:attr:`SceneBatch.stacked`)."""
         if self.support is None:
             return Verdict(np.asarray(errors), self.error.bound)
         return Verdict(np.asarray(errors), self.error.bound, self.support.novelty(scenes.stacked), self.support.limit)

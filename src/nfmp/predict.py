@@ -29,7 +29,7 @@ from nfmp.ood import Calibration, Verdict
 from nfmp.runs import read_run
 from nfmp.scenes import SceneModality
 from nfmp.scenes.batch import SceneBatch
-from nfmp.tto import TTOResult, test_time_optimise
+from nfmp.tto import TTOResult, scene_reconstruction_error, test_time_optimise
 
 
 @dataclass
@@ -156,8 +156,24 @@ def decoded_prediction(
     else:
         solutions, times = decode_motion(run.model, result.embeddings, steps, init)
     calibration = run.calibration
-    verdict = None if calibration is None else calibration.judge(scenes, result.reconstruction_error)
+    verdict = None if calibration is None else calibration.judge(scenes, judged_errors(run.model, scenes, result, calibration.foreign(scenes)))
     return Prediction(best_trajectories(solutions), times, result, solutions, verdict)
+
+
+def judged_errors(model: NFMP, scenes: SceneBatch, result: TTOResult, foreign: np.ndarray | None) -> np.ndarray:
+    """``(M,)`` the reconstruction errors the out-of-distribution flag judges: ``result``'s, recomputed without
+    the ``foreign (M, P)`` samples (:meth:`nfmp.ood.Calibration.foreign`) of each scene that has some but not only
+    those (a scene of nothing but foreign samples keeps its whole error; its novelty flags it)."""
+    errors = np.array(result.reconstruction_error, dtype=np.float64)
+    if foreign is None:
+        return errors
+    rows = [i for i, samples in enumerate(foreign) if samples.any() and not samples.all()]
+    if rows:
+        device = result.embeddings.device
+        errors[rows] = scene_reconstruction_error(
+            model, scenes.bank_on(device), result.embeddings[rows], torch.tensor(rows, device=device), keep=[~foreign[i] for i in rows]
+        )
+    return errors
 
 
 def decode_motion(model: NFMP, embeddings: torch.Tensor, steps: int, init: np.ndarray | None = None) -> tuple[list[MotionSolutions], np.ndarray]:

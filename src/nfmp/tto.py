@@ -71,7 +71,7 @@ def test_time_optimise(
     config: TTOConfig,
     batch_size: int = 32,
     show_progress: bool = False,
-    leave_out: Sequence[int] | None = None,
+    leave_out: Sequence[int | Sequence[int]] | None = None,
     start_weights: np.ndarray | torch.Tensor | None = None,
     recheck: bool = False,
     error_samples: int = 0,
@@ -82,8 +82,8 @@ def test_time_optimise(
 
     Scenes are optimised ``batch_size`` at a time. Each scene's pixel samples come from its own generator, seeded
     from ``config.seed`` and the scene's content, so its result does not depend on the other scenes of the call.
-    ``leave_out (M,)`` removes one training embedding from each scene's hull (leave-one-out fits of the training
-    scenes, :func:`nfmp.calibration.calibrate`); its weight is then exactly 0.
+    ``leave_out (M,)`` removes a training embedding (or several: a collection of indices) from each scene's hull
+    (leave-one-out fits of the training scenes, :func:`nfmp.calibration.calibrate`); their weights are then exactly 0.
     ``start_weights (M, N_train)``, convex rows (a previous frame's :attr:`TTOResult.weights`), warm-start each
     scene there instead of at its best training demo (no ranking; ``config.starts`` must be 1): the logits are
     ``log(max(weights, WARM_START_FLOOR))``, whose softmax gives the weights back. ``recheck`` scores the warm
@@ -106,10 +106,12 @@ def test_time_optimise(
     if recheck and start_weights is None:
         raise ConfigError("recheck compares a warm start with the training demos; give start_weights too")
     start_logits = None if start_weights is None else _warm_start_logits(start_weights, len(batch), len(model.embeddings), config)
-    if config.starts > len(model.embeddings) - (leave_out is not None):
-        raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings)} training scenes to start from")
     if leave_out is not None and len(leave_out) != len(batch):
-        raise ValueError(f"leave_out needs one training index per scene, got {len(leave_out)} for {len(batch)} scenes")
+        raise ValueError(f"leave_out needs one training index (or collection of them) per scene, got {len(leave_out)} for {len(batch)} scenes")
+    leave_out = None if leave_out is None else [np.atleast_1d(np.asarray(left, dtype=np.intp)) for left in leave_out]
+    left = 0 if leave_out is None else max(len(indices) for indices in leave_out)
+    if config.starts > len(model.embeddings) - left:
+        raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings) - left} training scenes to start from")
     if config.objective == AUTO:
         raise ConfigError("tto.objective 'auto' is resolved when a run is trained or read (nfmp.auto.resolved_config); give 'field' or 'blend'")
     if config.objective == "blend":
@@ -156,7 +158,7 @@ def _optimise_batch(
     rows: range,
     config: TTOConfig,
     show_progress: bool,
-    leave_out: Sequence[int] | None,
+    leave_out: Sequence[np.ndarray] | None,
     start_logits: torch.Tensor | None = None,
     recheck: bool = False,
     error_samples: int = 0,
@@ -169,8 +171,8 @@ def _optimise_batch(
     scenes = torch.arange(rows.start, rows.stop, device=device)  # (B,) the rows' scenes in the batch's bank
     train_codes = model.embeddings.detach()
     hull = torch.zeros(count, len(train_codes), device=device)  # (B, N_train): 0 inside a scene's hull, -inf outside
-    if leave_out is not None:
-        hull[torch.arange(count), torch.as_tensor(list(leave_out), dtype=torch.long)] = -torch.inf
+    for row, indices in enumerate(leave_out or []):
+        hull[row, torch.as_tensor(indices, dtype=torch.long)] = -torch.inf
     autocast = precision_context(device, config.precision, "tto.precision")
     frozen = [p.requires_grad for p in model.parameters()]
     model.requires_grad_(False)
@@ -246,7 +248,7 @@ def _blend_optimise(
     batch: SceneBatch,
     config: TTOConfig,
     basis: torch.Tensor,
-    leave_out: Sequence[int] | None,
+    leave_out: Sequence[np.ndarray] | None,
     warm_started: bool,
     error_samples: int,
 ) -> TTOResult:
@@ -376,16 +378,25 @@ def _tto_mask(step: int, config: TTOConfig, model: NFMP) -> BandMask:
 
 
 def scene_reconstruction_error(
-    model: NFMP, bank: SceneBank, embeddings: torch.Tensor, scene_index: torch.Tensor | None = None, chunk: int = 16384
+    model: NFMP,
+    bank: SceneBank,
+    embeddings: torch.Tensor,
+    scene_index: torch.Tensor | None = None,
+    chunk: int = 16384,
+    keep: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
     """The scene loss (the model's scene modality's) of the field with ``embeddings (M, k)`` over every sample of
-    the scenes ``scene_index (M,)`` of ``bank`` (default: its first M): ``(M,)``."""
+    the scenes ``scene_index (M,)`` of ``bank`` (default: its first M), or over the samples ``keep`` (M of
+    ``(P_scene,)`` bool, each with some ``True``) marks: ``(M,)``."""
     if scene_index is None:
         scene_index = torch.arange(len(embeddings))
     errors = []
     with torch.no_grad():
         for i, scene in enumerate(scene_index.tolist()):
             coords, targets = bank.everything(scene)
+            if keep is not None:
+                kept = torch.from_numpy(np.flatnonzero(keep[i])).to(coords.device)
+                coords, targets = coords[:, kept], targets[:, kept]
             total = 0.0
             for start in range(0, coords.shape[1], chunk):
                 values, _ = model.scene(coords[:, start : start + chunk], embeddings[i : i + 1])

@@ -162,3 +162,53 @@ def test_a_sequence_moves_the_box_its_step_per_frame_inside_the_bounds(tmp_path,
         assert message in capsys.readouterr().err
     assert _cli("generate", "tilted-box", "--sequence", 3, "--out", tmp_path / "never") == 2
     assert "are not lengths in m" in capsys.readouterr().err
+
+
+def test_probe_scenes_past_the_range_are_generated_recorded_and_replayed(tmp_path, capsys):
+    """``--scene`` takes task parameters; past the bounds only with ``--outside-range``, which records itself and
+    the expert's failures, and ``execute`` rebuilds such scenes."""
+    from nfmp.sim.commands import scene_assignment
+    from nfmp.sim.probes import beyond_range
+
+    out = tmp_path / "probe"
+    assert _cli("generate", "peg-in-hole", "--scene", "x=0.7,y=0.1", "--scene", "x=0.95,y=0.1", "--out", out, "--image-size", 32) == 2
+    assert "outside its bounds" in capsys.readouterr().err and not out.exists()
+    assert _cli("generate", "peg-in-hole", "--scene", "x=0.7,y=0.1", "--scene", "x=0.95,y=0.1", "--outside-range", "--out", out, "--image-size", 32) == 0
+    dataset = load_dataset(out)
+    assert [d.task_parameters for d in dataset.demos] == [{"x": 0.7, "y": 0.1}, {"x": 0.95, "y": 0.1}]
+    assert dataset.metadata["outside_range"] is True and dataset.metadata["expert_failures"] == {}
+    assert dataset.task_parameter_bounds == get_task("peg-in-hole").bounds()
+    assert _cli("execute", "peg-in-hole", "--data", out) == 0
+    assert "success: 2/2" in capsys.readouterr().out
+    assert _cli("generate", "peg-in-hole", "--scene", "x=5,y=0", "--outside-range", "--out", tmp_path / "far", "--image-size", 32) == 2
+    assert "what the simulator can build" in capsys.readouterr().err
+    assert scene_assignment("x=0.7, y=-0.1") == {"x": 0.7, "y": -0.1}
+    for bad in ("x=0.7,y", "x=0.7,=1", "x=seven"):
+        with pytest.raises(Exception, match="not name=number"):
+            scene_assignment(bad)
+    probes = beyond_range("pick-place-wall", "boxes", 0.25, 3, seed=1)
+    assert all(p["boxes"] == 6.0 and -0.15 <= p["offset"] <= 0.15 for p in probes)
+    assert {p["gap"] for p in beyond_range("tilted-box", "-gap", 0.25, 2)} == {0.0}
+    with pytest.raises(ConfigError, match="can build"):
+        beyond_range("pick-place-wall", "-boxes", 0.25, 1)
+
+
+def test_execute_replays_every_mode_of_a_predictions_file(peg_dir, tmp_path, capsys):
+    """``execute --modes all`` replays each mode of each scene of a ``predict --modes all`` JSON as ``<scene>#k``."""
+    dataset = load_dataset(peg_dir)
+    expert = dataset.trajectories(100)
+    wrong = expert[::-1].copy()  # another scene's motion: misses this scene's slot
+    scenes = [{"scene": d.name, "modes": [{"cost": 0.0, "trajectory": expert[i].tolist()}, {"cost": 1.0, "trajectory": wrong[i].tolist()}]} for i, d in enumerate(dataset.demos)]
+    modes = tmp_path / "modes.json"
+    modes.write_text(json.dumps({"trajectories": expert.tolist(), "scenes": scenes}))
+    report = tmp_path / "report.json"
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", modes, "--modes", "all", "--json", report) == 0
+    rows = json.loads(report.read_text())["scenes"]
+    assert [r["name"] for r in rows[:2]] == [f"{dataset.demos[0].name}#0", f"{dataset.demos[0].name}#1"]
+    assert all(r["success"] for r in rows[::2]) and len(rows) == 2 * len(dataset)
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", peg_dir, "--modes", "all") == 2
+    assert "predict --modes all" in capsys.readouterr().err
+    plain = tmp_path / "plain.json"
+    plain.write_text(json.dumps({"trajectories": expert.tolist(), "scenes": [{"scene": d.name} for d in dataset.demos]}))
+    assert _cli("execute", "peg-in-hole", "--data", peg_dir, "--trajectories", plain, "--modes", "all") == 2
+    assert "no modes" in capsys.readouterr().err

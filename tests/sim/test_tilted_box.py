@@ -186,12 +186,13 @@ def test_generated_surface_scenes_match_the_true_scene(tilted, tmp_path):
     cameras saw into the opening, and the dataset reads back exactly."""
     from nfmp.data import load_dataset
     from nfmp.eval.surface import opening_probes, surface_errors
+    from nfmp.codecs.depth import read_cameras
     from nfmp.codecs.fusion import mesh_signed_distance
     from nfmp.sim.generate import generate
     from nfmp.sim.geometry import body_boxes, union_distance
 
     task, world = tilted
-    dataset = generate("tilted-box", tmp_path / "d", grid=None, random=1, seed=3, depth_noise_mm=1.0, world=world)
+    dataset = generate("tilted-box", tmp_path / "d", grid=None, random=1, seed=3, depth_noise_mm=1.0, world=world, depth_views_dir=tmp_path / "views")
     assert dataset.scene_modality == "sdf" and dataset.metadata["depth_noise_mm"] == 1.0 and len(dataset.metadata["depth_cameras"]) == 8
     scene, parameters = dataset.demos[0].scene, dataset.demos[0].task_parameters
     assert np.array_equal(scene.bounds, task.fusion_bounds()) and len(scene.points) == 50000
@@ -204,3 +205,7 @@ def test_generated_surface_scenes_match_the_true_scene(tilted, tmp_path):
     assert (mesh_signed_distance(scene.mesh)(opening_probes(task, parameters)) > 0).all()  # the opening and inside are free
     again = load_dataset(tmp_path / "d").demos[0].scene
     assert np.array_equal(again.points, scene.points) and np.array_equal(again.distances, scene.distances)
+    # the depth views it fused, as a folder nfmp fuse reads (depth in whole mm)
+    views, bounds = read_cameras(tmp_path / "views" / dataset.demos[0].name / "cameras.json")
+    assert len(views) == 8 and np.allclose(bounds, task.fusion_bounds())
+    assert all(v.camera.to_dict("")["width"] == v.depth.shape[1] for v in views) and max(v.depth.max() for v in views) > 0.5

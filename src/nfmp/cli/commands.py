@@ -95,6 +95,7 @@ def _load_for_inference(args: argparse.Namespace) -> Method:
 
 
 def predict(args: argparse.Namespace) -> int:
+    from nfmp.codecs import scene_codec
     from nfmp.data import read_scene_file
     from nfmp.predictions import check_output_path, every_mode, write_predictions
     from nfmp.safety import MotionLimits
@@ -103,6 +104,7 @@ def predict(args: argparse.Namespace) -> int:
     method = _load_for_inference(args)
     info = method.dataset
     scenes = [read_scene_file(path, info.scene_modality) for path in args.scene]
+    scene_codec(info.scene_modality).check_compatible(scenes, info.scene_signature, "scene", labels=[str(path) for path in args.scene])
     parameters = _task_parameters(args.task_parameters, info.task_parameter_names, len(scenes))
     steps = info.trajectory_steps if args.steps is None else args.steps
     if steps < 2:
@@ -118,7 +120,7 @@ def predict(args: argparse.Namespace) -> int:
     if prediction.tto is not None:
         errors, weights = prediction.tto.reconstruction_error, prediction.tto.weights
         for i, (name, error) in enumerate(zip(names, errors)):
-            print(f"{name}: scene reconstruction MSE {error:.3e}" + ("" if verdict is None else verdict.describe(i)))
+            print(f"{name}: scene reconstruction MSE {error:.3e}" + ("" if verdict is None else verdict.describe(i, float(error))))
         if args.strict and not verdict.in_distribution.all():
             flagged = "; ".join(f"{name} ({verdict.reason(i)})" for i, name in enumerate(names) if verdict.reason(i))
             raise OutOfDistributionError(f"{args.out}: not written (--strict); out of distribution: {flagged}")
@@ -267,7 +269,7 @@ def reconstruct(args: argparse.Namespace) -> int:
     from nfmp.predict import load_run
 
     training_set = load_dataset(args.data) if args.data else None
-    done = reconstruct_run(load_run(args.run), args.out, training_set, args.between, args.frames)
+    done = reconstruct_run(load_run(args.run), args.out, training_set, args.between, args.frames, progress=True)
     pictures = "" if not done.pictures else ", " + " and ".join(p.name for p in done.pictures)
     first, last = done.between
     print(f"wrote {len(done.scenes)} scenes and {len(done.interpolation)} interpolation_<k> scenes{pictures} ({first} -> {last}) to {args.out}")

@@ -10,7 +10,6 @@ from nfmp import __version__
 from nfmp.cli import commands as handlers
 from nfmp.codecs.fusion import FusionConfig
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT
-from nfmp.ood import DEFAULT_MARGIN
 from nfmp.replan import ReplanConfig
 
 
@@ -104,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     calibrate.add_argument("run", type=Path, metavar="RUN_DIR", help="an nfmp run folder")
     calibrate.add_argument("--data", type=Path, required=True, metavar="TRAIN_DIR", help="the dataset the run was trained on")
-    calibrate.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help=f"bound = margin x the largest leave-one-out error (default {DEFAULT_MARGIN})")
+    calibrate.add_argument("--margin", type=float, help="bound = margin x the largest leave-one-out error (default: the scene modality's, 2.5 for images, 1.25 for surfaces)")
     calibrate.add_argument("--novelty-limit", type=float, help="the largest novelty in distribution (default: the scene modality's, 0.01 of the image for rgb)")
     calibrate.set_defaults(func=handlers.calibrate)
 

@@ -55,14 +55,21 @@ class SceneCodec(ABC):
     def signature(self, observation: Any) -> list:
         """What a trained model remembers about its training observations (JSON), e.g. an image's shape."""
 
-    def check_compatible(self, observations: Sequence[Any], signature: list, where: str) -> None:
-        """Raise :class:`DatasetError` if ``observations`` cannot be used with a model trained on ``signature``."""
+    def check_compatible(self, observations: Sequence[Any], signature: list, where: str, labels: Sequence[str] | None = None) -> None:
+        """Raise :class:`DatasetError` if ``observations`` cannot be used with a model trained on ``signature``,
+        naming the observation by its ``labels`` entry (e.g. its file) or else as ``where[index]``."""
         for index, observation in enumerate(observations):
-            self.validate(observation, f"{where}[{index}]")
-            if self.signature(observation) != list(signature):
-                raise DatasetError(
-                    f"{where}[{index}]", f"has {self.signature(observation)}, the model was trained on {list(signature)}"
-                )
+            at = labels[index] if labels is not None else f"{where}[{index}]"
+            self.validate(observation, at)
+            problem = self.incompatibility(observation, signature)
+            if problem is not None:
+                raise DatasetError(at, problem)
+
+    def incompatibility(self, observation: Any, signature: list) -> str | None:
+        """Why a valid ``observation`` cannot be used with a model trained on ``signature``, or ``None``."""
+        if self.signature(observation) != list(signature):
+            return f"has {self.signature(observation)}, the model was trained on {list(signature)}"
+        return None
 
     def content_digest(self, observation: Any) -> bytes:
         """A digest of an observation's content (SHA-256): equal observations give equal digests, wherever they

@@ -153,7 +153,12 @@ def fuse_scene(views: Sequence[DepthView], bounds: np.ndarray, config: FusionCon
     """Depth views -> TSDF -> mesh -> signed-distance samples (with the fused mesh) in the box ``bounds (2, 3)``."""
     mesh = extract_mesh(fuse_depth(views, bounds, config))
     if mesh.empty:
-        raise ConfigError(f"the depth views show no surface inside the box {np.asarray(bounds).tolist()}; check the camera poses and the box")
+        measured = np.concatenate([view.depth[view.depth > 0] for view in views])
+        read = "no view has a measured pixel" if not len(measured) else f"the depths read lie in {measured.min():.3g}-{measured.max():.3g} m"
+        raise ConfigError(
+            f"the depth views show no surface inside the box {np.asarray(bounds).tolist()} ({read}; 16-bit PNGs are read as "
+            "millimetres and .npy files as metres); check the depth unit, the camera poses and the box"
+        )
     return signed_distance_samples(mesh_signed_distance(mesh), mesh, bounds, config)
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -49,15 +48,13 @@ class ImageCodec(SceneCodec):
         """``[H, W, 3]``."""
         return list(observation.shape)
 
-    def check_compatible(self, observations: Sequence[np.ndarray], signature: list, where: str) -> None:
-        for index, image in enumerate(observations):
-            self.validate(image, f"{where}[{index}]")
-            if list(image.shape) != list(signature):
-                raise DatasetError(
-                    f"{where}[{index}]",
-                    f"image is {image.shape[1]}x{image.shape[0]} pixels but the model was trained on "
-                    f"{signature[1]}x{signature[0]}; render or resize the scene to the training size",
-                )
+    def incompatibility(self, observation: np.ndarray, signature: list) -> str | None:
+        if list(observation.shape) != list(signature):
+            return (
+                f"image is {observation.shape[1]}x{observation.shape[0]} pixels but the model was trained on "
+                f"{signature[1]}x{signature[0]}; render or resize the scene to the training size"
+            )
+        return None
 
     def preview(self, observation: np.ndarray) -> np.ndarray:
         """The image itself."""

@@ -111,15 +111,13 @@ class SurfaceCodec(SceneCodec):
         """The scene box ``[[x0, y0, z0], [x1, y1, z1]]`` (m)."""
         return np.asarray(observation.bounds, dtype=np.float64).tolist()
 
-    def check_compatible(self, observations: Sequence[SurfaceSamples], signature: list, where: str) -> None:
-        for index, scene in enumerate(observations):
-            self.validate(scene, f"{where}[{index}]")
-            if not np.allclose(scene.bounds, np.asarray(signature, dtype=np.float64), rtol=0, atol=1e-9):
-                raise DatasetError(
-                    f"{where}[{index}]",
-                    f"is sampled in the box {scene.bounds.tolist()} but the model was trained in {list(signature)}; fuse and sample it "
-                    "in the training box (nfmp fuse --bounds, or the bounds of cameras.json)",
-                )
+    def incompatibility(self, observation: SurfaceSamples, signature: list) -> str | None:
+        if not np.allclose(observation.bounds, np.asarray(signature, dtype=np.float64), rtol=0, atol=1e-9):
+            return (
+                f"is sampled in the box {observation.bounds.tolist()} but the model was trained in {list(signature)}; fuse and sample it "
+                "in the training box (nfmp fuse --bounds, or the bounds of cameras.json)"
+            )
+        return None
 
     def content_digest(self, observation: SurfaceSamples) -> bytes:
         digest = hashlib.sha256()

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from tqdm.auto import tqdm
 
 from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError, DatasetError
@@ -33,11 +34,17 @@ class Reconstruction:
 
 
 def reconstruct(
-    run: TrainedRun, out: Path, training_set: DemonstrationSet | None = None, between: tuple[int, int] | None = None, frames: int = 7
+    run: TrainedRun,
+    out: Path,
+    training_set: DemonstrationSet | None = None,
+    between: tuple[int, int] | None = None,
+    frames: int = 7,
+    progress: bool = False,
 ) -> Reconstruction:
     """Write the run's training scenes and ``frames`` scenes between the training scenes ``between`` (default:
     the first and the last) into ``out``; ``training_set`` (the run's training dataset) adds the observed scenes
-    above the reconstructions in ``training.png``."""
+    above the reconstructions in ``training.png``; ``progress``: a progress bar over the scenes rendered (a
+    surface scene's marching cubes take seconds each)."""
     codes, names, modality = run.model.embeddings.detach(), run.dataset.demo_names, run.modality
     first, last = between or (0, len(names) - 1)
     for index in (first, last):
@@ -50,11 +57,12 @@ def reconstruct(
         if [d.name for d in training_set.demos] != names:
             raise DatasetError("training dataset", "its demos are not the ones this run was trained on")
         truth = training_set.scene_list()
-    renders = render_scenes(run, codes)
+    mix = torch.linspace(0.0, 1.0, frames).unsqueeze(1)
+    wanted = torch.cat([codes, (1 - mix) * codes[first] + mix * codes[last]])
+    rendered = [render_scenes(run, code[None])[0] for code in tqdm(wanted, desc="reconstruct", unit="scene", disable=not progress)]
+    renders, strip = rendered[: len(codes)], rendered[len(codes) :]
     out.mkdir(parents=True, exist_ok=True)
     scenes = [modality.save_export(render, out / name) for name, render in zip(names, renders)]
-    mix = torch.linspace(0.0, 1.0, frames).unsqueeze(1)
-    strip = render_scenes(run, (1 - mix) * codes[first] + mix * codes[last])
     interpolation = [modality.save_export(render, out / f"interpolation_{k}") for k, render in enumerate(strip)]
     rows = [renders] if truth is None else [truth, renders]
     previews = [[modality.preview(o) for o in row] for row in [*rows, strip]]

@@ -30,14 +30,17 @@ class SceneModality(SceneCodec):
 
     Class attributes, besides the codec's: ``coord_dim`` and ``value_dim`` (the field maps ``coord_dim``
     coordinates to ``value_dim`` values), ``blendable`` (it has :meth:`blend_features`, for the ``blend``
-    objective of test-time optimisation) and ``options``, the class of its ``model.scene`` section (a
-    :class:`nfmp.config.SceneOptions` subclass beside it; the plain section for a modality without options).
+    objective of test-time optimisation), ``options``, the class of its ``model.scene`` section (a
+    :class:`nfmp.config.SceneOptions` subclass beside it; the plain section for a modality without options), and
+    ``error_margin``, the out-of-distribution bound's default factor on the largest leave-one-out reconstruction
+    error (:mod:`nfmp.ood`; measured per modality in BENCHMARKS.md, "Out-of-distribution flag").
     """
 
     coord_dim: ClassVar[int]
     value_dim: ClassVar[int]
     blendable: ClassVar[bool] = False
     options: ClassVar[type[SceneOptions]] = SceneOptions
+    error_margin: ClassVar[float] = 1.25
 
     def __init__(self, settings: SceneOptions | None = None) -> None:
         """``settings``: the ``model.scene`` section of a config (``None``: the defaults, enough to read, write and
@@ -100,6 +103,14 @@ class SceneSupport(ABC):
     @abstractmethod
     def novelty(self, observations: Sequence[Any]) -> np.ndarray:
         """``(M,)`` novelty of M observations (0 inside what the training scenes covered)."""
+
+    def foreign(self, observations: Any) -> np.ndarray | None:
+        """``(M, P)`` bool: the samples of each of M observations (in the order of its bank's
+        :meth:`SceneBank.everything`) that show something no training scene showed anywhere (an object of its own,
+        e.g. a distractor). The novelty alone judges them; the reconstruction error of :mod:`nfmp.ood` leaves them
+        out, so that a small foreign object away from the motion does not flag a scene whose known objects are in
+        range. ``None`` (the default): the support tells no such samples apart."""
+        return None
 
     @abstractmethod
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:

@@ -10,7 +10,7 @@ from torch.nn import functional
 
 from nfmp.codecs import ImageCodec
 from nfmp.scenes.base import FieldEvaluator, GridBank, SceneModality
-from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, ImageSupport
+from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, IMAGE_ERROR_MARGIN, ImageSupport
 
 _RENDER_CHUNK = 16384
 
@@ -55,6 +55,7 @@ class RGBImageModality(ImageCodec, SceneModality):
     coord_dim = 2
     value_dim = 3
     blendable = True
+    error_margin = IMAGE_ERROR_MARGIN
 
     def fit_support(self, observations: Sequence[np.ndarray], limit: float | None = None) -> ImageSupport | None:
         """The colour range and demonstrated region of the training images (:class:`nfmp.scenes.image_support.ImageSupport`)."""

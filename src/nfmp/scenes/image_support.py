@@ -11,7 +11,14 @@ unseen in-range scene when the training scenes are sparse: both are explained eq
   in the image plane of every pixel where some training image differs from the reference (where the
   demonstrations moved things);
 - the **least** share of pixels any training image differs from the reference by (every peg-in-hole scene shows a
-  box).
+  box);
+- the **palette**, every colour any training image showed anywhere (in bins of :data:`PALETTE_STEP` levels per
+  channel, widened by one bin). A pixel of a colour outside it is **foreign** (with its anti-aliased edge: the
+  pixels next to it): an object of its own, such as a distractor. The novelty judges foreign objects by their size;
+  the reconstruction error of :mod:`nfmp.ood` leaves their pixels out (:meth:`ImageSupport.foreign`), since no
+  training scene can explain them and the motion does not depend on them;
+- the **moved colours**, the palette of the changed pixels alone: what the demonstrations moved (and what moving
+  it uncovered).
 
 A pixel of a new image is **new** when one of its colours lies outside that pixel's range by more than
 :data:`TOLERANCE` of the full scale. Inside the demonstrated region only solid patches of new pixels count (those
@@ -20,9 +27,10 @@ between two training positions paints thin strips of a colour its edges showed e
 intermediate height), which is interpolation, not novelty. A new image's **novelty**, a share of the image, is the
 larger of
 
-- its largest 8-connected patch of new pixels: a 3-5 cm distractor cube on the table scores about 0.005, the peg
-  box outside its range 0.013 or more, the gap of wall 2 moved 8 cm beyond its range 0.014 or more, an in-range
-  scene 0;
+- its largest 8-connected patch of new pixels, where pixels of a moved colour count :data:`MOVED_WEIGHT` times: an
+  object of the task past where any demonstration had it shows the task's own colours, a distractor (scored by
+  its size, about 0.005 for a 3-5 cm cube, 0.007 at most) does not. The peg box a quarter of its range past the
+  bounds scores 0.015 or more, wall 2's gap 0.027 or more, an in-range scene 0;
 - how much less it differs from the reference than the least-changing training image: an object that left the
   image (or the scene) scores the share it covered.
 
@@ -48,11 +56,25 @@ TOLERANCE = 0.1
 SOLID = 7 / 128
 """Inside the demonstrated region, new pixels count only where a square of this fraction of the image's shorter side
 (7 px at 128 px) fits in their patch; measured in BENCHMARKS.md, "Out-of-distribution flag"."""
+MOVED_WEIGHT = 2.0
+"""A new pixel of a colour the demonstrations moved counts this many times in its patch (BENCHMARKS.md,
+"Out-of-distribution flag": it flags the peg box 7.5 cm nearer the robot than any demonstration, 0.0074-0.0078 of
+the image alone, and leaves distractor cubes below 0.007)."""
+PALETTE_STEP = 16
+"""The palette's bins: colours are compared in steps of this many levels (of 255) per channel."""
+IMAGE_ERROR_MARGIN = 4.0
+"""The image modality's out-of-distribution bound: this x the largest leave-one-out reconstruction error (judged
+without foreign pixels). Leaving one training image out keeps its siblings along the other parameters, so no
+leave-one-out fit imitates the unseen walls of 2 and 4 blocks of pick-place-wall: they reach up to 2.8 times the
+largest leave-one-out error (3.4 with 5 distractors), while its container a quarter of its range past the bounds
+reaches 4.9 times it and more (BENCHMARKS.md, "Out-of-distribution flag"). On peg-in-hole and wall-avoidance
+unseen scenes stay below 1.3 times it and objects past the range are flagged by their novelty."""
 DEFAULT_NOVELTY_LIMIT = 0.01
 """A scene whose novelty exceeds this share of the image is out of distribution; measured in BENCHMARKS.md,
 "Out-of-distribution flag" (two 3-5 cm distractor cubes stay below 0.007, an object outside its range is above 0.013)."""
 
 _EIGHT_NEIGHBOURS = np.ones((3, 3), dtype=bool)
+_BINS = 256 // PALETTE_STEP
 
 
 class ImageSupport(SceneSupport):
@@ -64,11 +86,23 @@ class ImageSupport(SceneSupport):
         reference: ``(H, W, 3)`` uint8, the pixelwise median of the training images.
         region: ``(H, W)`` bool, the demonstrated region.
         least: the smallest share [0, 1] of pixels any training image differs from the reference by.
+        palette: ``(B, B, B)`` bool, B = 256 / :data:`PALETTE_STEP`: the colour bins the training images showed
+            (widened by one bin); ``None`` for a support calibrated before nfmp had one (no pixel is then foreign).
+        moved: the same bins for the colours of the changed pixels alone; ``None`` likewise (every new pixel then
+            counts once).
         limit: the largest novelty still in distribution.
     """
 
     def __init__(
-        self, low: np.ndarray, high: np.ndarray, reference: np.ndarray, region: np.ndarray, least: float, limit: float = DEFAULT_NOVELTY_LIMIT
+        self,
+        low: np.ndarray,
+        high: np.ndarray,
+        reference: np.ndarray,
+        region: np.ndarray,
+        least: float,
+        palette: np.ndarray | None,
+        moved: np.ndarray | None,
+        limit: float = DEFAULT_NOVELTY_LIMIT,
     ) -> None:
         if not (math.isfinite(least) and 0 <= least <= 1):
             raise ConfigError(f"the least change of a demonstration must be a share in [0, 1], got {least!r}")
@@ -78,6 +112,11 @@ class ImageSupport(SceneSupport):
             raise ConfigError(f"low {low.shape}, high {high.shape}, reference {reference.shape} must be (H, W, 3) and region {region.shape} (H, W)")
         if (low > high).any():
             raise ConfigError("the colour range of a pixel has its least value above its largest")
+        for name, bins in (("palette", palette), ("moved colours", moved)):
+            if bins is not None and bins.shape != (_BINS,) * 3:
+                raise ConfigError(f"the {name} must be ({_BINS}, {_BINS}, {_BINS}) colour bins, got {bins.shape}")
+        self.palette = None if palette is None else palette.astype(bool)
+        self.moved = None if moved is None else moved.astype(bool)
         self.low, self.high, self.reference = low.astype(np.uint8), high.astype(np.uint8), reference.astype(np.uint8)
         self.region = region.astype(bool)
         self.least, self.limit = float(least), float(limit)
@@ -91,13 +130,26 @@ class ImageSupport(SceneSupport):
         if not changed.any():
             return None
         region = _filled_hull(changed.any(axis=0))
-        return cls(images.min(axis=0), images.max(axis=0), reference, region, float(changed.mean(axis=(1, 2)).min()), limit)
+        palette, moved = _palette(images.reshape(-1, 3)), _palette(images[changed])
+        return cls(images.min(axis=0), images.max(axis=0), reference, region, float(changed.mean(axis=(1, 2)).min()), palette, moved, limit)
+
+    def foreign(self, observations: Any) -> np.ndarray | None:
+        """``(M, H * W)`` bool for M images ``(M, H, W, 3)`` uint8: pixels of a colour outside the palette and their
+        8 neighbours, row-major (the order of the image's samples); ``None`` without a palette."""
+        if self.palette is None:
+            return None
+        images = np.asarray(observations)
+        outside = ~_in(self.palette, images)
+        grown = ndimage.binary_dilation(outside, structure=np.ones((1, 3, 3), dtype=bool))
+        return grown.reshape(len(images), -1)
 
     def novelty(self, observations: Any) -> np.ndarray:
         """``(M,)`` for M images ``(M, H, W, 3)`` uint8, shares of the image: the larger of the largest 8-connected
-        patch of new pixels (solid ones only inside the region) and the shortfall of changed pixels below
-        :attr:`least`."""
-        images = np.asarray(observations).astype(np.int16)
+        patch of new pixels (solid ones only inside the region; a pixel of a moved colour counting
+        :data:`MOVED_WEIGHT` times) and the shortfall of changed pixels below :attr:`least`."""
+        colours = np.asarray(observations)
+        weights = np.ones(colours.shape[:3]) if self.moved is None else np.where(_in(self.moved, colours), MOVED_WEIGHT, 1.0)
+        images = colours.astype(np.int16)
         margin = TOLERANCE * 255
         new = ((images < self.low.astype(np.int16) - margin) | (images > self.high.astype(np.int16) + margin)).any(axis=-1)
         side = max(1, round(SOLID * min(self.region.shape)))
@@ -105,32 +157,53 @@ class ImageSupport(SceneSupport):
         new = solid | (new & ~self.region)
         shortfall = np.maximum(self.least - _changed(images, self.reference).mean(axis=(1, 2)), 0.0)
         patches = []
-        for mask in new:
+        for mask, weight in zip(new, weights):
             labels, count = ndimage.label(mask, structure=_EIGHT_NEIGHBOURS)
-            patches.append(np.bincount(labels.ravel())[1:].max() / mask.size if count else 0.0)
+            patches.append(np.bincount(labels.ravel(), weights=weight.ravel())[1:].max() / mask.size if count else 0.0)
         return np.maximum(np.array(patches), shortfall)
 
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
         arrays = {"low": self.low, "high": self.high, "reference": self.reference, "region": self.region.astype(np.uint8)}
+        if self.palette is not None:
+            arrays["palette"] = self.palette.astype(np.uint8)
+        if self.moved is not None:
+            arrays["moved"] = self.moved.astype(np.uint8)
         tensors = {f"{prefix}{name}": torch.from_numpy(array.copy()) for name, array in arrays.items()}
-        return tensors, {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID}
+        return tensors, {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID, "palette_step": PALETTE_STEP, "moved_weight": MOVED_WEIGHT}
 
     @classmethod
     def from_state(cls, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
         if "unit" in meta:
             raise CheckpointError(where, "its scene support is from an earlier version of nfmp; refit it with: nfmp calibrate RUN_DIR --data TRAIN_DIR")
         try:
-            arrays = {name: tensors[f"{prefix}{name}"] for name in ("low", "high", "reference", "region")}
+            optional = [name for name in ("palette", "moved") if f"{prefix}{name}" in tensors]  # none before nfmp had them
+            arrays = {name: tensors[f"{prefix}{name}"] for name in ("low", "high", "reference", "region", *optional)}
             wrong = {name: str(t.dtype) for name, t in arrays.items() if t.dtype != torch.uint8}
             if wrong:
                 raise TypeError(f"its arrays must be uint8, got {wrong}")
-            for name, value in (("tolerance", TOLERANCE), ("solid", SOLID)):
+            checked = [("tolerance", TOLERANCE), ("solid", SOLID)]
+            checked += [("palette_step", PALETTE_STEP)] if "palette" in arrays else []
+            checked += [("moved_weight", MOVED_WEIGHT)] if "moved" in arrays else []
+            for name, value in checked:
                 if float(meta[name]) != value:
                     raise ValueError(f"it was measured with {name} {meta[name]}, this version uses {value}")
             low, high, reference, region = (arrays[name].numpy() for name in ("low", "high", "reference", "region"))
-            return cls(low, high, reference, region.astype(bool), float(meta["least"]), float(meta["limit"]))
+            palette, moved = (arrays[name].numpy().astype(bool) if name in arrays else None for name in ("palette", "moved"))
+            return cls(low, high, reference, region.astype(bool), float(meta["least"]), palette, moved, float(meta["limit"]))
         except (KeyError, TypeError, ValueError, ConfigError) as err:
             raise CheckpointError(where, f"its scene support is malformed ({err})") from None
+
+
+def _palette(colours: np.ndarray) -> np.ndarray:
+    """``(B, B, B)`` bool: the bins of ``colours (P, 3)`` uint8, widened by one bin."""
+    bins = np.zeros((_BINS,) * 3, dtype=bool)
+    bins[tuple((np.asarray(colours).astype(np.intp) // PALETTE_STEP).T)] = True
+    return ndimage.binary_dilation(bins, structure=np.ones((3, 3, 3), dtype=bool))
+
+
+def _in(bins: np.ndarray, images: np.ndarray) -> np.ndarray:
+    """``(...)`` bool: whether each colour of ``images (..., 3)`` uint8 falls in a bin of ``bins``."""
+    return bins[tuple(np.moveaxis(np.asarray(images).astype(np.intp) // PALETTE_STEP, -1, 0))]
 
 
 def _changed(images: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -23,6 +23,13 @@ from nfmp.config import SceneOptions
 from nfmp.scenes.base import FieldEvaluator, PointBank, SceneModality
 
 SURFACE_LOSSES = ("squared", "clamped-l1")
+SURFACE_ERROR_MARGIN = 0.5
+"""The surface modality's out-of-distribution bound: this x the largest leave-one-out reconstruction error. On a
+grid of training poses a left-out pose lies a whole grid step from the others, twice as far as any unseen pose in
+range, and surfaces have no novelty check to catch what lies just past the range: on tilted-box unseen poses (with
+and without depth noise) stay below 0.46 of the largest leave-one-out error, boxes turned or tilted a quarter of
+the range past it reach 0.49 and more, and every one whose motion fails 0.64 and more (BENCHMARKS.md,
+"Out-of-distribution flag")."""
 _CHUNK = 65536
 
 
@@ -78,6 +85,7 @@ class SignedDistanceModality(SurfaceCodec, SceneModality):
     coord_dim = 3
     value_dim = 1
     options = SurfaceOptions
+    error_margin = SURFACE_ERROR_MARGIN
 
     settings: SurfaceOptions
 

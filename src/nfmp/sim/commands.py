@@ -52,9 +52,12 @@ def register(subparsers, predict_run: PredictRun | None = None) -> None:
     generate.add_argument("--random", type=int, metavar="N", help="instead of a grid, N scenes drawn uniformly in the bounds")
     generate.add_argument("--set", dest="named", metavar="NAME", help="instead of a grid, a scene set the task names (pick-place-wall: test, the 12 unseen scenes; tilted-box: train, the 9 training poses, and test, the 12 unseen ones)")
     generate.add_argument("--sequence", type=int, metavar="N", help="instead of a grid, N consecutive frames (demos in frame order) of a scene whose task parameters walk --step-mm per frame inside the bounds (peg-in-hole: the box moves; wall-avoidance: the walls), seeded by --seed")
+    generate.add_argument("--scene", dest="scenes", action="append", metavar="K=V,...", help="instead of a grid, this scene, its task parameters as name=value pairs (e.g. x=0.7,y=0.1); repeat for more scenes")
+    generate.add_argument("--outside-range", action="store_true", help="accept --scene parameters past the task's bounds (probe scenes for the out-of-distribution flag, up to what the simulator can build); the expert's motion is kept where it fails there and its failures are recorded in the manifest's metadata (expert_failures)")
     generate.add_argument("--step-mm", type=float, metavar="S", help="the step of a --sequence, mm per frame (default 2)")
     generate.add_argument("--distractors", type=int, default=0, metavar="N", help="add N objects the task does not involve to every scene, where no expert path touches them (pick-place-wall)")
     generate.add_argument("--out", required=True, type=Path, help="dataset folder to write")
+    generate.add_argument("--depth-views", type=Path, metavar="DIR", help="also write each scene's depth images and their cameras.json into DIR/<demo> (tilted-box), the folders nfmp fuse reads")
     generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
     generate.add_argument("--overwrite", action="store_true", help="replace --out if it already holds something (it is replaced whole, once the new dataset is complete)")
     generate.add_argument("--image-size", type=int, default=128, help="scene image side in pixels (default 128)")
@@ -80,6 +83,7 @@ def register(subparsers, predict_run: PredictRun | None = None) -> None:
         "positions in m), in the dataset's demo order; or a trained run folder (any method of nfmp train), which then "
         "predicts every scene of the dataset (its best mode for an implicit motion field)",
     )
+    execute.add_argument("--modes", choices=("best", "all"), default="best", help="all: replay every mode of each scene of a --trajectories .json written by nfmp predict --modes all, reported as <scene>#k (default best: one trajectory per scene)")
     execute.add_argument("--json", type=Path, metavar="OUT", help="also write the report as JSON")
     execute.add_argument("--force", action="store_true", help="replay trajectories that leave the dataset's joint_limits / max_joint_step (with a warning) instead of refusing")
     execute.set_defaults(func=lambda args: _run_execute(args, predict_run))
@@ -91,16 +95,22 @@ def _run_generate(args: argparse.Namespace) -> int:
 
         if args.step_mm is not None and args.sequence is None:
             raise NfmpError("--step-mm is the step of a --sequence; give --sequence N too")
-        grid = None if args.random is not None or args.named is not None or args.sequence is not None else args.grid
+        if args.outside_range and not args.scenes:
+            raise NfmpError("--outside-range accepts the parameters of --scene past the task's bounds; give --scene K=V,... too")
+        scenes = None if args.scenes is None else [scene_assignment(text) for text in args.scenes]
+        grid = None if any(option is not None for option in (args.random, args.named, args.sequence, scenes)) else args.grid
         dataset = generate(
             args.task,
             args.out,
             overwrite=args.overwrite,
+            depth_views_dir=args.depth_views,
             grid=grid,
             random=args.random,
             named=args.named,
             sequence=args.sequence,
             step_mm=None if args.sequence is None else (2.0 if args.step_mm is None else args.step_mm),
+            scenes=scenes,
+            outside_range=args.outside_range,
             distractors=args.distractors,
             seed=args.seed,
             image_size=args.image_size,
@@ -114,12 +124,29 @@ def _run_generate(args: argparse.Namespace) -> int:
     return _guarded(run)
 
 
+def scene_assignment(text: str) -> dict[str, float]:
+    """``"x=0.7,y=0.1"`` -> ``{"x": 0.7, "y": 0.1}``: one ``--scene``'s task parameters; :class:`NfmpError` naming
+    the part that is not ``name=number``."""
+    parameters = {}
+    for part in text.split(","):
+        name, equals, value = part.partition("=")
+        try:
+            parameters[name.strip()] = float(value)
+        except ValueError:
+            equals = ""
+        if not equals or not name.strip():
+            raise NfmpError(f"--scene {text!r}: {part!r} is not name=number (e.g. --scene x=0.7,y=0.1)")
+    return parameters
+
+
 def _run_execute(args: argparse.Namespace, predict_run: PredictRun | None) -> int:
     def run() -> int:
         from nfmp.data import load_dataset
-        from nfmp.sim.execute import check_trajectories, execute_trajectories, load_trajectories
+        from nfmp.sim.execute import check_trajectories, execute_trajectories, load_mode_trajectories, load_trajectories
 
         dataset = load_dataset(args.data)
+        if args.modes == "all":
+            return _execute_every_mode(args, dataset, load_mode_trajectories, execute_trajectories)
         if args.trajectories is not None and args.trajectories.is_dir():
             if predict_run is None:
                 raise NfmpError(f"{args.trajectories}: a run folder; this command line replays trajectory files only (nfmp execute predicts with runs)")
@@ -133,15 +160,35 @@ def _run_execute(args: argparse.Namespace, predict_run: PredictRun | None) -> in
             trajectories = check_trajectories(trajectories, len(dataset), dataset.num_joints)
             for warning in limits.enforce(trajectories, dataset.joint_names, [d.name for d in dataset.demos], args.force):
                 print(f"warning (--force): {warning}", file=sys.stderr)
-        report = execute_trajectories(args.task, dataset, trajectories, progress=True)
-        print(report.format_table())
-        if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
-            print(f"wrote {args.json}")
-        return 0
+        return _report(args, execute_trajectories(args.task, dataset, trajectories, progress=True))
 
     return _guarded(run)
+
+
+def _execute_every_mode(args: argparse.Namespace, dataset: DemonstrationSet, load_modes, execute) -> int:
+    """``execute --modes all``: every mode of each scene of a ``predict --modes all`` JSON, checked against the
+    dataset's motion limits like one trajectory per scene."""
+    from nfmp.safety import MotionLimits
+
+    if args.trajectories is None or args.trajectories.is_dir() or args.trajectories.suffix.lower() != ".json":
+        raise NfmpError("--modes all replays the .json of nfmp predict --modes all; give it as --trajectories FILE.json")
+    modes = load_modes(args.trajectories)
+    if len(modes) != len(dataset):
+        raise NfmpError(f"{args.trajectories}: has the modes of {len(modes)} scenes, {args.data} has {len(dataset)}")
+    labels = [f"{demo.name}#{k}" for demo, every in zip(dataset.demos, modes) for k in range(len(every))]
+    for warning in MotionLimits.of(dataset).enforce(np.concatenate(modes), dataset.joint_names, labels, args.force):
+        print(f"warning (--force): {warning}", file=sys.stderr)
+    return _report(args, execute(args.task, dataset, modes=modes, progress=True))
+
+
+def _report(args: argparse.Namespace, report) -> int:
+    """Print an execution report and write it as JSON where ``--json`` asks."""
+    print(report.format_table())
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
 
 
 def _guarded(run) -> int:

@@ -177,14 +177,21 @@ def _step_targets(trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def execute_scene(
-    task: Task, world: World, name: str, parameters: dict[str, float], trajectory: np.ndarray, distractors: list[Distractor] = ()
+    task: Task,
+    world: World,
+    name: str,
+    parameters: dict[str, float],
+    trajectory: np.ndarray,
+    distractors: list[Distractor] = (),
+    outside_range: bool = False,
 ) -> SceneResult:
-    """Build the scene for ``parameters`` (with ``distractors``), replay ``trajectory`` and judge it.
+    """Build the scene for ``parameters`` (with ``distractors``; ``outside_range``: a probe scene past the task's
+    bounds, :meth:`~nfmp.sim.tasks.Task.validate`), replay ``trajectory`` and judge it.
 
     ``trajectory``: ``(T, 6)`` joint angles (rad), or ``(T, 3)`` tool centre point positions (m) for a task whose
     ``motion_space`` is ``position`` (turned into joints by IK first; a path IK cannot follow fails).
     """
-    scene = task.build_with(world, task.validate(parameters), distractors)
+    scene = task.build_with(world, task.validate(parameters, outside_range), distractors)
     if task.motion_space == "position":
         trajectory, errors = follow_path(world.robot, trajectory, home_joints(task, world.robot))
         if errors.max() > PATH_TOLERANCE:
@@ -210,6 +217,7 @@ def execute_trajectories(
     dataset,
     trajectories: np.ndarray | None = None,
     *,
+    modes: list[np.ndarray] | None = None,
     world: World | None = None,
     progress: bool = False,
 ) -> ExecutionReport:
@@ -222,6 +230,8 @@ def execute_trajectories(
         trajectories: ``(S, T, n)`` one per demo in dataset order, on ``linspace(0, 1, T)``: joint angles in rad
             (n = 6), or positions in m (n = 3) for a task whose ``motion_space`` is ``position``. ``None`` replays
             the dataset's own (expert) trajectories, every one of a scene with several.
+        modes: instead of ``trajectories``, every mode of each scene, ``(K_i, T, n)`` per demo in dataset order
+            (best first, as ``nfmp predict --modes all`` writes them); each is replayed, reported as ``<demo>#k``.
         world: a world built for this task to reuse (otherwise one is made and closed).
         progress: show a progress bar.
 
@@ -232,25 +242,35 @@ def execute_trajectories(
     if dataset.task != task.name:
         raise ConfigError(f"the dataset is for task {dataset.task!r}, not {task.name!r}")
     by_scene = scene_distractors(dataset)
-    if trajectories is None:
-        distractors = [by_scene[d.name] for d in dataset.demos for _ in d.trajectories]
-        dataset = dataset.one_trajectory_per_demo()
-        trajectories = dataset.trajectories(len(dataset.demos[0].trajectories[0].times))
+    outside_range = bool(dataset.metadata.get("outside_range", False))
+    if modes is not None:
+        if trajectories is not None:
+            raise ConfigError("give the trajectories of one mode per scene or every mode of each scene, not both")
+        if len(modes) != len(dataset):
+            raise ConfigError(f"got the modes of {len(modes)} scenes for a dataset of {len(dataset)} scenes")
+        replays = [
+            (f"{demo.name}#{k}", demo.task_parameters, by_scene[demo.name], trajectory)
+            for demo, every in zip(dataset.demos, modes)
+            for k, trajectory in enumerate(check_trajectories(every, len(every), motion_dimension(task)))
+        ]
     else:
-        distractors = [by_scene[d.name] for d in dataset.demos]
-    trajectories = check_trajectories(trajectories, len(dataset), motion_dimension(task))
+        if trajectories is None:
+            distractors = [by_scene[d.name] for d in dataset.demos for _ in d.trajectories]
+            dataset = dataset.one_trajectory_per_demo()
+            trajectories = dataset.trajectories(len(dataset.demos[0].trajectories[0].times))
+        else:
+            distractors = [by_scene[d.name] for d in dataset.demos]
+        trajectories = check_trajectories(trajectories, len(dataset), motion_dimension(task))
+        replays = [(d.name, d.task_parameters, extra, t) for d, extra, t in zip(dataset.demos, distractors, trajectories)]
     own_world = world is None
     world = world or World(task.robot_config())
     try:
-        items = list(zip(dataset.demos, trajectories, distractors))
+        items = replays
         if progress:
             from tqdm import tqdm
 
-            items = tqdm(items, desc=f"execute {task.name}", unit="scene")
-        scenes = [
-            execute_scene(task, world, demo.name, demo.task_parameters, trajectory, extra)
-            for demo, trajectory, extra in items
-        ]
+            items = tqdm(replays, desc=f"execute {task.name}", unit="scene")
+        scenes = [execute_scene(task, world, name, parameters, trajectory, extra, outside_range) for name, parameters, extra, trajectory in items]
     finally:
         if own_world:
             world.close()
@@ -289,6 +309,21 @@ def check_trajectories(trajectories: np.ndarray, num_scenes: int, dimension: int
     if not np.isfinite(array).all():
         raise ConfigError("trajectories contain NaN or infinite values")
     return array
+
+
+def load_mode_trajectories(path: str | os.PathLike) -> list[np.ndarray]:
+    """Every mode of each scene, ``(K_i, T, n)`` per scene, from a ``.json`` that ``nfmp predict --modes all``
+    wrote (``{"scenes": [{"modes": [{"trajectory": [[...]]}, ...]}, ...]}``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: predictions file does not exist")
+    try:
+        scenes = json.loads(path.read_text())["scenes"]
+        if not all("modes" in scene for scene in scenes):
+            raise ConfigError(f"{path}: its scenes have no modes; write it with nfmp predict --modes all --out FILE.json")
+        return [np.asarray([mode["trajectory"] for mode in scene["modes"]], dtype=np.float64) for scene in scenes]
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as err:
+        raise ConfigError(f"{path}: expected the JSON of nfmp predict --modes all ({err})") from None
 
 
 def load_trajectories(path: str | os.PathLike) -> np.ndarray:

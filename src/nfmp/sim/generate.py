@@ -14,10 +14,12 @@ import dataclasses
 import os
 import platform
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from nfmp.codecs.depth import write_cameras
 from nfmp.codecs.fusion import FusionConfig, fuse_scene
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory, check_dataset_folder, write_dataset
 from nfmp.errors import ConfigError
@@ -47,12 +49,17 @@ def scene_parameters(
     named: str | None = None,
     sequence: int | None = None,
     step_mm: float | None = None,
+    scenes: list[dict[str, float]] | None = None,
 ) -> list[dict[str, float]]:
     """The scenes to generate: a ``grid`` (``grid**m`` scenes), ``random`` uniform draws, the task's ``named``
-    set (:meth:`~nfmp.sim.tasks.Task.named_sets`) or a ``sequence`` of frames whose parameters move ``step_mm``
-    per frame (:meth:`~nfmp.sim.tasks.Task.sequence`), exactly one of them."""
-    if sum(option is not None for option in (grid, random, named, sequence)) != 1:
-        raise ConfigError("give exactly one of a grid size, a number of random scenes, a named scene set or a sequence length")
+    set (:meth:`~nfmp.sim.tasks.Task.named_sets`), a ``sequence`` of frames whose parameters move ``step_mm``
+    per frame (:meth:`~nfmp.sim.tasks.Task.sequence`) or the given ``scenes`` (task parameters), exactly one of them."""
+    if sum(option is not None for option in (grid, random, named, sequence, scenes)) != 1:
+        raise ConfigError("give exactly one of a grid size, a number of random scenes, a named scene set, a sequence length or the scenes' parameters")
+    if scenes is not None:
+        if not scenes:
+            raise ConfigError("the list of scenes to generate is empty")
+        return list(scenes)
     if (sequence is None) != (step_mm is None):
         raise ConfigError("a sequence needs both its number of frames and its step in mm, and only a sequence takes a step")
     if sequence is not None:
@@ -75,9 +82,12 @@ def generate_dataset(
     named: str | None = None,
     sequence: int | None = None,
     step_mm: float | None = None,
+    scenes: list[dict[str, float]] | None = None,
+    outside_range: bool = False,
     distractors: int = 0,
     depth_noise_mm: float = 0.0,
     depth_dropout: float = 0.0,
+    depth_views: dict[str, list] | None = None,
     world: World | None = None,
     progress: bool = False,
 ) -> DemonstrationSet:
@@ -93,11 +103,19 @@ def generate_dataset(
         sequence: instead of a grid, this many consecutive frames (demos in frame order) of a scene whose task
             parameters walk ``step_mm`` per frame inside the bounds, drawn from ``seed`` (pass ``grid=None``).
         step_mm: the step of a ``sequence``, mm per frame over all task parameters (peg-in-hole: the box moves).
+        scenes: instead of a grid, these scenes' task parameters (pass ``grid=None``).
+        outside_range: accept parameters past the task's bounds (probe scenes for the out-of-distribution flag,
+            up to what the simulator can build, :attr:`~nfmp.sim.tasks.base.TaskParameter.buildable`): the
+            dataset is written even where the expert's motion fails there, each failure recorded in
+            ``metadata["expert_failures"]`` (a scene the expert cannot even plan is refused); the dataset's bounds
+            stay the task's.
         distractors: objects the task does not involve added to every scene (placed by the task where no expert
             path touches them; recorded in ``metadata["distractor_objects"]`` so that a replay rebuilds them).
         depth_noise_mm: Gaussian noise (standard deviation, mm) on every depth pixel of an ``sdf`` task, and
         depth_dropout: the share of its depth pixels left without a measurement; both drawn from ``seed`` and the
             scene's index, closer to a real sensor than the exact render.
+        depth_views: a dict to fill with each demo's depth views (``{name: [DepthView, ...]}``, ``sdf`` tasks), what
+            was fused into its scene (:func:`generate` writes them for ``nfmp fuse``).
         world: a world built for this task to reuse (its camera's image size is overridden).
         progress: show a tqdm progress bar.
 
@@ -118,7 +136,7 @@ def generate_dataset(
         raise ConfigError(f"the number of distractors must be a whole number >= 0, got {distractors!r}")
     if not (np.isfinite(depth_noise_mm) and depth_noise_mm >= 0 and 0 <= depth_dropout < 1):
         raise ConfigError(f"depth noise must be >= 0 mm and depth dropout in [0, 1), got {depth_noise_mm} and {depth_dropout}")
-    scenes = [task.validate(p) for p in scene_parameters(task, grid, random, seed, named, sequence, step_mm)]
+    scenes = [task.validate(p, outside_range) for p in scene_parameters(task, grid, random, seed, named, sequence, step_mm, scenes)]
     rng = np.random.default_rng(seed)
     extras = [task.distractors(p, distractors, rng) if distractors else [] for p in scenes]
     camera = task.camera(int(image_size))
@@ -132,8 +150,12 @@ def generate_dataset(
 
             items = tqdm(items, total=len(scenes), desc=f"generate {task.name}", unit="demo")
         home = home_joints(task, world.robot)
-        observe = _observer(task, world, depth_noise_mm, depth_dropout, seed)
-        demos = [_demo(task, world, home, f"demo_{index:03d}", parameters, extra, observe) for index, (parameters, extra) in items]
+        observe = _observer(task, world, depth_noise_mm, depth_dropout, seed, depth_views)
+        failures: dict[str, list[str]] = {}
+        demos = [
+            _demo(task, world, home, f"demo_{index:03d}", parameters, extra, observe, failures if outside_range else None)
+            for index, (parameters, extra) in items
+        ]
     finally:
         if own_world:
             world.close()
@@ -145,6 +167,7 @@ def generate_dataset(
         "sequence": sequence,
         "step_mm": step_mm,
         "seed": seed,
+        "outside_range": bool(outside_range),
         "distractors": int(distractors),
         "modes": list(task.modes),
         "image_size": int(image_size),
@@ -162,6 +185,8 @@ def generate_dataset(
         metadata["depth_cameras"] = [camera.to_dict(f"view_{k}") for k, camera in enumerate(task.depth_cameras())]
         metadata["fusion"] = dataclasses.asdict(FusionConfig())
         metadata["depth_noise_mm"], metadata["depth_dropout"] = float(depth_noise_mm), float(depth_dropout)
+    if outside_range:
+        metadata["expert_failures"] = failures
     if distractors:
         metadata["distractor_objects"] = {demo.name: [item.to_dict() for item in extra] for demo, extra in zip(demos, extras)}
     robot = None
@@ -188,8 +213,9 @@ def generate_dataset(
     )
 
 
-def _observer(task: Task, world: World, noise_mm: float, dropout: float, seed: int) -> Callable[[str], Any]:
-    """``demo name -> observation`` of the scene built in ``world`` now, in the task's scene modality."""
+def _observer(task: Task, world: World, noise_mm: float, dropout: float, seed: int, keep: dict[str, list] | None = None) -> Callable[[str], Any]:
+    """``demo name -> observation`` of the scene built in ``world`` now, in the task's scene modality (``keep``:
+    a dict that receives each demo's depth views)."""
     if task.scene_modality == "rgb":
         return lambda name: world.render()
     from nfmp.sim.depth_render import render_depth_views
@@ -199,33 +225,63 @@ def _observer(task: Task, world: World, noise_mm: float, dropout: float, seed: i
     def observe(name: str) -> Any:
         rng = np.random.default_rng([seed, int(name.rsplit("_", 1)[-1])])
         views = render_depth_views(world.client, cameras, noise_mm=noise_mm, dropout=dropout, rng=rng)
+        if keep is not None:
+            keep[name] = views
         return fuse_scene(views, bounds, FusionConfig())
 
     return observe
 
 
 def _demo(
-    task: Task, world: World, home: np.ndarray, name: str, parameters: dict[str, float], distractors: list, observe: Callable[[str], Any]
+    task: Task,
+    world: World,
+    home: np.ndarray,
+    name: str,
+    parameters: dict[str, float],
+    distractors: list,
+    observe: Callable[[str], Any],
+    failures: dict[str, list[str]] | None = None,
 ) -> Demonstration:
+    """The demo ``name`` of the scene ``parameters``; an expert motion that fails raises :class:`ExpertError`, or
+    with ``failures`` (probe scenes past the range) is kept and its reasons recorded there under ``name``."""
     task.build_with(world, parameters, distractors)
     world.robot.reset(task.image_pose(home))
     image = observe(name)
     trajectories = []
     for mode in task.modes:
-        motion = plan_expert(task, world.robot, parameters, mode=mode)
+        around = f" ({mode})" if mode else ""
+        try:
+            motion = plan_expert(task, world.robot, parameters, mode=mode)
+        except ExpertError as err:
+            raise ExpertError(f"{task.name} {parameters}: the expert cannot plan a motion{around} in this scene: {err}") from None
         # replay the planned joints: for a position task execute_scene would solve the same IK again
         result = judged_replay(task, world, name, task.build_with(world, parameters, distractors), motion.trajectory)
-        if not result.success:
-            around = f" ({mode})" if mode else ""
+        if not result.success and failures is not None:
+            failures.setdefault(name, []).extend(f"{mode or 'expert'}: {reason}" for reason in result.reasons)
+        elif not result.success:
             raise ExpertError(f"{task.name} {parameters}: the expert's own trajectory{around} fails: {'; '.join(result.reasons)}")
         trajectories.append(Trajectory(motion.tcp_path if task.motion_space == "position" else motion.trajectory))
     return Demonstration(name=name, scene=image, trajectories=trajectories, task_parameters=parameters)
 
 
-def generate(task_name: str, out_dir: str | os.PathLike, overwrite: bool = False, **options) -> DemonstrationSet:
+def generate(
+    task_name: str, out_dir: str | os.PathLike, overwrite: bool = False, depth_views_dir: str | os.PathLike | None = None, **options
+) -> DemonstrationSet:
     """:func:`generate_dataset` with ``options``, then write the dataset to ``out_dir`` atomically (a non-empty
-    ``out_dir`` is refused unless ``overwrite``, see :func:`nfmp.data.write_dataset`); returns the dataset."""
+    ``out_dir`` is refused unless ``overwrite``, see :func:`nfmp.data.write_dataset`); returns the dataset.
+    ``depth_views_dir`` (an ``sdf`` task): also write each demo's depth images and their ``cameras.json`` (with
+    the fusion box) into ``depth_views_dir/<demo>``, a folder ``nfmp fuse`` reads."""
     check_dataset_folder(out_dir, overwrite)  # before the generation, not after it
-    dataset = generate_dataset(task_name, **options)
+    views: dict[str, list] | None = None
+    if depth_views_dir is not None:
+        if get_task(task_name).scene_modality != "sdf":
+            raise ConfigError(f"task {task_name!r} observes its scenes with an RGB camera; only a surface task (tilted-box) has depth views")
+        check_dataset_folder(depth_views_dir, overwrite)
+        views = {}
+    dataset = generate_dataset(task_name, depth_views=views, **options)
     write_dataset(dataset, out_dir, overwrite=overwrite)
+    if views is not None:
+        bounds = get_task(task_name).fusion_bounds()
+        for name, demo_views in views.items():
+            write_cameras(demo_views, bounds, Path(depth_views_dir) / name)
     return dataset

@@ -3,6 +3,8 @@
 - :func:`out_of_range_scenes`: the task's objects placed well outside the parameter range of the datasets (peg-in-hole:
   the box at least one box side beyond its bounds; wall-avoidance: a wall height or the gap at least 8 cm beyond
   them). A model has never seen such a scene; its motion would be an extrapolation.
+- :func:`beyond_range`: the task parameters of scenes with one parameter a given share of its range beyond its
+  bounds, for ``generate_dataset(..., outside_range=True)`` (every task, every scene modality, with the expert).
 - :func:`distractor_scenes`: in-range scenes with small objects the task does not involve (cubes of 3-5 cm in
   colours of their own) on free table space. The motion is still the in-range one.
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from nfmp.errors import ConfigError
 from nfmp.sim.camera import CameraConfig
 from nfmp.sim.experts import home_joints
 from nfmp.sim.tasks import get_task
@@ -38,6 +41,27 @@ def out_of_range_scenes(
         beyond = (low, low + SPREAD)
     parameters = [_outside(task, rng, beyond) for _ in range(count)]
     return _render(task, parameters, image_size, [[] for _ in parameters]), parameters
+
+
+def beyond_range(task_name: str, parameter: str, fraction: float, count: int, seed: int = 0) -> list[dict[str, float]]:
+    """``count`` scenes' task parameters, uniform inside the bounds except ``parameter``, which lies ``fraction``
+    of its range beyond them (a ``-`` before its name: below the low bound, else above the high one; a whole-number
+    parameter rounded outwards), for :meth:`~nfmp.sim.tasks.Task.validate` ``outside_range`` (e.g.
+    ``generate_dataset(..., scenes=..., outside_range=True)``); a :class:`ConfigError` where that lies beyond what
+    the simulator can build."""
+    task, rng = get_task(task_name), np.random.default_rng(seed)
+    below, name = parameter.startswith("-"), parameter.lstrip("+-")
+    known = {p.name: p for p in task.parameters}
+    if name not in known:
+        raise ConfigError(f"task {task.name!r} has the parameters {sorted(known)}, not {name!r}")
+    spec = known[name]
+    value = spec.low - fraction * (spec.high - spec.low) if below else spec.high + fraction * (spec.high - spec.low)
+    if spec.integer:
+        value = float(np.floor(value) if below else np.ceil(value))
+    if not spec.buildable[0] <= value <= spec.buildable[1]:
+        raise ConfigError(f"task {task.name!r}: {name} = {value:g} {spec.unit} is beyond what the simulator can build {list(spec.buildable)}")
+    scenes = task.sample(count, int(rng.integers(2**31)))
+    return [scene | {name: value} for scene in scenes]
 
 
 def distractor_scenes(

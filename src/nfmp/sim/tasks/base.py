@@ -8,6 +8,7 @@ Cartesian waypoints (and tool orientations) of its scripted expert, and judges a
 from __future__ import annotations
 
 import itertools
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -39,6 +40,9 @@ class TaskParameter:
         unit: unit of the value.
         description: what it is, for help texts and docs.
         integer: only whole numbers are valid (a count, e.g. of wall boxes).
+        buildable: the range ``(low, high)`` the simulator can build at all (the table's edge, a wall's least
+            height), of which ``low``-``high`` is the demonstrated part; probes past the range
+            (``validate(..., outside_range=True)``) must stay inside it.
     """
 
     name: str
@@ -47,6 +51,7 @@ class TaskParameter:
     unit: str
     description: str
     integer: bool = False
+    buildable: tuple[float, float] = (-math.inf, math.inf)
 
 
 @dataclass(frozen=True)
@@ -231,8 +236,11 @@ class Task(ABC):
         """``{name: (low, high)}`` of every task parameter."""
         return {p.name: (p.low, p.high) for p in self.parameters}
 
-    def validate(self, parameters: dict[str, float]) -> dict[str, float]:
-        """Check names and bounds; return the parameters as floats in declared order, or raise :class:`ConfigError`."""
+    def validate(self, parameters: dict[str, float], outside_range: bool = False) -> dict[str, float]:
+        """Check names and bounds; return the parameters as floats in declared order, or raise :class:`ConfigError`.
+
+        ``outside_range``: a probe scene past the demonstrated range, checked against what the simulator can build
+        (:attr:`TaskParameter.buildable`) instead of the bounds."""
         names = self.parameter_names
         given = set(parameters)
         if given != set(names):
@@ -244,12 +252,12 @@ class Task(ABC):
         checked = {}
         for p in self.parameters:
             value = float(parameters[p.name])
+            low, high = p.buildable if outside_range else (p.low, p.high)
             tolerance = 1e-9 * max(1.0, abs(p.high - p.low))
-            if not np.isfinite(value) or value < p.low - tolerance or value > p.high + tolerance:
-                raise ConfigError(
-                    f"task {self.name!r}: parameter {p.name} = {value} {p.unit} is outside its bounds "
-                    f"[{p.low}, {p.high}] {p.unit}"
-                )
+            if not np.isfinite(value) or value < low - tolerance or value > high + tolerance:
+                what = "what the simulator can build" if outside_range else "its bounds"
+                hint = "" if outside_range else " (--outside-range builds probe scenes past them)"
+                raise ConfigError(f"task {self.name!r}: parameter {p.name} = {value} {p.unit} is outside {what} [{low}, {high}] {p.unit}{hint}")
             if p.integer and value != round(value):
                 raise ConfigError(f"task {self.name!r}: parameter {p.name} = {value} must be a whole number")
             checked[p.name] = float(round(value)) if p.integer else value

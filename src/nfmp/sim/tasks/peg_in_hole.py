@@ -64,8 +64,8 @@ class PegInHole(Task):
         self.config = config or PegInHoleConfig()
         c = self.config
         self.parameters = (
-            TaskParameter("x", *c.x_bounds, "m", "box centre x (away from the robot)"),
-            TaskParameter("y", *c.y_bounds, "m", "box centre y (sideways)"),
+            TaskParameter("x", *c.x_bounds, "m", "box centre x (away from the robot)", buildable=(0.35, 1.15)),
+            TaskParameter("y", *c.y_bounds, "m", "box centre y (sideways)", buildable=(-0.5, 0.5)),
         )
         self._box = _slotted_box(c.box_size, c.box_height, c.slot_width, c.floor)
 

@@ -88,8 +88,8 @@ class PickPlaceWall(Task):
         self.config = config or PickPlaceWallConfig()
         c = self.config
         self.parameters = (
-            TaskParameter("boxes", *c.boxes_bounds, "blocks", "number of blocks in the wall", integer=True),
-            TaskParameter("offset", *c.offset_bounds, "m", "container shift along x (away from the robot)"),
+            TaskParameter("boxes", *c.boxes_bounds, "blocks", "number of blocks in the wall", integer=True, buildable=(1, 9)),
+            TaskParameter("offset", *c.offset_bounds, "m", "container shift along x (away from the robot)", buildable=(-0.35, 0.45)),
         )
         self._container = _open_box(c.container_size, c.container_wall)
 

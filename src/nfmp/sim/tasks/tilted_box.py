@@ -111,8 +111,8 @@ class TiltedBox(Task):
         self.config = config or TiltedBoxConfig()
         c = self.config
         self.parameters = (
-            TaskParameter("yaw", *c.yaw_bounds, "deg", "turn of the box and its stand about the vertical"),
-            TaskParameter("gap", *c.gap_bounds, "setting", "height setting of the stand's support: the tilt", integer=True),
+            TaskParameter("yaw", *c.yaw_bounds, "deg", "turn of the box and its stand about the vertical", buildable=(-90.0, 90.0)),
+            TaskParameter("gap", *c.gap_bounds, "setting", "height setting of the stand's support: the tilt", integer=True, buildable=(0, 8)),
         )
         self._box = _lidded_box(c.box_size, c.wall, c.opening)
 

@@ -67,9 +67,9 @@ class WallAvoidance(Task):
         self.config = config or WallAvoidanceConfig()
         c = self.config
         self.parameters = (
-            TaskParameter("wall_1_height", *c.wall_1_bounds, "m", "height of wall 1 (nearest the robot)"),
-            TaskParameter("gap_y", *c.gap_bounds, "m", "sideways position of the gap in wall 2"),
-            TaskParameter("wall_3_height", *c.wall_3_bounds, "m", "height of wall 3 (nearest the goal)"),
+            TaskParameter("wall_1_height", *c.wall_1_bounds, "m", "height of wall 1 (nearest the robot)", buildable=(0.01, 0.5)),
+            TaskParameter("gap_y", *c.gap_bounds, "m", "sideways position of the gap in wall 2", buildable=(-0.45, 0.45)),
+            TaskParameter("wall_3_height", *c.wall_3_bounds, "m", "height of wall 3 (nearest the goal)", buildable=(0.01, 0.5)),
         )
 
     def robot_config(self) -> RobotConfig:
