@@ -8,12 +8,13 @@ from nfmp.data.demonstration import (
     normalise_times,
     resample_trajectory,
 )
-from nfmp.data.folder import check_dataset_folder, load_dataset, read_scene_file, read_trajectory_file, write_dataset
+from nfmp.data.folder import DatasetWriter, check_dataset_folder, load_dataset, read_scene_file, read_trajectory_file, write_dataset
 from nfmp.data.summary import DatasetSummary
 
 __all__ = [
     "check_dataset_folder",
     "DatasetSummary",
+    "DatasetWriter",
     "Demonstration",
     "DemonstrationSet",
     "Trajectory",

@@ -174,40 +174,55 @@ class DemonstrationSet:
 
     def validate(self, where: str = "dataset") -> None:
         """Raise :class:`DatasetError` naming the demo and the problem if anything is inconsistent."""
-        try:
-            codec = self.codec
-        except ConfigError as err:
-            raise DatasetError(where, str(err)) from None
-        if not self.joint_names:
-            raise DatasetError(where, "joint_names is empty")
-        if len(set(self.joint_names)) != len(self.joint_names):
-            raise DatasetError(where, f"joint_names has duplicates: {self.joint_names}")
+        self.validate_header(where)
         if not self.demos:
             raise DatasetError(where, "the dataset has no demonstrations")
         names = [d.name for d in self.demos]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
             raise DatasetError(where, f"duplicate demo names: {duplicates}")
+        first = None
+        for demo in self.demos:
+            first = self.validate_demo(demo, where, first)
+
+    def validate_header(self, where: str = "dataset") -> None:
+        """Check everything but the demos: codec, joint names, task-parameter bounds, motion limits, robot."""
+        try:
+            self.codec
+        except ConfigError as err:
+            raise DatasetError(where, str(err)) from None
+        if not self.joint_names:
+            raise DatasetError(where, "joint_names is empty")
+        if len(set(self.joint_names)) != len(self.joint_names):
+            raise DatasetError(where, f"joint_names has duplicates: {self.joint_names}")
         for low_high_name, (low, high) in self.task_parameter_bounds.items():
             if not (np.isfinite(low) and np.isfinite(high) and low <= high):
                 raise DatasetError(where, f"task parameter {low_high_name!r} has invalid bounds ({low}, {high})")
-        first = None
-        for demo in self.demos:
-            _validate_demo(demo, self, codec, f"{where}: demo {demo.name!r}")
-            signature = codec.signature(demo.scene)
-            first = signature if first is None else first
-            if codec.one_signature and signature != first:
-                raise DatasetError(
-                    f"{where}: demo {demo.name!r}",
-                    f"scene has {signature}, but the first demo's has {first}; all {codec.name} scenes must match",
-                )
         _validate_limits(self, where)
         if self.robot is not None:
             self.robot.check(self.joint_names)
 
+    def validate_demo(self, demo: Demonstration, where: str = "dataset", first_signature: list | None = None) -> list:
+        """Check one demo against this dataset's header (its scene, trajectories, task parameters and motion
+        limits) and, where the modality needs one size, its scene against ``first_signature`` (the first demo's);
+        returns the signature to compare later demos with. Lets a writer check demos one at a time."""
+        codec = self.codec
+        at = f"{where}: demo {demo.name!r}"
+        _validate_demo(demo, self, codec, at)
+        signature = codec.signature(demo.scene)
+        if codec.one_signature and first_signature is not None and signature != first_signature:
+            raise DatasetError(at, f"scene has {signature}, but the first demo's has {first_signature}; all {codec.name} scenes must match")
+        limits = MotionLimits.of(self)
+        for trajectory in demo.trajectories:
+            found = limits.violations(trajectory.values[None], self.joint_names, [f"demo {demo.name!r}"])
+            if found:
+                raise DatasetError(where, f"a demonstration breaks the declared limits: {found[0]}")
+        return signature if first_signature is None else first_signature
+
 
 def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
-    """Declared motion limits must be well formed, cover every joint, and hold for every demonstrated trajectory."""
+    """Declared motion limits must be well formed and cover every joint (each demo is checked against them by
+    :meth:`DemonstrationSet.validate_demo`)."""
     if dataset.joint_limits:
         if sorted(dataset.joint_limits) != sorted(dataset.joint_names):
             raise DatasetError(where, f"joint_limits names {sorted(dataset.joint_limits)}, but the joints are {dataset.joint_names}")
@@ -217,12 +232,6 @@ def _validate_limits(dataset: DemonstrationSet, where: str) -> None:
     step = dataset.max_joint_step
     if step is not None and not (np.isfinite(step) and step > 0):
         raise DatasetError(where, f"max_joint_step must be a positive number, got {step}")
-    limits = MotionLimits.of(dataset)
-    for demo in dataset.demos:
-        for trajectory in demo.trajectories:
-            found = limits.violations(trajectory.values[None], dataset.joint_names, [f"demo {demo.name!r}"])
-            if found:
-                raise DatasetError(where, f"a demonstration breaks the declared limits: {found[0]}")
 
 
 def _validate_demo(demo: Demonstration, dataset: DemonstrationSet, codec: SceneCodec, where: str) -> None:

@@ -38,6 +38,7 @@ dataset gives back identical arrays.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -96,29 +97,76 @@ def write_dataset(dataset: DemonstrationSet, path: str | os.PathLike, trajectory
     replaces it whole (no stale demo folders stay behind). ``trajectory_format`` is ``csv`` (with a ``t`` column) or
     ``npy`` (evenly spaced demos only).
     """
-    if trajectory_format not in ("csv", "npy"):
-        raise ValueError(f"trajectory_format must be 'csv' or 'npy', got {trajectory_format!r}")
     dataset.validate("dataset to write")
-    root = Path(path)
-    check_dataset_folder(root, overwrite)
-    root.parent.mkdir(parents=True, exist_ok=True)
-    staging = root.parent / f".{root.name}.partial-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    try:
-        _write_folder(dataset, staging, trajectory_format)
+    with DatasetWriter(dataset, path, trajectory_format, overwrite) as writer:
+        for demo in dataset.demos:
+            writer.add(demo)
+        return writer.finish()
+
+
+class DatasetWriter:
+    """Writes a dataset folder one demo at a time, so that a dataset larger than memory can be written: each
+    :meth:`add` checks the demo against the header and writes its files into a staging folder beside ``path``;
+    :meth:`finish` writes the manifest and renames the folder into place. Leaving the ``with`` block without
+    :meth:`finish` (an error, an interruption) removes the staging folder: the output is written whole or not at
+    all.
+
+    Args:
+        header: the dataset's metadata (task, modality, joints, units, bounds, limits, robot); its ``demos`` are
+            ignored.
+        path: the dataset folder; one that exists and is not empty is refused unless ``overwrite`` (then it is
+            replaced whole at :meth:`finish`).
+        trajectory_format: ``csv`` (with a ``t`` column) or ``npy`` (evenly spaced demos only).
+    """
+
+    def __init__(self, header: DemonstrationSet, path: str | os.PathLike, trajectory_format: str = "csv", overwrite: bool = False) -> None:
+        if trajectory_format not in ("csv", "npy"):
+            raise ValueError(f"trajectory_format must be 'csv' or 'npy', got {trajectory_format!r}")
+        self.header = dataclasses.replace(header, demos=[])
+        self.header.validate_header("dataset to write")
+        self.root = Path(path)
+        check_dataset_folder(self.root, overwrite)
+        self.trajectory_format = trajectory_format
+        self.staging = self.root.parent / f".{self.root.name}.partial-{os.getpid()}"
+        self._entries: list[dict] = []
+        self._signature: list | None = None
+
+    def __enter__(self) -> DatasetWriter:
+        self.root.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(self.staging, ignore_errors=True)
+        self.staging.mkdir(parents=True)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        shutil.rmtree(self.staging, ignore_errors=True)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def add(self, demo: Demonstration) -> None:
+        """Check ``demo`` (:meth:`DemonstrationSet.validate_demo`; its name must be new) and write its files."""
+        if any(entry["name"] == demo.name for entry in self._entries):
+            raise DatasetError("dataset to write", f"duplicate demo names: [{demo.name!r}]")
+        self._signature = self.header.validate_demo(demo, "dataset to write", self._signature)
+        self._entries.append(_write_demo(demo, self.header, self.staging, self.trajectory_format))
+
+    def finish(self) -> Path:
+        """Write the manifest, move the folder into place (replacing what was there) and return the manifest path."""
+        if not self._entries:
+            raise DatasetError("dataset to write", "the dataset has no demonstrations")
+        _write_manifest(self.header, self._entries, self.staging)
+        root = self.root
         if root.exists():
             retired = root.parent / f".{root.name}.replaced-{os.getpid()}"
             os.replace(root, retired)
-            os.replace(staging, root)
+            os.replace(self.staging, root)
             if retired.is_dir():
                 shutil.rmtree(retired)
             else:
                 retired.unlink()
         else:
-            os.replace(staging, root)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return root / MANIFEST_NAME
+            os.replace(self.staging, root)
+        return root / MANIFEST_NAME
 
 
 def check_dataset_folder(path: str | os.PathLike, overwrite: bool) -> None:
@@ -128,20 +176,21 @@ def check_dataset_folder(path: str | os.PathLike, overwrite: bool) -> None:
         raise DatasetError(root, "already exists and is not an empty folder; choose a new folder or overwrite it (--overwrite)")
 
 
-def _write_folder(dataset: DemonstrationSet, root: Path, trajectory_format: str) -> None:
-    root.mkdir(parents=True)
+def _write_demo(demo: Demonstration, dataset: DemonstrationSet, root: Path, trajectory_format: str) -> dict:
+    """Write one demo's scene and trajectories under ``root``; returns its manifest entry."""
     codec = dataset.codec
-    entries = []
-    for demo in dataset.demos:
-        (root / demo.name).mkdir(parents=True, exist_ok=True)
-        scene_file = f"{demo.name}/{codec.file_name}"
-        codec.write(demo.scene, root / scene_file)
-        stems = ["trajectory"] if len(demo.trajectories) == 1 else [f"trajectory_{k}" for k in range(len(demo.trajectories))]
-        files = [f"{demo.name}/{stem}.{trajectory_format}" for stem in stems]
-        for trajectory, file in zip(demo.trajectories, files):
-            _write_trajectory(root / file, trajectory, dataset.joint_names, f"demo {demo.name!r}")
-        listed = {"trajectory": files[0]} if len(files) == 1 else {"trajectories": files}
-        entries.append({"name": demo.name, "scene": scene_file, **listed, "task_parameters": demo.task_parameters})
+    (root / demo.name).mkdir(parents=True, exist_ok=True)
+    scene_file = f"{demo.name}/{codec.file_name}"
+    codec.write(demo.scene, root / scene_file)
+    stems = ["trajectory"] if len(demo.trajectories) == 1 else [f"trajectory_{k}" for k in range(len(demo.trajectories))]
+    files = [f"{demo.name}/{stem}.{trajectory_format}" for stem in stems]
+    for trajectory, file in zip(demo.trajectories, files):
+        _write_trajectory(root / file, trajectory, dataset.joint_names, f"demo {demo.name!r}")
+    listed = {"trajectory": files[0]} if len(files) == 1 else {"trajectories": files}
+    return {"name": demo.name, "scene": scene_file, **listed, "task_parameters": demo.task_parameters}
+
+
+def _write_manifest(dataset: DemonstrationSet, entries: list[dict], root: Path) -> None:
     manifest = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
