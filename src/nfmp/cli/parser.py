@@ -196,9 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--quiet", action="store_true", help="no progress output")
     sweep.set_defaults(func=handlers.sweep)
 
+    from nfmp.interop import cli as interop_commands
     from nfmp.sim import commands as sim_commands
 
     sim_commands.register(commands, handlers.predicted_trajectories)
+    interop_commands.register(commands)
     return parser
 
 

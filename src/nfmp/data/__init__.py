@@ -8,7 +8,16 @@ from nfmp.data.demonstration import (
     normalise_times,
     resample_trajectory,
 )
-from nfmp.data.folder import DatasetWriter, check_dataset_folder, load_dataset, read_scene_file, read_trajectory_file, write_dataset
+from nfmp.data.folder import (
+    DatasetWriter,
+    check_dataset_folder,
+    load_dataset,
+    publish_folder,
+    read_scene_file,
+    read_trajectory_file,
+    staging_folder,
+    write_dataset,
+)
 from nfmp.data.summary import DatasetSummary
 
 __all__ = [
@@ -20,8 +29,10 @@ __all__ = [
     "Trajectory",
     "load_dataset",
     "normalise_times",
+    "publish_folder",
     "read_scene_file",
     "read_trajectory_file",
     "resample_trajectory",
+    "staging_folder",
     "write_dataset",
 ]

@@ -127,7 +127,7 @@ class DatasetWriter:
         self.root = Path(path)
         check_dataset_folder(self.root, overwrite)
         self.trajectory_format = trajectory_format
-        self.staging = self.root.parent / f".{self.root.name}.partial-{os.getpid()}"
+        self.staging = staging_folder(self.root)
         self._entries: list[dict] = []
         self._signature: list | None = None
 
@@ -155,18 +155,29 @@ class DatasetWriter:
         if not self._entries:
             raise DatasetError("dataset to write", "the dataset has no demonstrations")
         _write_manifest(self.header, self._entries, self.staging)
-        root = self.root
-        if root.exists():
-            retired = root.parent / f".{root.name}.replaced-{os.getpid()}"
-            os.replace(root, retired)
-            os.replace(self.staging, root)
-            if retired.is_dir():
-                shutil.rmtree(retired)
-            else:
-                retired.unlink()
+        publish_folder(self.staging, self.root)
+        return self.root / MANIFEST_NAME
+
+
+def staging_folder(path: str | os.PathLike) -> Path:
+    """Where a folder meant for ``path`` is written before :func:`publish_folder` moves it there: beside it,
+    hidden, named after this process."""
+    root = Path(path)
+    return root.parent / f".{root.name}.partial-{os.getpid()}"
+
+
+def publish_folder(staging: Path, root: Path) -> None:
+    """Move the complete folder ``staging`` to ``root``, replacing what is there whole (no stale files stay)."""
+    if root.exists():
+        retired = root.parent / f".{root.name}.replaced-{os.getpid()}"
+        os.replace(root, retired)
+        os.replace(staging, root)
+        if retired.is_dir():
+            shutil.rmtree(retired)
         else:
-            os.replace(self.staging, root)
-        return root / MANIFEST_NAME
+            retired.unlink()
+    else:
+        os.replace(staging, root)
 
 
 def check_dataset_folder(path: str | os.PathLike, overwrite: bool) -> None:

@@ -1,0 +1,100 @@
+"""The ``nfmp import`` and ``nfmp export`` commands; :func:`register` adds them to the ``nfmp`` parser.
+
+A format's module (and its library) is imported only when its command runs; a missing library is an
+:class:`nfmp.interop.common.MissingExtraError` naming the extra to install.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from nfmp.interop.common import UNITS
+
+
+def register(subparsers) -> None:
+    """Add ``import`` (``lerobot``, ``robomimic``, ``rosbag``) and ``export`` (``lerobot``) to an ``argparse``
+    subparsers object; each parser's ``func`` takes the parsed arguments and returns an exit code."""
+    importing = subparsers.add_parser(
+        "import",
+        help="make an nfmp dataset from LeRobot, robomimic or ROS bag recordings",
+        description="Read demonstrations where robot teams keep them and write an nfmp dataset folder (whole or not at all).",
+    )
+    formats = importing.add_subparsers(title="formats", metavar="FORMAT")
+
+    lerobot = formats.add_parser(
+        "lerobot",
+        help="a local LeRobot dataset folder (v3.0 or v2.1)",
+        description=(
+            "One demo per episode: its trajectory the --state feature over the timestamp column, its scene one frame of "
+            "--camera (the first by default, before the robot moves). Needs the lerobot extra (pyarrow, PyAV)."
+        ),
+    )
+    lerobot.add_argument("source", type=Path, metavar="SOURCE", help="the LeRobot dataset folder (with meta/info.json)")
+    lerobot.add_argument("--camera", help="the image or video feature of the scene, e.g. observation.images.front (default: the only one)")
+    lerobot.add_argument("--state", default="observation.state", help="the feature whose rows are the joint values (default observation.state)")
+    lerobot.add_argument("--scene-frame", default="0", metavar="N|SECONDSs", help="the scene's frame in each episode: a frame number, or a time from the episode's start such as 1.5s (default 0)")
+    lerobot.add_argument("--task-parameters", action="append", default=[], metavar="FEATURE", help="a numeric feature whose first frame gives each demo's task parameters, named by the feature's names (repeatable; for the baselines)")
+    lerobot.add_argument("--task", help="the dataset's task name (default: the first task description, else the folder name)")
+    _common_options(lerobot)
+    lerobot.set_defaults(func=_import_lerobot)
+
+    exporting = subparsers.add_parser("export", help="write an nfmp dataset in another format", description="Write an nfmp dataset folder in a format other tools read.")
+    targets = exporting.add_subparsers(title="formats", metavar="FORMAT")
+    to_lerobot = targets.add_parser(
+        "lerobot",
+        help="as a LeRobot v3.0 dataset",
+        description=(
+            "Every (scene, trajectory) is an episode: observation.state the joints (float64), action the next row, "
+            "observation.task_parameters, timestamp at --fps, and the camera observation.images.scene showing the scene "
+            "for every frame; meta/nfmp.json keeps what LeRobot has no place for, so nfmp import lerobot gives the "
+            "dataset back. rgb datasets only. Needs the lerobot extra."
+        ),
+    )
+    to_lerobot.add_argument("data", type=Path, metavar="DATASET", help="the nfmp dataset folder")
+    to_lerobot.add_argument("--out", type=Path, required=True, metavar="DIR", help="the LeRobot dataset folder to write")
+    to_lerobot.add_argument("--fps", type=int, default=10, help="frames per second: one trajectory row per frame (default 10)")
+    to_lerobot.add_argument("--codec", choices=("h264", "av1"), default="h264", help="the camera's video codec (default h264)")
+    to_lerobot.add_argument("--episodes-per-file", type=int, default=500, help="episodes in one data and one video file (default 500)")
+    to_lerobot.add_argument("--robot-type", help="LeRobot's robot_type (default none)")
+    to_lerobot.add_argument("--overwrite", action="store_true", help="replace DIR if it holds something (whole, once the export is complete)")
+    to_lerobot.add_argument("--quiet", action="store_true", help="no progress bar")
+    to_lerobot.set_defaults(func=_export_lerobot)
+
+
+def _common_options(parser: argparse.ArgumentParser) -> None:
+    """The options every importer has."""
+    parser.add_argument("--out", type=Path, required=True, metavar="DATASET", help="the nfmp dataset folder to write")
+    parser.add_argument("--joint-names", metavar="A,B,...", help="names of the joint columns, over the source's (which may be generic)")
+    parser.add_argument("--units", choices=UNITS, default="rad", help="what the joint values are in: rad (default), deg (stored as radians) or m")
+    parser.add_argument("--episodes", metavar="A:B", help="which episodes to take, by position: 0:20, 5 or 0,3,7 (default all)")
+    parser.add_argument("--overwrite", action="store_true", help="replace DATASET if it holds something (whole, once the import is complete)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _import_lerobot(args: argparse.Namespace) -> int:
+    from nfmp.interop.lerobot_import import LeRobotImportConfig, import_lerobot
+
+    config = LeRobotImportConfig(
+        camera=args.camera, state=args.state, joint_names=args.joint_names, units=args.units, scene_frame=args.scene_frame,
+        episodes=args.episodes, task_parameters=tuple(args.task_parameters), task=args.task,
+    )
+    return _report(import_lerobot(args.source, args.out, config, args.overwrite, not args.quiet))
+
+
+def _export_lerobot(args: argparse.Namespace) -> int:
+    from nfmp.interop.lerobot_export import LeRobotExportConfig, export_lerobot
+
+    config = LeRobotExportConfig(fps=args.fps, codec=args.codec, episodes_per_file=args.episodes_per_file, robot_type=args.robot_type)
+    episodes = export_lerobot(args.data, args.out, config, args.overwrite, not args.quiet)
+    print(f"wrote {episodes} episodes as a LeRobot v3.0 dataset to {args.out}")
+    return 0
+
+
+def _report(manifest: Path) -> int:
+    """Print what an import wrote."""
+    import json
+
+    demos = json.loads(manifest.read_text())["demos"]
+    print(f"wrote {len(demos)} demonstrations to {manifest.parent} (check it with: nfmp validate {manifest.parent})")
+    return 0
