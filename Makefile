@@ -4,9 +4,9 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 # The CPU build of torch; override e.g. TORCH_SPEC='torch>=2.4' to take whatever your index offers.
 TORCH_SPEC ?= torch==2.13.0
-# What each target needs: the demo the simulator alone; the tests every extra (surfaces, Ray, pytest).
+# What each target needs: the demo the simulator alone; the tests every extra (surfaces, Ray, the import formats, pytest).
 DEMO_EXTRAS := sim
-TEST_EXTRAS := sim,kinematics,surface,dev,cluster
+TEST_EXTRAS := sim,kinematics,surface,dev,cluster,lerobot,robomimic,rosbag
 DEMO_STAMP := $(VENV)/.nfmp-installed-demo
 TEST_STAMP := $(VENV)/.nfmp-installed-test
 # Not named PIP_*: pip reads PIP_<OPTION> from the environment, and make exports command-line variables.

@@ -39,6 +39,23 @@ def register(subparsers) -> None:
     _common_options(lerobot)
     lerobot.set_defaults(func=_import_lerobot)
 
+    robomimic = formats.add_parser(
+        "robomimic",
+        help="a robomimic HDF5 file",
+        description=(
+            "One demo per data/demo_<k>: its trajectory obs/<state key> (evenly spaced in time: robomimic keeps no time "
+            "stamps), its scene obs/<image key> at --scene-frame. Needs the robomimic extra (h5py)."
+        ),
+    )
+    robomimic.add_argument("source", type=Path, metavar="FILE.hdf5", help="the robomimic file")
+    robomimic.add_argument("--image-key", required=True, help="the obs key of the scene camera, e.g. agentview_image")
+    robomimic.add_argument("--state-key", required=True, help="the obs key of the joint values, e.g. robot0_joint_pos")
+    robomimic.add_argument("--filter", metavar="MASK", help="only the demos mask/MASK lists, e.g. train")
+    robomimic.add_argument("--scene-frame", type=int, default=0, metavar="N", help="the step of each demo that is its scene (default 0)")
+    robomimic.add_argument("--task", help="the dataset's task name (default: env_args' env_name, else the file name)")
+    _common_options(robomimic)
+    robomimic.set_defaults(func=_import_robomimic)
+
     exporting = subparsers.add_parser("export", help="write an nfmp dataset in another format", description="Write an nfmp dataset folder in a format other tools read.")
     targets = exporting.add_subparsers(title="formats", metavar="FORMAT")
     to_lerobot = targets.add_parser(
@@ -80,6 +97,16 @@ def _import_lerobot(args: argparse.Namespace) -> int:
         episodes=args.episodes, task_parameters=tuple(args.task_parameters), task=args.task,
     )
     return _report(import_lerobot(args.source, args.out, config, args.overwrite, not args.quiet))
+
+
+def _import_robomimic(args: argparse.Namespace) -> int:
+    from nfmp.interop.robomimic import RobomimicImportConfig, import_robomimic
+
+    config = RobomimicImportConfig(
+        image_key=args.image_key, state_key=args.state_key, filter=args.filter, joint_names=args.joint_names, units=args.units,
+        scene_frame=args.scene_frame, episodes=args.episodes, task=args.task,
+    )
+    return _report(import_robomimic(args.source, args.out, config, args.overwrite, not args.quiet))
 
 
 def _export_lerobot(args: argparse.Namespace) -> int:
