@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from nfmp.errors import NfmpError
 from nfmp.interop.common import UNITS
 
 
@@ -55,6 +56,30 @@ def register(subparsers) -> None:
     robomimic.add_argument("--task", help="the dataset's task name (default: env_args' env_name, else the file name)")
     _common_options(robomimic)
     robomimic.set_defaults(func=_import_robomimic)
+
+    rosbag = formats.add_parser(
+        "rosbag",
+        help="ROS 1 bags, ROS 2 bags and MCAP files",
+        description=(
+            "One demo per bag, or per segment with --split-on: the joint states (sensor_msgs/JointState) ordered by their "
+            "header stamps, matched by joint name; the scene the camera image received nearest the segment's first "
+            "joint state, or with --depth and --camera-info a surface fused from depth images posed by /tf (or "
+            "--camera-pose). Needs the rosbag extra (rosbags), and the surface extra for depth."
+        ),
+    )
+    rosbag.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="a .bag file, a ROS 2 bag folder, or an .mcap / .db3 file (several: their segments in order)")
+    rosbag.add_argument("--joints", default="/joint_states", metavar="TOPIC", help="the sensor_msgs/JointState topic (default /joint_states)")
+    rosbag.add_argument("--image", metavar="TOPIC", help="the scene camera's sensor_msgs/Image or CompressedImage topic")
+    rosbag.add_argument("--split-on", metavar="TOPIC|SECONDSs", help="a topic whose every message starts a demo, or a gap in the joint states such as 2.5s (default: one demo per bag)")
+    rosbag.add_argument("--rate", type=float, metavar="HZ", help="resample each trajectory onto an even grid at HZ (default: the joint states as recorded)")
+    rosbag.add_argument("--depth", action="append", default=[], metavar="TOPIC", help="a depth image topic (16UC1 mm or 32FC1 m; repeatable, one per camera): the scene becomes a fused surface")
+    rosbag.add_argument("--camera-info", action="append", default=[], metavar="TOPIC", help="the sensor_msgs/CameraInfo topic of each --depth, in the same order")
+    rosbag.add_argument("--camera-pose", type=Path, action="append", default=[], metavar="FILE", help="a JSON 4x4 camera_to_world of each --depth (the optical frame), instead of /tf")
+    rosbag.add_argument("--world-frame", metavar="FRAME", help="the /tf frame the camera poses are in (default: the root of the tf tree)")
+    rosbag.add_argument("--bounds", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="the box the depth images are fused in (m, world frame), the same for every demo; needed with --depth")
+    rosbag.add_argument("--task", help="the dataset's task name (default: the first bag's name)")
+    _common_options(rosbag)
+    rosbag.set_defaults(func=_import_rosbag)
 
     exporting = subparsers.add_parser("export", help="write an nfmp dataset in another format", description="Write an nfmp dataset folder in a format other tools read.")
     targets = exporting.add_subparsers(title="formats", metavar="FORMAT")
@@ -107,6 +132,23 @@ def _import_robomimic(args: argparse.Namespace) -> int:
         scene_frame=args.scene_frame, episodes=args.episodes, task=args.task,
     )
     return _report(import_robomimic(args.source, args.out, config, args.overwrite, not args.quiet))
+
+
+def _import_rosbag(args: argparse.Namespace) -> int:
+    from nfmp.interop.rosbag import RosbagImportConfig, import_rosbag
+
+    config = RosbagImportConfig(
+        joints=args.joints, image=args.image, joint_names=args.joint_names, units=args.units, split_on=args.split_on,
+        rate=args.rate, episodes=args.episodes, task=args.task,
+    )
+    if args.depth or args.camera_info or args.camera_pose:
+        from nfmp.interop.rosbag_depth import DepthTopics, import_rosbag_depth
+
+        if args.image is not None:
+            raise NfmpError("--image or --depth: a scene is a camera image or a fused surface, not both")
+        topics = DepthTopics(tuple(args.depth), tuple(args.camera_info), tuple(args.camera_pose), args.world_frame, None if args.bounds is None else tuple(args.bounds))
+        return _report(import_rosbag_depth(args.bags, args.out, config, topics, args.overwrite, not args.quiet))
+    return _report(import_rosbag(args.bags, args.out, config, args.overwrite, not args.quiet))
 
 
 def _export_lerobot(args: argparse.Namespace) -> int:
