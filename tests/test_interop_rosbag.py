@@ -159,3 +159,70 @@ def test_not_a_bag(tmp_path, capsys):
     (tmp_path / "x.bag").write_text("nothing")
     assert main(["import", "rosbag", str(tmp_path / "x.bag"), "--image", IMAGE, "--out", str(tmp_path / "o")]) == 2
     assert "not a readable ROS bag" in capsys.readouterr().err
+
+
+def _depth_bag(path, with_info: bool = True):
+    """A ROS 2 bag: joint states; a camera 0.5 m above a table (z = 0) with a 10 cm box on it, its optical frame
+    posed by /tf_static (world -> camera_link) and /tf (camera_link -> camera_optical, 180 degrees about x);
+    32FC1 depth images and camera info."""
+    bag = Bag(path, "ros2")
+    types = bag.store.types
+    width, height, f, cx, cy = 40, 30, 30.0, 19.5, 14.5
+    u, v = np.meshgrid(np.arange(width), np.arange(height))
+    depth = np.full((height, width), 0.5, np.float32)
+    on_box = (np.abs(0.4 * (u - cx) / f) < 0.05) & (np.abs(0.4 * (v - cy) / f) < 0.05)
+    depth[on_box] = 0.4
+
+    def transform(parent, child, stamp, translation, rotation):
+        return types["geometry_msgs/msg/TransformStamped"](
+            header=bag.header(stamp) if parent != "world" else types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=parent),
+            child_frame_id=child,
+            transform=types["geometry_msgs/msg/Transform"](translation=types["geometry_msgs/msg/Vector3"](x=translation[0], y=translation[1], z=translation[2]), rotation=types["geometry_msgs/msg/Quaternion"](x=rotation[0], y=rotation[1], z=rotation[2], w=rotation[3])),
+        )
+
+    static = transform("world", "camera_link", 0.0, (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0))
+    bag.write("/tf_static", "tf2_msgs/msg/TFMessage", 99.0, types["tf2_msgs/msg/TFMessage"](transforms=[static]))
+    for k in range(11):
+        t = 100 + k * 0.1
+        bag.joints(t, t, JOINTS, motion(t))
+        optical = transform("camera_link", "camera_optical", t, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+        optical.header.frame_id = "camera_link"
+        bag.write("/tf", "tf2_msgs/msg/TFMessage", t, types["tf2_msgs/msg/TFMessage"](transforms=[optical]))
+    data = depth.view(np.uint8).reshape(-1)
+    header = bag.header(100.0)
+    header.frame_id = "camera_optical"
+    image = types["sensor_msgs/msg/Image"](header=header, height=height, width=width, encoding="32FC1", is_bigendian=0, step=width * 4, data=data)
+    bag.write("/camera/depth", "sensor_msgs/msg/Image", 100.0, image)
+    if with_info:
+        info = types["sensor_msgs/msg/CameraInfo"](
+            header=header, height=height, width=width, distortion_model="plumb_bob", d=np.zeros(5), k=np.array([f, 0, cx, 0, f, cy, 0, 0, 1.0]),
+            r=np.eye(3).reshape(-1), p=np.zeros(12), binning_x=0, binning_y=0,
+            roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+        )
+        bag.write("/camera/camera_info", "sensor_msgs/msg/CameraInfo", 100.0, info)
+    return bag.close()
+
+
+def test_depth_topics_become_a_fused_surface_like_nfmp_fuse(tmp_path):
+    pytest.importorskip("skimage")
+    pytest.importorskip("point_cloud_utils")
+    source = _depth_bag(tmp_path / "scan")
+    out = tmp_path / "out"
+    bounds = ["-0.2", "-0.15", "-0.03", "0.2", "0.15", "0.15"]
+    assert main(["import", "rosbag", str(source), "--depth", "/camera/depth", "--camera-info", "/camera/camera_info", "--bounds", *bounds, "--out", str(out), "--quiet"]) == 0
+    dataset = load_dataset(out)
+    assert dataset.scene_modality == "sdf" and len(dataset) == 1
+    vertices = dataset.demos[0].scene.mesh.vertices
+    assert abs(vertices[:, 2].min()) < 0.006 and abs(vertices[:, 2].max() - 0.1) < 0.006  # the table and the box top
+    assert main(["fuse", str(out / "scan/views"), "--out", str(tmp_path / "again")]) == 0
+    again = np.load(tmp_path / "again/sdf.npz")
+    np.testing.assert_array_equal(again["points"], dataset.demos[0].scene.points)
+
+
+def test_depth_without_camera_info_is_refused(tmp_path, capsys):
+    source = _depth_bag(tmp_path / "scan", with_info=False)
+    assert main(["import", "rosbag", str(source), "--depth", "/camera/depth", "--bounds", "0", "0", "0", "1", "1", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "depth without camera info: every --depth needs a --camera-info topic" in capsys.readouterr().err
+    assert main(["import", "rosbag", str(source), "--depth", "/camera/depth", "--camera-info", "/camera/camera_info", "--bounds", "0", "0", "0", "1", "1", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "has no topic '/camera/camera_info'; available:" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -143,12 +143,14 @@ class DatasetWriter:
     def __len__(self) -> int:
         return len(self._entries)
 
-    def add(self, demo: Demonstration) -> None:
-        """Check ``demo`` (:meth:`DemonstrationSet.validate_demo`; its name must be new) and write its files."""
+    def add(self, demo: Demonstration) -> Path:
+        """Check ``demo`` (:meth:`DemonstrationSet.validate_demo`; its name must be new) and write its files;
+        returns its folder (in the staging folder), where a caller may put more files (they are kept, not read)."""
         if any(entry["name"] == demo.name for entry in self._entries):
             raise DatasetError("dataset to write", f"duplicate demo names: [{demo.name!r}]")
         self._signature = self.header.validate_demo(demo, "dataset to write", self._signature)
         self._entries.append(_write_demo(demo, self.header, self.staging, self.trajectory_format))
+        return self.staging / demo.name
 
     def finish(self) -> Path:
         """Write the manifest, move the folder into place (replacing what was there) and return the manifest path."""

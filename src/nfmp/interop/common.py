@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import importlib
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from types import ModuleType
 
@@ -130,13 +130,23 @@ def rgb_image(image: np.ndarray, where: str) -> np.ndarray:
     return np.ascontiguousarray(image[:, :, :3])
 
 
-def write_demos(header: DemonstrationSet, demos: Iterable[Demonstration], out: str | os.PathLike, total: int, overwrite: bool = False, progress: bool = True) -> Path:
+def write_demos(
+    header: DemonstrationSet,
+    demos: Iterable[Demonstration],
+    out: str | os.PathLike,
+    total: int,
+    overwrite: bool = False,
+    progress: bool = True,
+    attach: Callable[[Demonstration, Path], None] | None = None,
+) -> Path:
     """Write ``demos`` (made one at a time, so that only one scene is in memory) as the dataset ``out`` with
-    ``header``'s metadata; a progress bar over ``total`` demos. Written whole or not at all
-    (:class:`nfmp.data.DatasetWriter`); returns the manifest path."""
+    ``header``'s metadata; a progress bar over ``total`` demos; ``attach(demo, folder)`` may add files to each
+    demo's folder. Written whole or not at all (:class:`nfmp.data.DatasetWriter`); returns the manifest path."""
     with DatasetWriter(header, out, overwrite=overwrite) as writer:
         for demo in tqdm(demos, total=total, desc=f"importing into {Path(out).name}", unit="demo", disable=not progress):
-            writer.add(demo)
+            folder = writer.add(demo)
+            if attach is not None:
+                attach(demo, folder)
         return writer.finish()
 
 

@@ -17,8 +17,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from nfmp.data import Demonstration, DemonstrationSet, Trajectory
 from nfmp.errors import DatasetError
 from nfmp.interop.common import joint_names, joint_values, not_found, require, rgb_image, select, stored_units, write_demos
