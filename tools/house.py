@@ -20,7 +20,8 @@ from pathlib import Path
 MAX_LINES = 450
 METHOD_CLASS = "NFMPMethod"
 METHODS_PACKAGE = "nfmp.methods"
-TORCH_FREE = ("nfmp.data", "nfmp.codecs", "nfmp.kinematics", "nfmp.kinematics.tool_space")
+TORCH_FREE = ("nfmp.data", "nfmp.codecs", "nfmp.kinematics", "nfmp.kinematics.tool_space", "nfmp.interop.cli",
+              "nfmp.interop.lerobot_import", "nfmp.interop.lerobot_export", "nfmp.interop.robomimic", "nfmp.interop.rosbag_depth")
 
 
 def module_names(root: Path) -> dict[str, Path]:

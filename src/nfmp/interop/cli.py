@@ -22,6 +22,7 @@ def register(subparsers) -> None:
         description="Read demonstrations where robot teams keep them and write an nfmp dataset folder (whole or not at all).",
     )
     formats = importing.add_subparsers(title="formats", metavar="FORMAT")
+    importing.set_defaults(func=lambda args: _help(importing))
 
     lerobot = formats.add_parser(
         "lerobot",
@@ -83,6 +84,7 @@ def register(subparsers) -> None:
 
     exporting = subparsers.add_parser("export", help="write an nfmp dataset in another format", description="Write an nfmp dataset folder in a format other tools read.")
     targets = exporting.add_subparsers(title="formats", metavar="FORMAT")
+    exporting.set_defaults(func=lambda args: _help(exporting))
     to_lerobot = targets.add_parser(
         "lerobot",
         help="as a LeRobot v3.0 dataset",
@@ -102,6 +104,12 @@ def register(subparsers) -> None:
     to_lerobot.add_argument("--overwrite", action="store_true", help="replace DIR if it holds something (whole, once the export is complete)")
     to_lerobot.add_argument("--quiet", action="store_true", help="no progress bar")
     to_lerobot.set_defaults(func=_export_lerobot)
+
+
+def _help(parser: argparse.ArgumentParser) -> int:
+    """``nfmp import`` or ``nfmp export`` without a format: its help, exit status 2."""
+    parser.print_help()
+    return 2
 
 
 def _common_options(parser: argparse.ArgumentParser) -> None:
