@@ -141,6 +141,28 @@ def _episode(length: int = 6) -> tuple[np.ndarray, np.ndarray]:
     return stamps, np.stack([np.sin(stamps), np.cos(stamps)], axis=1)
 
 
+def test_image_feature_stored_in_the_parquet(tmp_path):
+    import io
+
+    from PIL import Image
+
+    source = _v21(tmp_path / "v21", [_episode(4)], [4])
+    info = json.loads((source / "meta/info.json").read_text())
+    info["features"]["observation.images.still"] = {"dtype": "image", "shape": [5, 7, 3]}
+    (source / "meta/info.json").write_text(json.dumps(info))
+    path = source / "data/chunk-000/episode_000000.parquet"
+    table = pq.read_table(path)
+    pictures = [np.full((5, 7, 3), 30 * k, np.uint8) for k in range(4)]
+    encoded = []
+    for picture in pictures:
+        buffer = io.BytesIO()
+        Image.fromarray(picture).save(buffer, format="PNG")
+        encoded.append({"bytes": buffer.getvalue(), "path": None})
+    pq.write_table(table.append_column("observation.images.still", pa.array(encoded)), path)
+    import_lerobot(source, tmp_path / "out", LeRobotImportConfig(camera="observation.images.still", scene_frame="0.2s"), progress=False)
+    np.testing.assert_array_equal(load_dataset(tmp_path / "out").demos[0].scene, pictures[2])
+
+
 def test_v21_folder_imports(tmp_path):
     source = _v21(tmp_path / "v21", [_episode(), _episode(8)], [6, 8])
     out = tmp_path / "out"

@@ -226,3 +226,22 @@ def test_depth_without_camera_info_is_refused(tmp_path, capsys):
     assert main(["import", "rosbag", str(source), "--depth", "/camera/depth", "--camera-info", "/camera/camera_info", "--bounds", "0", "0", "0", "1", "1", "1", "--out", str(tmp_path / "o")]) == 2
     assert "has no topic '/camera/camera_info'; available:" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_compressed_image_scene(tmp_path):
+    import io
+
+    from PIL import Image
+
+    bag = Bag(tmp_path / "rec.bag", "ros1")
+    for k in range(5):
+        bag.joints(100 + k * 0.1, 100 + k * 0.1, JOINTS, [k, -k])
+    picture = np.arange(8 * 6 * 3, dtype=np.uint8).reshape(8, 6, 3)
+    encoded = io.BytesIO()
+    Image.fromarray(picture).save(encoded, format="PNG")
+    message = bag.store.types["sensor_msgs/msg/CompressedImage"](header=bag.header(100.0), format="png", data=np.frombuffer(encoded.getvalue(), np.uint8))
+    bag.write("/camera/compressed", "sensor_msgs/msg/CompressedImage", 100.0, message)
+    import_rosbag([bag.close()], tmp_path / "out", RosbagImportConfig(image="/camera/compressed", units="deg"), progress=False)
+    dataset = load_dataset(tmp_path / "out")
+    np.testing.assert_array_equal(dataset.demos[0].scene, picture)
+    np.testing.assert_allclose(dataset.demos[0].trajectories[0].values[:, 0], np.radians(np.arange(5)))
