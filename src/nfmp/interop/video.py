@@ -92,6 +92,7 @@ class VideoWriter:
 
     def __init__(self, path: str | os.PathLike, fps: int, width: int, height: int, codec: str = "h264", extra: str = "lerobot") -> None:
         av = require("av", extra)
+        os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration to stderr for every file otherwise
         if width % 2 or height % 2:
             raise DatasetError(path, f"a {width}x{height} image cannot be a 4:2:0 video; width and height must be even")
         encoder = CODECS[codec]
