@@ -75,7 +75,7 @@ def check_stamps(stamps: np.ndarray, where: str) -> np.ndarray:
     if np.any(steps <= 0):
         row = int(np.flatnonzero(steps <= 0)[0]) + 1
         what = "a duplicated" if steps[row - 1] == 0 else "a decreasing (out of order)"
-        raise DatasetError(where, f"has {what} time stamp at row {row}: {stamps[row - 1]!r} then {stamps[row]!r}")
+        raise DatasetError(where, f"has {what} time stamp at row {row}: {stamps[row - 1]:.9g} then {stamps[row]:.9g}")
     return stamps
 
 

@@ -206,18 +206,17 @@ class _Stats:
 def _write_meta(dataset: DemonstrationSet, root: Path, config: LeRobotExportConfig, episodes: list[dict], frames: int, size: tuple[int, int], stats: _Stats) -> None:
     pa, pq = require("pyarrow", "lerobot"), require("pyarrow.parquet", "lerobot")
     height, width = size
-    number = lambda dtype, n, names: {"dtype": dtype, "shape": [n], "names": names}  # noqa: E731
     features = {
         CAMERA: {
             "dtype": "video", "shape": [height, width, 3], "names": ["height", "width", "channels"],
             "info": {"video.height": height, "video.width": width, "video.codec": config.codec, "video.pix_fmt": "yuv420p",
                      "video.is_depth_map": False, "video.fps": config.fps, "video.channels": 3, "has_audio": False},
         },
-        STATE: number("float64", dataset.num_joints, dataset.joint_names),
-        "action": number("float64", dataset.num_joints, dataset.joint_names),
-        **({PARAMETERS: number("float64", len(dataset.task_parameter_names), dataset.task_parameter_names)} if dataset.task_parameter_names else {}),
-        "timestamp": number("float32", 1, None),
-        **{key: number("int64", 1, None) for key in ("frame_index", "episode_index", "index", "task_index")},
+        STATE: _numbers("float64", dataset.num_joints, dataset.joint_names),
+        "action": _numbers("float64", dataset.num_joints, dataset.joint_names),
+        **({PARAMETERS: _numbers("float64", len(dataset.task_parameter_names), dataset.task_parameter_names)} if dataset.task_parameter_names else {}),
+        "timestamp": _numbers("float32", 1, None),
+        **{key: _numbers("int64", 1, None) for key in ("frame_index", "episode_index", "index", "task_index")},
     }
     info = {
         "codebase_version": CODEBASE_VERSION, "robot_type": config.robot_type, "total_episodes": len(episodes),
@@ -233,6 +232,11 @@ def _write_meta(dataset: DemonstrationSet, root: Path, config: LeRobotExportConf
     path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
     path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(pa.table(table), path)
+
+
+def _numbers(dtype: str, size: int, names: list[str] | None) -> dict:
+    """An ``info.json`` feature of ``size`` numbers per frame."""
+    return {"dtype": dtype, "shape": [size], "names": names}
 
 
 def _write_nfmp(dataset: DemonstrationSet, root: Path, groups: list[dict]) -> None:

@@ -1,8 +1,8 @@
 """``nfmp import rosbag``: ROS 1 bags, ROS 2 bags (folders) and MCAP files, read by the ``rosbags`` library
 without ROS, as an nfmp dataset.
 
-Each bag is one demo, or one per segment with ``split_on``: a topic (every message on it starts a segment) or a
-gap in the joint states longer than some seconds (``2.5s``). A demo's trajectory is its ``sensor_msgs/JointState``
+Each bag is one demo, or one per segment with ``split_on``: a topic (every message on it starts a segment; joint
+states received before the first are left out) or a gap in the joint states longer than some seconds (``2.5s``). A demo's trajectory is its ``sensor_msgs/JointState``
 messages ordered by their header stamps (messages arrive out of order; a stamp of zero means the bag's receive
 time), each message's positions matched to the joint names by name (a message may order them differently; one
 with another set of joints is refused), resampled onto an even grid at ``rate`` Hz if asked. The scene is the
