@@ -40,6 +40,18 @@ from nfmp.interop.video import CODECS, VideoWriter
 CAMERA = "observation.images.scene"
 STATE = "observation.state"
 PARAMETERS = "observation.task_parameters"
+TASKS_PANDAS = {
+    "index_columns": ["task"],
+    "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+    "columns": [
+        {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
+        {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": None},
+    ],
+    "creator": {"library": "pyarrow"},
+    "pandas_version": "2.2.3",
+}
+"""The pandas metadata of ``meta/tasks.parquet``: LeRobot reads it with pandas and looks tasks up by the frame's
+index, the task text (as ``pandas.DataFrame.to_parquet`` of a task-indexed frame writes it)."""
 
 
 @dataclass(frozen=True)
@@ -227,7 +239,8 @@ def _write_meta(dataset: DemonstrationSet, root: Path, config: LeRobotExportConf
     (root / INFO_PATH).parent.mkdir(parents=True, exist_ok=True)
     (root / INFO_PATH).write_text(json.dumps(info, indent=4) + "\n")
     (root / STATS_PATH).write_text(json.dumps(stats.as_json(), indent=4) + "\n")
-    pq.write_table(pa.table({"task_index": pa.array([0], pa.int64()), "task": [dataset.task]}), root / TASKS_PATH)
+    tasks = pa.table({"task_index": pa.array([0], pa.int64()), "task": [dataset.task]})
+    pq.write_table(tasks.replace_schema_metadata({b"pandas": json.dumps(TASKS_PANDAS).encode()}), root / TASKS_PATH)
     table = {key: [e[key] for e in episodes] for key in episodes[0]}
     path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
     path.parent.mkdir(parents=True, exist_ok=True)
