@@ -4,10 +4,11 @@ original (scenes: mean and largest absolute error in grey levels; trajectories: 
 (NFMP, 3 seeds) on the original and on the round-tripped sets, in the same conditions, one after the other. Run:
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_lerobot_roundtrip.py --source BENCH/data/peg-in-hole --out DIR \
-        [--seeds 3] [--jobs 2] [--codec h264]
+        [--seeds 3] [--jobs 2] [--codec h264] [--lossless]
 
 ``--source`` is a benchmark's data folder of the task (``nfmp benchmark generalisation --out BENCH`` makes it; the
-sets are copied, not changed). Prints the comparison and the two success tables as Markdown for BENCHMARKS.md.
+sets are copied, not changed; finished runs in ``DIR/original`` are reused, so a copy of an earlier DIR/original
+skips its training). Prints the comparison and the two success tables as Markdown for BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from nfmp.interop.lerobot_import import import_lerobot
 TASK = "peg-in-hole"
 
 
-def round_trip(source: Path, out: Path, codec: str) -> list[dict]:
+def round_trip(source: Path, out: Path, codec: str, lossless: bool) -> list[dict]:
     """Copy every set of ``source`` to ``out/original``, export and import it into ``out/roundtrip``; per set the
     differences."""
     rows = []
@@ -41,7 +42,7 @@ def round_trip(source: Path, out: Path, codec: str) -> list[dict]:
         exported = out / "lerobot" / folder.name
         back = out / "roundtrip" / "data" / TASK / folder.name
         started = time.perf_counter()
-        export_lerobot(original, exported, LeRobotExportConfig(codec=codec), overwrite=True, progress=False)
+        export_lerobot(original, exported, LeRobotExportConfig(codec=codec, lossless=lossless), overwrite=True, progress=False)
         import_lerobot(exported, back, overwrite=True, progress=False)
         seconds = time.perf_counter() - started
         a, b = load_dataset(original), load_dataset(back)
@@ -66,8 +67,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--codec", default="h264")
+    parser.add_argument("--lossless", action="store_true", help="export lossless H.264 on RGB")
     args = parser.parse_args()
-    rows = round_trip(args.source, args.out, args.codec)
+    rows = round_trip(args.source, args.out, args.codec, args.lossless)
     print(json.dumps(rows, indent=2))
     config = dataclasses.replace(BENCHMARK_PRESETS["default"], tasks=(TASK,), methods=("nfmp",), seeds=args.seeds)
     reports = {}

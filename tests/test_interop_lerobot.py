@@ -207,3 +207,13 @@ def test_command_line_errors_name_the_problem(tmp_path, capsys):
     assert "already exists and is not an empty folder" in capsys.readouterr().err
     with pytest.raises(MissingExtraError, match=r"pip install 'nfmp\[lerobot\]'"):
         require("nfmp_no_such_module", "lerobot")
+
+
+def test_lossless_export_gives_the_scenes_back_exactly(exported, tmp_path):
+    root, dataset = exported
+    assert main(["export", "lerobot", str(root / "nfmp"), "--out", str(tmp_path / "lossless"), "--lossless", "--quiet"]) == 0
+    assert json.loads((tmp_path / "lossless/meta/info.json").read_text())["features"][CAMERA]["info"]["video.pix_fmt"] == "rgb24"
+    import_lerobot(tmp_path / "lossless", tmp_path / "back", progress=False)
+    for a, b in zip(dataset.demos, load_dataset(tmp_path / "back").demos):
+        assert np.array_equal(a.scene, b.scene)
+    assert main(["export", "lerobot", str(root / "nfmp"), "--out", str(tmp_path / "av1"), "--lossless", "--codec", "av1", "--quiet"]) == 2

@@ -101,6 +101,7 @@ def register(subparsers) -> None:
     to_lerobot.add_argument("--codec", choices=("h264", "av1"), default="h264", help="the camera's video codec (default h264)")
     to_lerobot.add_argument("--episodes-per-file", type=int, default=500, help="episodes in one data and one video file (default 500)")
     to_lerobot.add_argument("--robot-type", help="LeRobot's robot_type (default none)")
+    to_lerobot.add_argument("--lossless", action="store_true", help="H.264 on RGB at quantiser 0: scenes come back exactly (FFmpeg-based decoders such as LeRobot's play it, most browsers do not); default 4:2:0 at high quality")
     to_lerobot.add_argument("--overwrite", action="store_true", help="replace DIR if it holds something (whole, once the export is complete)")
     to_lerobot.add_argument("--quiet", action="store_true", help="no progress bar")
     to_lerobot.set_defaults(func=_export_lerobot)
@@ -162,7 +163,7 @@ def _import_rosbag(args: argparse.Namespace) -> int:
 def _export_lerobot(args: argparse.Namespace) -> int:
     from nfmp.interop.lerobot_export import LeRobotExportConfig, export_lerobot
 
-    config = LeRobotExportConfig(fps=args.fps, codec=args.codec, episodes_per_file=args.episodes_per_file, robot_type=args.robot_type)
+    config = LeRobotExportConfig(fps=args.fps, codec=args.codec, episodes_per_file=args.episodes_per_file, robot_type=args.robot_type, lossless=args.lossless)
     episodes = export_lerobot(args.data, args.out, config, args.overwrite, not args.quiet)
     print(f"wrote {episodes} episodes as a LeRobot v3.0 dataset to {args.out}")
     return 0

@@ -63,12 +63,15 @@ class LeRobotExportConfig:
         codec: ``h264`` or ``av1`` (:data:`nfmp.interop.video.CODECS`).
         episodes_per_file: episodes in one data file and one video file before the next starts.
         robot_type: LeRobot's ``robot_type`` (default: none).
+        lossless: H.264 on RGB at quantiser 0 (:data:`nfmp.interop.video.LOSSLESS`): scenes come back exactly, for
+            LeRobot's decoders but not a browser's.
     """
 
     fps: int = 10
     codec: str = "h264"
     episodes_per_file: int = 500
     robot_type: str | None = None
+    lossless: bool = False
 
     def check(self) -> None:
         if self.fps < 1:
@@ -117,7 +120,7 @@ class _Files:
     def start(self) -> None:
         self.close()
         self.number += 1
-        self.video = VideoWriter(self.root / VIDEO_PATH.format(video_key=CAMERA, **self.indices), self.config.fps, *self.size, self.config.codec)
+        self.video = VideoWriter(self.root / VIDEO_PATH.format(video_key=CAMERA, **self.indices), self.config.fps, *self.size, self.config.codec, self.config.lossless)
 
     def close(self) -> None:
         if self.video is None:
@@ -221,7 +224,7 @@ def _write_meta(dataset: DemonstrationSet, root: Path, config: LeRobotExportConf
     features = {
         CAMERA: {
             "dtype": "video", "shape": [height, width, 3], "names": ["height", "width", "channels"],
-            "info": {"video.height": height, "video.width": width, "video.codec": config.codec, "video.pix_fmt": "yuv420p",
+            "info": {"video.height": height, "video.width": width, "video.codec": config.codec, "video.pix_fmt": "rgb24" if config.lossless else "yuv420p",
                      "video.is_depth_map": False, "video.fps": config.fps, "video.channels": 3, "has_audio": False},
         },
         STATE: _numbers("float64", dataset.num_joints, dataset.joint_names),

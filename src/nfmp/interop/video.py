@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nfmp.errors import DatasetError
+from nfmp.errors import DatasetError, NfmpError
 from nfmp.interop.common import require
 
 CODECS = {"h264": "libx264", "av1": "libsvtav1"}
@@ -22,7 +22,11 @@ CODECS = {"h264": "libx264", "av1": "libsvtav1"}
 QUALITY = {"libx264": {"crf": "12", "preset": "medium"}, "libsvtav1": {"crf": "20", "preset": "8"}}
 """Encoder options: a scene is a still frame the model learns from, so the quality is high (the mean error of an
 exported and re-imported peg-in-hole scene is 1.7 grey levels of 255 at these settings, most of it the 4:2:0
-chroma; BENCHMARKS.md)."""
+chroma, up to 74 at coloured edges; BENCHMARKS.md)."""
+LOSSLESS = ("libx264rgb", "rgb24", {"qp": "0", "preset": "medium"})
+"""Encoder, pixel format and options of lossless video: H.264 on the RGB planes at quantiser 0, so the frames come
+back exactly (no YUV conversion), for players that decode the High 4:4:4 profile (FFmpeg, so PyAV and torchcodec;
+not most browsers)."""
 
 
 class FrameReader:
@@ -88,18 +92,21 @@ class VideoWriter:
     Args:
         path: the ``.mp4`` to write.
         codec: a key of :data:`CODECS`.
+        lossless: H.264 on RGB at quantiser 0 (:data:`LOSSLESS`) instead of 4:2:0 at :data:`QUALITY`.
     """
 
-    def __init__(self, path: str | os.PathLike, fps: int, width: int, height: int, codec: str = "h264", extra: str = "lerobot") -> None:
+    def __init__(self, path: str | os.PathLike, fps: int, width: int, height: int, codec: str = "h264", lossless: bool = False, extra: str = "lerobot") -> None:
         av = require("av", extra)
         os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration to stderr for every file otherwise
         if width % 2 or height % 2:
             raise DatasetError(path, f"a {width}x{height} image cannot be a 4:2:0 video; width and height must be even")
-        encoder = CODECS[codec]
+        if lossless and codec != "h264":
+            raise NfmpError(f"lossless video is H.264 on RGB; the {codec} encoder here writes 4:2:0 only")
+        encoder, pixels, options = LOSSLESS if lossless else (CODECS[codec], "yuv420p", QUALITY[CODECS[codec]])
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         self._container = av.open(str(path), "w")
-        self._stream = self._container.add_stream(encoder, rate=fps, options=QUALITY[encoder])
-        self._stream.width, self._stream.height, self._stream.pix_fmt = width, height, "yuv420p"
+        self._stream = self._container.add_stream(encoder, rate=fps, options=options)
+        self._stream.width, self._stream.height, self._stream.pix_fmt = width, height, pixels
         self._stream.time_base = Fraction(1, fps)
         self._av = av
         self.frames = 0
