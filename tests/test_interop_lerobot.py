@@ -186,6 +186,10 @@ def test_v21_folder_imports(tmp_path):
         ([_episode()], [3], LeRobotImportConfig(camera="observation.images.front", scene_frame="5"), "the video is shorter than its frame index says"),
         ([_episode()], [6], LeRobotImportConfig(camera="observation.images.front", scene_frame="9"), "has 6 frames; --scene-frame 9 is not one of them"),
         ([_episode()], [6], LeRobotImportConfig(camera="observation.images.front", joint_names="a,b,c"), "has 2 joint values per row, but --joint-names gives 3 names"),
+        ([_episode()], [6], LeRobotImportConfig(camera="observation.images.front", scene_frame="2s"), "episode 0: lasts 0.500 s; --scene-frame 2s is after its end"),
+        ([_episode()], [6], LeRobotImportConfig(camera="observation.images.front", episodes="3"), "has 1 episodes; --episodes '3' is not one of them"),
+        ([_episode()], [6], LeRobotImportConfig(camera="observation.images.front", episodes="2:5"), "--episodes '2:5' selects none of its 1 episodes"),
+        ([_episode()], [6], LeRobotImportConfig(camera="observation.images.front", episodes="x"), "--episodes 'x': expected N, A:B"),
     ],
 )
 def test_bad_lerobot_input_is_refused_and_nothing_written(tmp_path, episodes, frames, config, message):

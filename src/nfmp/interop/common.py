@@ -48,16 +48,15 @@ def select(text: str | None, count: int, where: str) -> list[int]:
     for part in text.split(","):
         part = part.strip()
         try:
-            if ":" in part:
-                start, stop = (int(v) if v.strip() else None for v in part.split(":", 1))
-                picked.extend(range(count)[slice(start, stop)])
-            else:
-                index = int(part)
-                if not 0 <= index < count:
-                    raise DatasetError(where, f"has {count} episodes; --episodes {index} is not one of them")
-                picked.append(index)
+            bounds = [int(v) if v.strip() else None for v in part.split(":", 1)]
         except ValueError:
             raise NfmpError(f"--episodes {text!r}: expected N, A:B or a comma list of them") from None
+        if len(bounds) == 2:
+            picked.extend(range(count)[slice(*bounds)])
+        elif bounds[0] is None or not 0 <= bounds[0] < count:
+            raise DatasetError(where, f"has {count} episodes; --episodes {part!r} is not one of them")
+        else:
+            picked.append(bounds[0])
     if not picked:
         raise DatasetError(where, f"--episodes {text!r} selects none of its {count} episodes")
     return sorted(set(picked))

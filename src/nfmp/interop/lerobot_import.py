@@ -123,15 +123,14 @@ def _saved(layout: LeRobotLayout, state: str, camera: str) -> dict | None:
 def _scene_row(text: str, stamps: np.ndarray, where: str) -> int:
     """The row of the scene frame: ``N`` or ``1.5s`` (the first row at or after that time from the start)."""
     try:
-        if text.endswith("s"):
-            seconds = float(text[:-1])
-            later = np.flatnonzero(stamps - stamps[0] >= seconds - 1e-9)
-            if not later.size:
-                raise DatasetError(where, f"lasts {stamps[-1] - stamps[0]:.3f} s; --scene-frame {text} is after its end")
-            return int(later[0])
-        row = int(text)
+        seconds, row = (float(text[:-1]), None) if text.endswith("s") else (None, int(text))
     except ValueError:
         raise NfmpError(f"--scene-frame {text!r}: expected a frame number N or a time like 1.5s") from None
+    if seconds is not None:
+        later = np.flatnonzero(stamps - stamps[0] >= seconds - 1e-9)
+        if not later.size:
+            raise DatasetError(where, f"lasts {stamps[-1] - stamps[0]:.3f} s; --scene-frame {text} is after its end")
+        return int(later[0])
     if not 0 <= row < len(stamps):
         raise DatasetError(where, f"has {len(stamps)} frames; --scene-frame {row} is not one of them")
     return row
