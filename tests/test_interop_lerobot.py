@@ -80,7 +80,7 @@ def test_round_trip_gives_the_dataset_back(exported, tmp_path):
         assert a.task_parameters == b.task_parameters and len(b.trajectories) == 2
         for ta, tb in zip(a.trajectories, b.trajectories):
             assert np.array_equal(ta.values, tb.values)  # float64 in the parquet: exact
-            np.testing.assert_allclose(ta.times, tb.times, atol=1e-6)  # LeRobot's float32 timestamps
+            assert np.array_equal(ta.times, tb.times)  # float32 timestamps on the fps grid: evenly spaced
         assert np.abs(a.scene.astype(float) - b.scene).mean() < 4.0  # H.264 at high quality, 4:2:0 chroma
 
 
@@ -163,6 +163,12 @@ def test_image_feature_stored_in_the_parquet(tmp_path):
     np.testing.assert_array_equal(load_dataset(tmp_path / "out").demos[0].scene, pictures[2])
 
 
+def test_uneven_timestamps_are_kept(tmp_path):
+    stamps = np.array([0.0, 0.1, 0.25, 0.3])
+    import_lerobot(_v21(tmp_path / "v21", [(stamps, np.zeros((4, 2)))], [4]), tmp_path / "out", LeRobotImportConfig(camera="observation.images.front"), progress=False)
+    np.testing.assert_allclose(load_dataset(tmp_path / "out").demos[0].trajectories[0].times, stamps / 0.3, atol=1e-7)
+
+
 def test_v21_folder_imports(tmp_path):
     source = _v21(tmp_path / "v21", [_episode(), _episode(8)], [6, 8])
     out = tmp_path / "out"
@@ -171,7 +177,7 @@ def test_v21_folder_imports(tmp_path):
     assert dataset.task == "reach" and dataset.joint_names == ["shoulder", "elbow"] and len(dataset) == 2
     assert abs(int(dataset.demos[1].scene.mean()) - (200 + 10 + 2)) <= 2  # the wrist camera's frame 2 of episode 1
     np.testing.assert_allclose(dataset.demos[1].trajectories[0].values, _episode(8)[1].astype(np.float32))
-    np.testing.assert_allclose(dataset.demos[1].trajectories[0].times, np.linspace(0, 1, 8), atol=1e-6)
+    assert np.array_equal(dataset.demos[1].trajectories[0].times, np.linspace(0, 1, 8))
 
 
 @pytest.mark.parametrize(

@@ -29,6 +29,9 @@ from nfmp.interop.lerobot_layout import NFMP_PATH, Episode, FrameTable, LeRobotL
 from nfmp.interop.video import FrameReader
 from nfmp.kinematics import RobotDescription
 
+SYNC_TOLERANCE_S = 1e-4
+"""LeRobot's own tolerance between a frame's ``timestamp`` and ``frame_index / fps``."""
+
 
 @dataclass(frozen=True)
 class LeRobotImportConfig:
@@ -155,8 +158,16 @@ def _read_episodes(layout: LeRobotLayout, chosen: list[Episode], config: LeRobot
             first = numeric(rows[key], f"{where}: {key}")[0]
             parameters.update(zip(joint_names(None, feature_names(layout.features[key]), len(first), key), (float(v) for v in first)))
         row = _scene_row(config.scene_frame, stamps, where)
-        read.append(_Episode(episode, Trajectory(values, normalise_times(stamps)), parameters, row, float(stamps[row])))
+        read.append(_Episode(episode, Trajectory(values, even_times(stamps)), parameters, row, float(stamps[row])))
     return read
+
+
+def even_times(stamps: np.ndarray) -> np.ndarray:
+    """An episode's ``timestamp`` column ``(T,)`` (s) as normalised times ``(T,)``: exactly ``linspace(0, 1, T)``
+    where every stamp is within :data:`SYNC_TOLERANCE_S` of an even grid (LeRobot writes ``frame_index / fps`` as
+    float32, whose rounding would otherwise move every resampled row a little), else the stamps normalised."""
+    grid = stamps[0] + (stamps[-1] - stamps[0]) * np.linspace(0.0, 1.0, len(stamps))
+    return np.linspace(0.0, 1.0, len(stamps)) if np.abs(stamps - grid).max() < SYNC_TOLERANCE_S else normalise_times(stamps)
 
 
 def _bounds(read: list[_Episode], saved: dict | None) -> dict[str, tuple[float, float]]:
