@@ -12,7 +12,7 @@ pytest.importorskip("rosbags")
 from rosbags.rosbag1 import Writer as Ros1Writer  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin  # noqa: E402
 from rosbags.rosbag2 import Writer as Ros2Writer  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
 from nfmp.cli import main  # noqa: E402
 from nfmp.data import load_dataset  # noqa: E402
@@ -29,6 +29,8 @@ class Bag:
     def __init__(self, path, kind: str) -> None:
         self.ros1 = kind == "ros1"
         self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
+        if "tf2_msgs/msg/TFMessage" not in self.store.types:  # rosbags' Noetic store lacks it; a ROS 1 bag carries its definition
+            self.store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
         self.writer = Ros1Writer(path) if self.ros1 else Ros2Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3)
         self.read_path = path / f"{path.name}.mcap" if kind == "mcap" else path
         self.connections = {}
@@ -161,11 +163,11 @@ def test_not_a_bag(tmp_path, capsys):
     assert "not a readable ROS bag" in capsys.readouterr().err
 
 
-def _depth_bag(path, with_info: bool = True):
-    """A ROS 2 bag: joint states; a camera 0.5 m above a table (z = 0) with a 10 cm box on it, its optical frame
+def _depth_bag(path, with_info: bool = True, kind: str = "ros2"):
+    """A bag of ``kind``: joint states; a camera 0.5 m above a table (z = 0) with a 10 cm box on it, its optical frame
     posed by /tf_static (world -> camera_link) and /tf (camera_link -> camera_optical, 180 degrees about x);
     32FC1 depth images and camera info."""
-    bag = Bag(path, "ros2")
+    bag = Bag(path, kind)
     types = bag.store.types
     width, height, f, cx, cy = 40, 30, 30.0, 19.5, 14.5
     u, v = np.meshgrid(np.arange(width), np.arange(height))
@@ -175,12 +177,13 @@ def _depth_bag(path, with_info: bool = True):
 
     def transform(parent, child, stamp, translation, rotation):
         return types["geometry_msgs/msg/TransformStamped"](
-            header=bag.header(stamp) if parent != "world" else types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=parent),
+            header=bag.header(stamp),
             child_frame_id=child,
             transform=types["geometry_msgs/msg/Transform"](translation=types["geometry_msgs/msg/Vector3"](x=translation[0], y=translation[1], z=translation[2]), rotation=types["geometry_msgs/msg/Quaternion"](x=rotation[0], y=rotation[1], z=rotation[2], w=rotation[3])),
         )
 
     static = transform("world", "camera_link", 0.0, (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0))
+    static.header.frame_id = "world"
     bag.write("/tf_static", "tf2_msgs/msg/TFMessage", 99.0, types["tf2_msgs/msg/TFMessage"](transforms=[static]))
     for k in range(11):
         t = 100 + k * 0.1
@@ -194,19 +197,21 @@ def _depth_bag(path, with_info: bool = True):
     image = types["sensor_msgs/msg/Image"](header=header, height=height, width=width, encoding="32FC1", is_bigendian=0, step=width * 4, data=data)
     bag.write("/camera/depth", "sensor_msgs/msg/Image", 100.0, image)
     if with_info:
+        matrices = {"d": np.zeros(5), "k": np.array([f, 0, cx, 0, f, cy, 0, 0, 1.0]), "r": np.eye(3).reshape(-1), "p": np.zeros(12)}
         info = types["sensor_msgs/msg/CameraInfo"](
-            header=header, height=height, width=width, distortion_model="plumb_bob", d=np.zeros(5), k=np.array([f, 0, cx, 0, f, cy, 0, 0, 1.0]),
-            r=np.eye(3).reshape(-1), p=np.zeros(12), binning_x=0, binning_y=0,
+            header=header, height=height, width=width, distortion_model="plumb_bob", binning_x=0, binning_y=0,
             roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+            **{(k.upper() if kind == "ros1" else k): v for k, v in matrices.items()},  # ROS 1 spells them D, K, R, P
         )
         bag.write("/camera/camera_info", "sensor_msgs/msg/CameraInfo", 100.0, info)
     return bag.close()
 
 
-def test_depth_topics_become_a_fused_surface_like_nfmp_fuse(tmp_path):
+@pytest.mark.parametrize("kind", ["ros2", "ros1"])
+def test_depth_topics_become_a_fused_surface_like_nfmp_fuse(tmp_path, kind):
     pytest.importorskip("skimage")
     pytest.importorskip("point_cloud_utils")
-    source = _depth_bag(tmp_path / "scan")
+    source = _depth_bag(tmp_path / ("scan.bag" if kind == "ros1" else "scan"), kind=kind)
     out = tmp_path / "out"
     bounds = ["-0.2", "-0.15", "-0.03", "0.2", "0.15", "0.15"]
     assert main(["import", "rosbag", str(source), "--depth", "/camera/depth", "--camera-info", "/camera/camera_info", "--bounds", *bounds, "--out", str(out), "--quiet"]) == 0
