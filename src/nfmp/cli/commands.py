@@ -216,6 +216,48 @@ def evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def view(args: argparse.Namespace) -> int:
+    import tempfile
+    import time
+
+    from nfmp.data import load_dataset
+    from nfmp.kinematics import read_robot_description
+    from nfmp.methods import load_method
+    from nfmp.view import require_rerun
+    from nfmp.view.content import dataset_content, is_dataset_folder, run_content
+    from nfmp.view.recording import check_output, check_port, has_display, serve_recording, spawn_viewer, write_recording
+
+    if not (args.save or args.serve or args.spawn):
+        raise ConfigError("say where the recording goes: --save FILE.rrd, --serve or --spawn")
+    if args.save:
+        check_output(args.save, args.overwrite)
+    if args.serve:
+        check_port(args.port)
+    if args.spawn and not has_display():
+        spawn_viewer(args.save)  # refuses, saying why
+    if (args.robot is None) != (args.tool_frame is None):
+        raise ConfigError("--robot and --tool-frame go together: the URDF to draw and the link its tool path follows")
+    require_rerun()
+    robot = read_robot_description(args.robot, args.tool_frame) if args.robot else None
+    started = time.perf_counter()
+    if is_dataset_folder(args.target):
+        if args.data or args.predictions:
+            raise ConfigError(f"{args.target} is a dataset folder, shown alone; --data and --predictions go with a run folder")
+        content = dataset_content(load_dataset(args.target), str(args.target), robot)
+    else:
+        method = load_method(args.target)
+        dataset = load_dataset(args.data) if args.data else None
+        content = run_content(method, args.target, dataset, args.predictions, robot, show_progress=True)
+    out = args.save or Path(tempfile.mkdtemp(prefix="nfmp-view-")) / "recording.rrd"
+    write_recording(content, out)
+    print(f"recorded {len(content.scenes)} scene(s) of {args.target} in {time.perf_counter() - started:.1f} s: {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    if args.spawn:
+        spawn_viewer(out)
+    if args.serve:
+        serve_recording(out, args.port)
+    return 0
+
+
 def replan(args: argparse.Namespace) -> int:
     from nfmp.kinematics.tool_space import JointMotion
     from nfmp.metrics import joint_error

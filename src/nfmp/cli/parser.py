@@ -196,6 +196,31 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--quiet", action="store_true", help="no progress output")
     sweep.set_defaults(func=handlers.sweep)
 
+    view = commands.add_parser(
+        "view",
+        help="record a run's or a dataset's scenes, reconstructions and motions on the animated robot for Rerun's viewer",
+        description=(
+            "Record into a Rerun recording (the view extra): per scene, on a timeline over the trajectory's steps, the scene, "
+            "the run's reconstruction of it at the test-time embedding, the reconstruction error, novelty and out-of-distribution "
+            "verdict, the convex weights over the training demos, the robot of the dataset's URDF animated along the predicted and "
+            "the expert's trajectory, the tool-tip paths and every mode with its cost; and the run's loss curves and the "
+            "interpolation between two training scenes. TARGET may be a dataset folder alone. --save writes an .rrd file, --serve "
+            "serves the recording with Rerun's web viewer (shipped in the rerun-sdk package) and prints the address, --spawn opens "
+            "the native viewer."
+        ),
+    )
+    view.add_argument("target", type=Path, metavar="RUN_OR_DATASET", help="a run folder, or a dataset folder to show alone")
+    view.add_argument("--data", type=Path, metavar="DATASET", help="the dataset whose scenes to predict and show with the run (e.g. its test set)")
+    view.add_argument("--predictions", type=Path, metavar="FILE", help="the .json of nfmp predict (or --modes all) for the scenes of --data, instead of predicting them now")
+    view.add_argument("--robot", type=Path, metavar="URDF", help="draw this robot instead of the dataset's or run's (with --tool-frame)")
+    view.add_argument("--tool-frame", metavar="FRAME", help="the URDF link the tool path follows, with --robot")
+    view.add_argument("--save", type=Path, metavar="FILE", help="write the recording to FILE (.rrd)")
+    view.add_argument("--overwrite", action="store_true", help="replace an existing --save file")
+    view.add_argument("--serve", action="store_true", help="serve the recording with the web viewer until Ctrl-C and print its address")
+    view.add_argument("--port", type=int, default=9090, help="the web viewer's port with --serve (default 9090)")
+    view.add_argument("--spawn", action="store_true", help="open the recording in Rerun's native viewer (needs a display)")
+    view.set_defaults(func=handlers.view)
+
     from nfmp.sim import commands as sim_commands
 
     sim_commands.register(commands, handlers.predicted_trajectories)

@@ -94,6 +94,20 @@ class Kinematics:
             rotations[row], positions[row] = placement.rotation, placement.translation
         return rotations, positions
 
+    def link_poses(self, joints: np.ndarray) -> tuple[list[str], np.ndarray, np.ndarray]:
+        """Every link's pose along joint rows ``joints (T, n)``: the link names ``(L,)``, rotations ``(T, L, 3, 3)``
+        and positions ``(T, L, 3)`` (m) in the URDF's root frame (what a viewer draws the robot with)."""
+        pin = self._pin
+        frames = [k for k, frame in enumerate(self.model.frames) if frame.type == pin.FrameType.BODY]
+        joints = np.asarray(joints, dtype=np.float64)
+        rotations, positions = np.empty((len(joints), len(frames), 3, 3)), np.empty((len(joints), len(frames), 3))
+        for row, q in enumerate(joints):
+            pin.framesForwardKinematics(self.model, self.data, self._tree_order(q))
+            for column, frame in enumerate(frames):
+                placement = self.data.oMf[frame]
+                rotations[row, column], positions[row, column] = placement.rotation, placement.translation
+        return [self.model.frames[k].name for k in frames], rotations, positions
+
     def inverse(self, rotations: np.ndarray, positions: np.ndarray, seed: np.ndarray, max_step: float | None = None) -> IKSolution:
         """Joint rows putting the tool at ``rotations (T, 3, 3)`` / ``positions (T, 3)``, row by row from ``seed (n,)``
         (dataset order), each row within the joint limits and at most ``max_step`` from the previous one (the first

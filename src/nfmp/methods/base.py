@@ -191,6 +191,12 @@ class Method(ABC):
         (:attr:`renders_scenes`), in their scene modality's export form."""
         raise ConfigError(f"{self.name} reconstructs no scenes")
 
+    def reconstructions_at(self, weights: np.ndarray) -> list[Any]:
+        """The scenes the method reconstructs at the convex blends ``weights (M, N_train)`` of its training scenes
+        (:attr:`renders_scenes`), in their scene modality's export form: a predictions file's scenes, or the
+        interpolation between two training scenes."""
+        raise ConfigError(f"{self.name} reconstructs no scenes")
+
     def save(self, run_dir: Path) -> None:
         """Write ``run_dir/model.safetensors`` (and ``run.json``)."""
         write_run(run_dir, self._tensors(), self._meta())

@@ -126,6 +126,12 @@ class NFMPMethod(Method):
         """The scene field rendered at the TTO embeddings of ``prediction``'s scenes."""
         return render_scenes(self.run, prediction.tto.embeddings)
 
+    def reconstructions_at(self, weights: np.ndarray) -> list[Any]:
+        """The scene field rendered at the embeddings ``weights (M, N_train) @ Z_train`` (where test-time
+        optimisation puts a scene whose weights these are)."""
+        codes = self.run.model.embeddings.detach()
+        return render_scenes(self.run, torch.as_tensor(np.asarray(weights), dtype=codes.dtype, device=codes.device) @ codes)
+
     def _meta(self) -> dict:
         """Besides the common entries, what :class:`nfmp.predict.TrainedRun` needs (model spec, final step, the
         out-of-distribution calibration)."""

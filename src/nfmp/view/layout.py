@@ -1,0 +1,47 @@
+"""The recording's blueprint: one tab per scene (the robot and tool paths in 3D; the scene and its reconstruction;
+the summary, the weights and the joint curves) and a training tab (loss curves, interpolation)."""
+
+from __future__ import annotations
+
+from nfmp.view import require_rerun
+from nfmp.view.content import SceneRecord, ViewContent
+from nfmp.view.scenes import scene_path
+
+
+def blueprint(content: ViewContent):
+    """The :class:`rerun.blueprint.Blueprint` of ``content``."""
+    rrb = require_rerun().blueprint
+    tabs = [_scene_tab(rrb, content, record) for record in content.scenes]
+    if content.log or content.interpolation:
+        tabs.append(_training_tab(rrb, content))
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(state="expanded"), collapse_panels=False)
+
+
+def _scene_tab(rrb, content: ViewContent, record: SceneRecord):
+    base = scene_path(record.name)
+    world = rrb.Spatial3DView(origin=f"{base}/world", name="robot and tool paths")
+    if content.scene_modality == "rgb":
+        pictures = [rrb.Spatial2DView(origin=f"{base}/scene", name="scene")]
+        if record.reconstruction is not None:
+            pictures.append(rrb.Spatial2DView(origin=f"{base}/reconstruction", name="reconstruction"))
+        left = rrb.Vertical(world, rrb.Horizontal(*pictures), row_shares=[2, 1])
+    else:
+        left = world
+    right = [rrb.TextDocumentView(origin=f"{base}/summary", name="summary")]
+    if record.weights is not None:
+        right.append(rrb.BarChartView(origin=f"{base}/weights", name="weights over the training demos"))
+    right.append(rrb.TimeSeriesView(origin=f"{base}/joints", name=f"joints ({content.units})"))
+    if record.expert is not None and record.modes is not None and (content.robot is not None or content.positions_are_tool):
+        right.append(rrb.TimeSeriesView(origin=f"{base}/tool_distance", name="tool tip to the expert's (m)"))
+    return rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2], name=record.name)
+
+
+def _training_tab(rrb, content: ViewContent):
+    views = []
+    if content.log:
+        views.append(rrb.TimeSeriesView(origin="training/loss", name="losses", axis_y=rrb.ScalarAxis(zoom_lock=False)))
+    if content.interpolation:
+        first, last = content.interpolation_between
+        view = rrb.Spatial2DView if content.scene_modality == "rgb" else rrb.Spatial3DView
+        views.append(view(origin="training/interpolation" if content.scene_modality == "rgb" else "training/world/interpolation", name=f"interpolation {first} -> {last}"))
+    return rrb.Horizontal(*views, name="training")

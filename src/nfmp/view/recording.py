@@ -1,0 +1,98 @@
+"""The whole recording of a :class:`~nfmp.view.content.ViewContent` and where it goes: an ``.rrd`` file
+(:func:`write_recording`), Rerun's web viewer, served from the files the ``rerun-sdk`` wheel ships
+(:func:`serve_recording`), or the native viewer (:func:`spawn_viewer`)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+from urllib.parse import quote
+
+from nfmp.errors import ConfigError
+from nfmp.view import require_rerun
+from nfmp.view.content import ViewContent
+from nfmp.view.layout import blueprint
+from nfmp.view.robot import RobotFigure
+from nfmp.view.scenes import log_scene
+from nfmp.view.training import log_training
+
+APPLICATION = "nfmp"
+DEFAULT_PORT = 9090
+
+
+def check_output(path: Path, overwrite: bool) -> None:
+    """Refuse an output that is not ``.rrd``, or that exists without ``overwrite``."""
+    path = Path(path)
+    if path.suffix.lower() != ".rrd":
+        raise ConfigError(f"{path}: a recording is written as .rrd")
+    if path.exists() and not overwrite:
+        raise ConfigError(f"{path}: exists; pass --overwrite to replace it")
+    if path.exists() and not path.is_file():
+        raise ConfigError(f"{path}: exists and is not a file")
+
+
+def write_recording(content: ViewContent, path: Path) -> Path:
+    """Record ``content`` (every scene, the training, the blueprint) into the ``.rrd`` file ``path``."""
+    rr = require_rerun()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APPLICATION, recording_id=content.title)
+    rec.save(path, default_blueprint=blueprint(content))
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    figure = RobotFigure(content.robot, content.joint_names) if content.robot is not None else None
+    for record in content.scenes:
+        log_scene(rec, content, record, figure)
+    log_training(rec, content)
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+def check_port(port: int, host: str = "0.0.0.0") -> None:
+    """Refuse a port another program listens on, before anything is recorded."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind((host, port))
+        except OSError as err:
+            raise ConfigError(f"port {port} is in use (or not allowed: {err.strerror}); choose another with --port") from None
+
+
+def serve_recording(path: Path, port: int = DEFAULT_PORT, seconds: float | None = None) -> None:
+    """Serve the recording ``path`` with the web viewer on ``port`` (its gRPC data server on a free port), print the
+    address to open, and keep serving until interrupted (or for ``seconds``)."""
+    rr = require_rerun()
+    check_port(port)
+    rec = rr.RecordingStream(APPLICATION)
+    try:
+        uri = rec.serve_grpc(grpc_port=0)
+        rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=uri)
+    except RuntimeError as err:
+        raise ConfigError(f"cannot serve on port {port} ({err}); choose another with --port") from None
+    rec.log_file_from_path(path)
+    rec.flush()
+    print(f"serving {path}: open http://{socket.gethostname()}:{port}/?url={quote(uri, safe='')} (this machine: http://localhost:{port}/?url={quote(uri, safe='')}); Ctrl-C to stop", flush=True)
+    started = time.monotonic()
+    try:
+        while seconds is None or time.monotonic() - started < seconds:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("stopped", file=sys.stderr)
+
+
+def has_display() -> bool:
+    """Whether a native window can open here (an X or Wayland display on Linux; assumed elsewhere)."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def spawn_viewer(path: Path) -> None:
+    """Open the recording ``path`` in Rerun's native viewer; :class:`ConfigError` where there is no display."""
+    rr = require_rerun()
+    if not has_display():
+        raise ConfigError("--spawn opens a window, and there is no display here (DISPLAY and WAYLAND_DISPLAY are unset); use --serve and open the address in a browser, or --save and copy the file")
+    rec = rr.RecordingStream(APPLICATION)
+    rec.spawn()
+    rec.log_file_from_path(path)
+    rec.flush()

@@ -1,0 +1,76 @@
+"""The robot of a URDF drawn along a joint trajectory: its links as segments from each link's origin to its
+children's, its link origins as points and the tool tip, one pose per step of the ``step`` timeline.
+
+The link poses come from Pinocchio's forward kinematics (:meth:`nfmp.kinematics.chain.Kinematics.link_poses`); the
+URDF's meshes are not drawn (the UR10's are COLLADA files, which Rerun does not read), so the robot is a stick figure
+whose links are where the URDF puts them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nfmp.kinematics import RobotDescription
+from nfmp.view import require_rerun
+
+STEP_TIMELINE = "step"
+"""The timeline of a trajectory's time steps (sequence 0 .. T-1)."""
+
+
+@dataclass(frozen=True)
+class RobotPoses:
+    """A robot along a trajectory of T steps.
+
+    Attributes:
+        links: ``(T, L, 3)`` every link origin (m, the URDF's root frame).
+        segments: ``(E, 2)`` indices into the L links: each joint's parent and child link.
+        tool: ``(T, 3)`` the tool frame's origin (m).
+    """
+
+    links: np.ndarray
+    segments: np.ndarray
+    tool: np.ndarray
+
+
+class RobotFigure:
+    """Forward kinematics of ``description`` over the dataset's ``joint_names``, for drawing (needs Pinocchio,
+    the ``kinematics`` extra)."""
+
+    def __init__(self, description: RobotDescription, joint_names: list[str]) -> None:
+        from nfmp.kinematics.chain import Kinematics
+
+        self.kinematics = Kinematics(description, joint_names)
+        self.joint_edges = [(j.find("parent").get("link"), j.find("child").get("link")) for j in description.tree().findall("joint")]
+
+    def poses(self, joints: np.ndarray) -> RobotPoses:
+        """The robot at the rows of ``joints (T, n)``."""
+        names, _, positions = self.kinematics.link_poses(joints)
+        index = {name: k for k, name in enumerate(names)}
+        segments = np.array([(index[a], index[b]) for a, b in self.joint_edges if a in index and b in index], dtype=np.int64).reshape(-1, 2)
+        _, tool = self.kinematics.forward(joints)
+        return RobotPoses(positions, segments, tool)
+
+    def tool_path(self, joints: np.ndarray) -> np.ndarray:
+        """``(T, 3)`` the tool frame's origin along ``joints (T, n)``."""
+        return self.kinematics.forward(joints)[1]
+
+
+def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...]) -> None:
+    """Log ``poses`` to the recording stream ``rec`` under ``path`` on the ``step`` timeline: ``path/links``
+    (segments), ``path/joints`` (link origins) and ``path/tool`` (the tool tip), in ``colour`` (RGB or RGBA)."""
+    rr = require_rerun()
+    steps, count = poses.links.shape[:2]
+    time = [rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(steps))]
+    segments = poses.links[:, poses.segments]
+    rec.send_columns(
+        f"{path}/links",
+        indexes=time,
+        columns=rr.LineStrips3D.columns(strips=segments.reshape(-1, 2, 3)).partition(np.full(steps, len(poses.segments))),
+    )
+    rec.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[colour], radii=[0.012]), static=True)
+    rec.send_columns(f"{path}/joints", indexes=time, columns=rr.Points3D.columns(positions=poses.links.reshape(-1, 3)).partition(np.full(steps, count)))
+    rec.log(f"{path}/joints", rr.Points3D.from_fields(colors=[colour], radii=[0.02]), static=True)
+    rec.send_columns(f"{path}/tool", indexes=time, columns=rr.Points3D.columns(positions=poses.tool))
+    rec.log(f"{path}/tool", rr.Points3D.from_fields(colors=[colour], radii=[0.03]), static=True)

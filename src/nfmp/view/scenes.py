@@ -1,0 +1,142 @@
+"""One scene's entities in a recording, under ``scenes/<name>``:
+
+- ``scene`` and ``reconstruction``: the observed scene and the run's reconstruction of it at the test-time embedding
+  (RGB: images; surfaces: ``world/scene/mesh`` with the signed-distance samples ``world/scene/samples`` coloured by
+  distance, and the decoded marching-cubes mesh ``world/reconstruction/mesh``);
+- ``summary``: the reconstruction error, novelty and out-of-distribution verdict, the training demos blended most,
+  the modes' costs (a text document, and the same numbers as values: ``reconstruction_error``, ``novelty``,
+  ``in_distribution``, ``mode_costs``);
+- ``weights``: a bar chart of the convex weights over the training demos;
+- ``joints/predicted`` and ``joints/expert``: the joint values at each step of the ``step`` timeline;
+- ``world/robot/predicted`` and ``world/robot/expert``: the animated robot (:mod:`nfmp.view.robot`);
+  ``world/tool_path/predicted``, ``world/tool_path/expert_<k>`` and ``world/modes/mode_<k>``: the tool-tip paths as
+  line strips (every mode, best first, labelled with its cost); ``tool_distance``: the predicted tool tip's
+  distance to the expert's at each step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from nfmp.metrics import joint_error, nearest_trajectories, unit_factor
+from nfmp.view import require_rerun
+from nfmp.view.content import SceneRecord, ViewContent
+from nfmp.view.robot import STEP_TIMELINE, RobotFigure, log_robot
+
+PREDICTED = (230, 120, 30)
+EXPERT = (40, 170, 60, 150)
+MODE_COLOURS = ((230, 120, 30), (60, 110, 220), (200, 50, 160), (120, 120, 120), (30, 170, 170))
+SAMPLES_SHOWN = 20000
+"""Signed-distance samples drawn per surface scene at most (an even subset of them)."""
+
+
+def scene_path(name: str) -> str:
+    """The entity of scene ``name``: ``scenes/<name>`` (the name escaped as one entity path part)."""
+    return f"scenes/{require_rerun().escape_entity_path_part(name)}"
+
+
+def log_scene(rec, content: ViewContent, record: SceneRecord, figure: RobotFigure | None) -> None:
+    """Log every entity of ``record`` (see the module) to the recording stream ``rec``."""
+    rr = require_rerun()
+    base = scene_path(record.name)
+    log_observation(rec, base, "scene", record.observation, content.scene_modality)
+    if record.reconstruction is not None:
+        log_observation(rec, base, "reconstruction", record.reconstruction, content.scene_modality)
+    rec.log(f"{base}/summary", rr.TextDocument(summary_text(content, record), media_type=rr.MediaType.MARKDOWN), static=True)
+    values = {
+        key: value
+        for key, value in (
+            ("reconstruction_error", record.reconstruction_error),
+            ("novelty", record.verdict.get("novelty")),
+            ("in_distribution", record.verdict.get("in_distribution")),
+            ("mode_costs", None if record.costs is None else list(map(float, record.costs))),
+        )
+        if value is not None
+    }
+    if values:
+        rec.log(f"{base}/summary", rr.AnyValues(**values), static=True)
+    if record.weights is not None:
+        rec.log(f"{base}/weights", rr.BarChart(record.weights), static=True)
+    time = [rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(content.steps))]
+    for kind, trajectory in (("predicted", record.predicted), ("expert", None if record.expert is None else record.expert[0])):
+        if trajectory is not None:
+            rec.send_columns(f"{base}/joints/{kind}", indexes=time, columns=rr.Scalars.columns(scalars=trajectory))
+            rec.log(f"{base}/joints/{kind}", rr.SeriesLines(names=[f"{kind} {j}" for j in content.joint_names]), static=True)
+    _log_motions(rec, base, content, record, figure)
+
+
+def _log_motions(rec, base: str, content: ViewContent, record: SceneRecord, figure: RobotFigure | None) -> None:
+    """The robot along the best predicted and the first expert trajectory, every tool path and mode."""
+    rr = require_rerun()
+    if figure is None and not content.positions_are_tool:
+        return
+    path = (lambda joints: joints) if figure is None else figure.tool_path
+    if figure is not None:
+        for kind, trajectory, colour in (("predicted", record.predicted, PREDICTED), ("expert", None if record.expert is None else record.expert[0], EXPERT)):
+            if trajectory is not None:
+                log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour)
+    experts = [] if record.expert is None else [path(t) for t in record.expert]
+    for k, tool in enumerate(experts):
+        rec.log(f"{base}/world/tool_path/expert_{k}", rr.LineStrips3D([tool], colors=[EXPERT], radii=[0.004], labels=[f"expert {k}"]), static=True)
+    if record.modes is None:
+        return
+    predicted = path(record.predicted)
+    rec.log(f"{base}/world/tool_path/predicted", rr.LineStrips3D([predicted], colors=[PREDICTED], radii=[0.005], labels=["predicted"]), static=True)
+    if len(record.modes) > 1:
+        for k, (mode, cost) in enumerate(zip(record.modes, record.costs)):
+            colour = MODE_COLOURS[k % len(MODE_COLOURS)]
+            rec.log(f"{base}/world/modes/mode_{k}", rr.LineStrips3D([path(mode)], colors=[colour], radii=[0.004], labels=[f"mode {k}: cost {cost:.3g}"]), static=True)
+    if experts:
+        distance = np.min([np.linalg.norm(predicted - tool, axis=1) for tool in experts], axis=0)
+        rec.send_columns(f"{base}/tool_distance", indexes=[rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(len(distance)))], columns=rr.Scalars.columns(scalars=distance))
+        rec.log(f"{base}/tool_distance", rr.SeriesLines(names=["tool tip to the nearest expert's (m)"]), static=True)
+
+
+def log_observation(rec, base: str, kind: str, observation: Any, modality: str, static: bool = True) -> None:
+    """A scene observation or reconstruction as ``base/<kind>`` (RGB image) or under ``base/world/<kind>``
+    (surface: ``mesh``, and ``samples`` coloured by signed distance where the observation has them)."""
+    rr = require_rerun()
+    if modality == "rgb":
+        rec.log(f"{base}/{kind}", rr.Image(np.asarray(observation)), static=static)
+        return
+    mesh = observation if hasattr(observation, "faces") else observation.mesh
+    if mesh is not None and not mesh.empty:
+        rec.log(f"{base}/world/{kind}/mesh", rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces, albedo_factor=(170, 170, 200)), static=static)
+    if hasattr(observation, "distances"):
+        stride = max(1, len(observation.points) // SAMPLES_SHOWN)
+        points, distances = observation.points[::stride], observation.distances[::stride]
+        rec.log(f"{base}/world/{kind}/samples", rr.Points3D(points, colors=distance_colours(distances), radii=0.002), static=static)
+
+
+def distance_colours(distances: np.ndarray) -> np.ndarray:
+    """``(P, 3)`` uint8 colours of signed distances ``(P,)``: blue inside, red outside, white at the surface,
+    saturated at the largest absolute distance."""
+    scale = float(np.abs(distances).max()) or 1.0
+    d = np.clip(np.asarray(distances, dtype=np.float64) / scale, -1.0, 1.0)[:, None]
+    white, red, blue = np.array([255.0, 255, 255]), np.array([220.0, 40, 40]), np.array([40.0, 80, 220])
+    return np.where(d >= 0, white + d * (red - white), white - d * (blue - white)).astype(np.uint8)
+
+
+def summary_text(content: ViewContent, record: SceneRecord, shown: int = 3) -> str:
+    """The scene's numbers in words (markdown)."""
+    lines = [f"**{record.name}**"]
+    verdict = record.verdict
+    if "in_distribution" in verdict:
+        lines.append("in distribution" if verdict["in_distribution"] else "**OUT OF DISTRIBUTION**")
+    if record.reconstruction_error is not None:
+        bound = f" (bound {verdict['scene_error_bound']:.3e})" if "scene_error_bound" in verdict else ""
+        lines.append(f"reconstruction error {record.reconstruction_error:.3e}{bound}")
+    if "novelty" in verdict:
+        lines.append(f"novelty {verdict['novelty']:.3g} (limit {verdict['novelty_limit']:.3g})")
+    if record.weights is not None and content.training_demos:
+        order = np.argsort(-record.weights)[:shown]
+        lines.append("blends " + ", ".join(f"{content.training_demos[k]} {record.weights[k]:.2f}" for k in order if record.weights[k] > 0))
+    if record.costs is not None and len(record.costs) > 1:
+        lines.append(f"{len(record.costs)} modes, costs " + ", ".join(f"{c:.3g}" for c in record.costs))
+    if record.predicted is not None and record.expert is not None:
+        nearest = nearest_trajectories(record.predicted[None], [record.expert])
+        factor, unit = unit_factor(content.units)
+        lines.append(f"joint error to the nearest expert motion {factor * joint_error(record.predicted[None], nearest)[0]:.3g} {unit}")
+    return "\n\n".join(lines)
