@@ -7,7 +7,8 @@
   the modes' costs (a text document, and the same numbers as values: ``reconstruction_error``, ``novelty``,
   ``in_distribution``, ``mode_costs``);
 - ``weights``: a bar chart of the convex weights over the training demos;
-- ``joints/predicted`` and ``joints/expert``: the joint values at each step of the ``step`` timeline;
+- ``joints/predicted``, ``joints/expert`` and, with several modes, ``joints/mode_<k>``: the joint values at each
+  step of the ``step`` timeline;
 - ``world/robot/predicted`` and ``world/robot/expert``: the animated robot (:mod:`nfmp.view.robot`);
   ``world/tool_path/predicted``, ``world/tool_path/expert_<k>`` and ``world/modes/mode_<k>``: the tool-tip paths as
   line strips (every mode, best first, labelled with its cost); ``tool_distance``: the predicted tool tip's
@@ -64,6 +65,10 @@ def log_scene(rec, content: ViewContent, record: SceneRecord, figure: RobotFigur
         if trajectory is not None:
             rec.send_columns(f"{base}/joints/{kind}", indexes=time, columns=rr.Scalars.columns(scalars=trajectory))
             rec.log(f"{base}/joints/{kind}", rr.SeriesLines(names=[f"{kind} {j}" for j in content.joint_names]), static=True)
+    if record.modes is not None and len(record.modes) > 1:
+        for k, (mode, cost) in enumerate(zip(record.modes, record.costs)):
+            rec.send_columns(f"{base}/joints/mode_{k}", indexes=time, columns=rr.Scalars.columns(scalars=mode))
+            rec.log(f"{base}/joints/mode_{k}", rr.SeriesLines(names=[f"mode {k} (cost {cost:.3g}) {j}" for j in content.joint_names]), static=True)
     _log_motions(rec, base, content, record, figure)
 
 
