@@ -6,13 +6,13 @@ PY := $(VENV)/bin/python
 TORCH_SPEC ?= torch==2.13.0
 # What each target needs: the demo the simulator alone; the tests every extra (surfaces, Ray, pytest).
 DEMO_EXTRAS := sim
-TEST_EXTRAS := sim,kinematics,surface,dev,cluster
+TEST_EXTRAS := sim,kinematics,surface,dev,cluster,view
 DEMO_STAMP := $(VENV)/.nfmp-installed-demo
 TEST_STAMP := $(VENV)/.nfmp-installed-test
 # Not named PIP_*: pip reads PIP_<OPTION> from the environment, and make exports command-line variables.
 PIP_FLAGS ?= -q
 
-.PHONY: demo test install benchmark clean
+.PHONY: demo test test-browser install benchmark clean
 
 install: $(TEST_STAMP)
 
@@ -32,8 +32,20 @@ $(TEST_STAMP): pyproject.toml | $(PY)
 demo: $(DEMO_STAMP)
 	$(PY) -m nfmp demo --out demo_output
 
+# The browser check of nfmp view needs Debian's chromium (apt-get install -y chromium); without it, it is skipped.
+CHROMIUM ?= $(shell command -v chromium || command -v chromium-browser)
+
 test: $(TEST_STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --ignore=tests/test_view_browser.py
+ifneq ($(CHROMIUM),)
+	$(MAKE) test-browser
+else
+	@echo "skipped tests/test_view_browser.py: no chromium (apt-get install -y chromium, then make test-browser)"
+endif
+
+test-browser: $(TEST_STAMP)
+	$(PY) -m pip install $(PIP_FLAGS) -e ".[$(TEST_EXTRAS),browser]"
+	NFMP_CHROMIUM=$(CHROMIUM) $(PY) -m pytest -q tests/test_view_browser.py
 
 benchmark: $(TEST_STAMP)
 	$(PY) benchmarks/bench_core.py

@@ -5,6 +5,7 @@ its cost; bad input is refused with a message and exit status 2."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import socket
 import time
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from nfmp.cli import main
 from nfmp.config import with_overrides
@@ -82,10 +84,8 @@ def test_the_recording_shows_the_predictions_rows_the_scene_files_weights_and_ve
         np.testing.assert_allclose(joints, trajectory, rtol=0, atol=1e-12)
         tool = np.array(entities[(f"{base}/world/robot/predicted/tool", False)]["Points3D:positions"])[:, 0]
         np.testing.assert_allclose(tool, kinematics.forward(trajectory)[1], atol=1e-6)  # float32 in the recording
-        image = entities[(f"{base}/scene", True)]
-        shape = image["Image:format"][0][0]
-        pixels = np.array(image["Image:buffer"][0][0], dtype=np.uint8).reshape(shape["height"], shape["width"], 3)
-        np.testing.assert_array_equal(pixels, read_scene_file(test / demo.name / "scene.png"))
+        blob = bytes(entities[(f"{base}/scene", True)]["EncodedImage:blob"][0][0])
+        np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(blob))), read_scene_file(test / demo.name / "scene.png"))
         assert (f"{base}/reconstruction", True) in entities
         weights = entities[(f"{base}/weights", True)]["BarChart:values"][0][0]["buffer"]
         np.testing.assert_allclose(weights, entry["weights"])
@@ -140,7 +140,7 @@ def test_a_dataset_alone_shows_each_expert_motion_on_its_robot(tmp_path):
         expert = demo.trajectories[0].resampled(100)
         np.testing.assert_allclose(entities[(f"/scenes/{demo.name}/joints/expert", False)]["Scalars:scalars"], expert, atol=1e-12)
         links = np.array(entities[(f"/scenes/{demo.name}/world/robot/expert/joints", False)]["Points3D:positions"])
-        assert links.shape == (100, 5, 3)  # base, three links, tool
+        assert links.shape == (100, 4, 3)  # the base (where link_1 is too), link_2, link_3, the tool
         np.testing.assert_allclose(links[:, -1], kinematics.forward(expert)[1], atol=1e-6)
         assert (f"/scenes/{demo.name}/world/tool_path/expert_0", True) in entities
         assert not any(path.startswith(f"/scenes/{demo.name}/world/robot/predicted") for path, _ in entities)

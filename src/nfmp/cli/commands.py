@@ -195,6 +195,12 @@ def evaluate(args: argparse.Namespace) -> int:
     from nfmp.data import load_dataset
     from nfmp.eval.evaluate import evaluate as evaluate_method
 
+    if args.view:
+        from nfmp.view import require_rerun
+        from nfmp.view.recording import check_output
+
+        check_output(args.view, overwrite=False)
+        require_rerun()
     method = _load_for_inference(args)
     dataset = load_dataset(args.data)
     if dataset.task != method.dataset.task:
@@ -213,6 +219,12 @@ def evaluate(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")
+    if args.view:
+        from nfmp.view.content import run_content
+        from nfmp.view.recording import write_recording
+
+        write_recording(run_content(method, args.run, dataset, prediction=evaluation.prediction), args.view)
+        print(f"wrote {args.view} ({args.view.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 

@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--execute", action="store_true", help="also replay the predictions in simulation (needs the sim extra and a simulated dataset)")
     evaluate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     evaluate.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
+    evaluate.add_argument("--view", type=Path, metavar="FILE", help="also record every test scene for Rerun's viewer into FILE (.rrd, as nfmp view RUN --data TEST_DIR --save FILE; the view extra)")
     evaluate.set_defaults(func=handlers.evaluate)
 
     replan = commands.add_parser(

@@ -65,7 +65,7 @@ def serve_recording(path: Path, port: int = DEFAULT_PORT, seconds: float | None 
     address to open, and keep serving until interrupted (or for ``seconds``)."""
     rr = require_rerun()
     check_port(port)
-    rec = rr.RecordingStream(APPLICATION)
+    rec = _stream_of(path)
     try:
         uri = rec.serve_grpc(grpc_port=0)
         rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=uri)
@@ -82,6 +82,18 @@ def serve_recording(path: Path, port: int = DEFAULT_PORT, seconds: float | None 
         print("stopped", file=sys.stderr)
 
 
+def _stream_of(path: Path):
+    """A recording stream of the same application and recording as the file ``path``, so that the viewer shows the
+    file's content as one recording (not beside an empty one of the stream)."""
+    from rerun.chunk import RrdReader
+
+    rr = require_rerun()
+    stored = RrdReader(path).recordings()
+    if not stored:
+        raise ConfigError(f"{path}: holds no recording")
+    return rr.RecordingStream(stored[0].application_id, recording_id=stored[0].recording_id)
+
+
 def has_display() -> bool:
     """Whether a native window can open here (an X or Wayland display on Linux; assumed elsewhere)."""
     return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
@@ -89,10 +101,9 @@ def has_display() -> bool:
 
 def spawn_viewer(path: Path) -> None:
     """Open the recording ``path`` in Rerun's native viewer; :class:`ConfigError` where there is no display."""
-    rr = require_rerun()
     if not has_display():
         raise ConfigError("--spawn opens a window, and there is no display here (DISPLAY and WAYLAND_DISPLAY are unset); use --serve and open the address in a browser, or --save and copy the file")
-    rec = rr.RecordingStream(APPLICATION)
+    rec = _stream_of(path)
     rec.spawn()
     rec.log_file_from_path(path)
     rec.flush()

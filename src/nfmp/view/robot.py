@@ -24,8 +24,8 @@ class RobotPoses:
     """A robot along a trajectory of T steps.
 
     Attributes:
-        links: ``(T, L, 3)`` every link origin (m, the URDF's root frame).
-        segments: ``(E, 2)`` indices into the L links: each joint's parent and child link.
+        links: ``(T, L, 3)`` the link origins (m, the URDF's root frame) that a segment ends at.
+        segments: ``(E, 2)`` indices into the L links: each joint's parent and child link, where they are apart.
         tool: ``(T, 3)`` the tool frame's origin (m).
     """
 
@@ -49,8 +49,13 @@ class RobotFigure:
         names, _, positions = self.kinematics.link_poses(joints)
         index = {name: k for k, name in enumerate(names)}
         segments = np.array([(index[a], index[b]) for a, b in self.joint_edges if a in index and b in index], dtype=np.int64).reshape(-1, 2)
+        # A URDF has many links at one place (flanges, frames of fixed joints): drawing them again only makes the
+        # recording larger.
+        moving = np.linalg.norm(positions[:, segments[:, 0]] - positions[:, segments[:, 1]], axis=2).max(axis=0, initial=0.0) > 1e-9
+        segments = segments[moving]
+        used = np.unique(segments) if len(segments) else np.arange(positions.shape[1])
         _, tool = self.kinematics.forward(joints)
-        return RobotPoses(positions, segments, tool)
+        return RobotPoses(positions[:, used], np.searchsorted(used, segments).reshape(-1, 2), tool)
 
     def tool_path(self, joints: np.ndarray) -> np.ndarray:
         """``(T, 3)`` the tool frame's origin along ``joints (T, n)``."""

@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import io
 from typing import Any
 
 import numpy as np
@@ -104,7 +105,7 @@ def log_observation(rec, base: str, kind: str, observation: Any, modality: str, 
     (surface: ``mesh``, and ``samples`` coloured by signed distance where the observation has them)."""
     rr = require_rerun()
     if modality == "rgb":
-        rec.log(f"{base}/{kind}", rr.Image(np.asarray(observation)), static=static)
+        rec.log(f"{base}/{kind}", rr.EncodedImage(contents=png_bytes(np.asarray(observation)), media_type="image/png"), static=static)
         return
     mesh = observation if hasattr(observation, "faces") else observation.mesh
     if mesh is not None and not mesh.empty:
@@ -113,6 +114,15 @@ def log_observation(rec, base: str, kind: str, observation: Any, modality: str, 
         stride = max(1, len(observation.points) // SAMPLES_SHOWN)
         points, distances = observation.points[::stride], observation.distances[::stride]
         rec.log(f"{base}/world/{kind}/samples", rr.Points3D(points, colors=distance_colours(distances), radii=0.002), static=static)
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """An ``(H, W, 3)`` uint8 image as PNG (lossless, about a third of the raw size of a rendered scene)."""
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG")
+    return buffer.getvalue()
 
 
 def distance_colours(distances: np.ndarray) -> np.ndarray:
