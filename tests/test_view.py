@@ -28,7 +28,6 @@ from nfmp.kinematics.chain import Kinematics  # noqa: E402
 from nfmp.view.content import INTERPOLATION_FRAMES, SceneRecord, ViewContent  # noqa: E402
 from nfmp.view.recording import write_recording  # noqa: E402
 
-
 IMPLICIT_TINY = [
     "model.motion.name=implicit", "model.motion.samples_per_scene=400", "model.motion.points_per_trajectory=100", "model.motion.points_per_step=128",
     "model.motion.extract_steps=10",
@@ -200,3 +199,33 @@ def test_bad_input_is_refused_with_a_message(view_task, tmp_path, capsys, monkey
     assert main(["view", str(run), "--save", out, "--overwrite"]) == 0 and Path(out).stat().st_size > 0
     monkeypatch.setitem(__import__("sys").modules, "rerun", None)
     refused(["view", str(run), "--save", str(tmp_path / "again.rrd")], "nfmp[view]")
+
+
+def test_evaluate_records_the_test_set_it_scores(view_task, tmp_path, capsys):
+    run, test, predictions = view_task
+    out = tmp_path / "evaluated.rrd"
+    assert main(["evaluate", str(run), "--data", str(test), "--view", str(out)]) == 0
+    entities = read_entities(out)
+    for demo, trajectory in zip(load_dataset(test).demos, json.loads(predictions.read_text())["trajectories"]):
+        np.testing.assert_allclose(entities[(f"/scenes/{demo.name}/joints/predicted", False)]["Scalars:scalars"], trajectory, atol=1e-9)
+    capsys.readouterr()
+    assert main(["evaluate", str(run), "--data", str(test), "--view", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def test_a_surface_scene_shows_its_mesh_and_its_samples_coloured_by_distance(tmp_path):
+    pytest.importorskip("skimage")
+    from nfmp.data.synthetic import grid_points, surface_dataset
+
+    data = tmp_path / "surfaces"
+    write_dataset(surface_dataset(grid_points(2)[:1], near=300, uniform=100), data)
+    assert main(["view", str(data), "--save", str(tmp_path / "surfaces.rrd")]) == 0
+    entities = read_entities(tmp_path / "surfaces.rrd")
+    scene = load_dataset(data).demos[0].scene
+    mesh = entities[("/scenes/demo_000/world/scene/mesh", True)]
+    assert len(mesh["Mesh3D:vertex_positions"][0]) == len(scene.mesh.vertices) and len(mesh["Mesh3D:triangle_indices"][0]) == len(scene.mesh.faces)
+    samples = entities[("/scenes/demo_000/world/scene/samples", True)]
+    np.testing.assert_allclose(samples["Points3D:positions"][0], scene.points, atol=1e-7)
+    colours = np.array(samples["Points3D:colors"][0], dtype=np.uint32)
+    red, blue = colours >> 24, (colours >> 8) & 255
+    assert (red[scene.distances > 0.01] > blue[scene.distances > 0.01]).all() and (blue[scene.distances < -0.01] > red[scene.distances < -0.01]).all()

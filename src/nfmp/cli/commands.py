@@ -199,7 +199,7 @@ def evaluate(args: argparse.Namespace) -> int:
         from nfmp.view import require_rerun
         from nfmp.view.recording import check_output
 
-        check_output(args.view, overwrite=False)
+        check_output(args.view, args.overwrite)
         require_rerun()
     method = _load_for_inference(args)
     dataset = load_dataset(args.data)

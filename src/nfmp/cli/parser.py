@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     evaluate.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     evaluate.add_argument("--view", type=Path, metavar="FILE", help="also record every test scene for Rerun's viewer into FILE (.rrd, as nfmp view RUN --data TEST_DIR --save FILE; the view extra)")
+    evaluate.add_argument("--overwrite", action="store_true", help="replace an existing --view file")
     evaluate.set_defaults(func=handlers.evaluate)
 
     replan = commands.add_parser(

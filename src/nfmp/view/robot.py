@@ -62,9 +62,9 @@ class RobotFigure:
         return self.kinematics.forward(joints)[1]
 
 
-def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...]) -> None:
+def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...], radius: float = 0.012) -> None:
     """Log ``poses`` to the recording stream ``rec`` under ``path`` on the ``step`` timeline: ``path/links``
-    (segments), ``path/joints`` (link origins) and ``path/tool`` (the tool tip), in ``colour`` (RGB or RGBA)."""
+    (segments of ``radius`` m), ``path/joints`` (link origins) and ``path/tool`` (the tool tip), in ``colour``."""
     rr = require_rerun()
     steps, count = poses.links.shape[:2]
     time = [rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(steps))]
@@ -74,8 +74,8 @@ def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...]) -> Non
         indexes=time,
         columns=rr.LineStrips3D.columns(strips=segments.reshape(-1, 2, 3)).partition(np.full(steps, len(poses.segments))),
     )
-    rec.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[colour], radii=[0.012]), static=True)
+    rec.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[colour], radii=[radius]), static=True)
     rec.send_columns(f"{path}/joints", indexes=time, columns=rr.Points3D.columns(positions=poses.links.reshape(-1, 3)).partition(np.full(steps, count)))
-    rec.log(f"{path}/joints", rr.Points3D.from_fields(colors=[colour], radii=[0.02]), static=True)
+    rec.log(f"{path}/joints", rr.Points3D.from_fields(colors=[colour], radii=[1.6 * radius]), static=True)
     rec.send_columns(f"{path}/tool", indexes=time, columns=rr.Points3D.columns(positions=poses.tool))
-    rec.log(f"{path}/tool", rr.Points3D.from_fields(colors=[colour], radii=[0.03]), static=True)
+    rec.log(f"{path}/tool", rr.Points3D.from_fields(colors=[colour], radii=[2.5 * radius]), static=True)

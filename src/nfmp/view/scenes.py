@@ -28,7 +28,7 @@ from nfmp.view.content import SceneRecord, ViewContent
 from nfmp.view.robot import STEP_TIMELINE, RobotFigure, log_robot
 
 PREDICTED = (230, 120, 30)
-EXPERT = (40, 170, 60, 150)
+EXPERT = (40, 170, 60)
 MODE_COLOURS = ((230, 120, 30), (60, 110, 220), (200, 50, 160), (120, 120, 120), (30, 170, 170))
 SAMPLES_SHOWN = 20000
 """Signed-distance samples drawn per surface scene at most (an even subset of them)."""
@@ -80,9 +80,13 @@ def _log_motions(rec, base: str, content: ViewContent, record: SceneRecord, figu
         return
     path = (lambda joints: joints) if figure is None else figure.tool_path
     if figure is not None:
-        for kind, trajectory, colour in (("predicted", record.predicted, PREDICTED), ("expert", None if record.expert is None else record.expert[0], EXPERT)):
+        # The expert's robot is thinner, so that the predicted one shows around it where the two overlap.
+        for kind, trajectory, colour, radius in (
+            ("predicted", record.predicted, PREDICTED, 0.014),
+            ("expert", None if record.expert is None else record.expert[0], EXPERT, 0.008),
+        ):
             if trajectory is not None:
-                log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour)
+                log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour, radius)
     experts = [] if record.expert is None else [path(t) for t in record.expert]
     for k, tool in enumerate(experts):
         rec.log(f"{base}/world/tool_path/expert_{k}", rr.LineStrips3D([tool], colors=[EXPERT], radii=[0.004], labels=[f"expert {k}"]), static=True)
