@@ -59,7 +59,7 @@ def browse(recording: Path, port: int, out: Path) -> tuple[float, float]:
         stdout=subprocess.PIPE, text=True,
     )
     try:
-        url = next(m.group(1) for line in server.stdout if (m := re.search(r"this machine: (\S+)\)", line)))
+        url = next(m.group(1) for line in server.stdout if (m := re.search(r"on this machine: (\S+)", line)))
         with sync_playwright() as driver:
             browser = driver.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader"])
             page = browser.new_page(viewport={"width": 1280, "height": 800})

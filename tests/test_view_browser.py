@@ -66,7 +66,7 @@ def test_the_served_recording_loads_in_a_headless_browser(tmp_path):
     try:
         url = None
         for line in server.stdout:
-            found = re.search(r"this machine: (\S+)\)", line)
+            found = re.search(r"on this machine: (\S+)", line)
             if found:
                 url = found.group(1)
                 break

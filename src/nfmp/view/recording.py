@@ -1,13 +1,15 @@
 """The whole recording of a :class:`~nfmp.view.content.ViewContent` and where it goes: an ``.rrd`` file
-(:func:`write_recording`), Rerun's web viewer, served from the files the ``rerun-sdk`` wheel ships
-(:func:`serve_recording`), or the native viewer (:func:`spawn_viewer`)."""
+(:func:`write_recording`), Rerun's web viewer, served from the files the ``rerun-sdk`` wheel ships with the
+file beside it (:func:`serve_recording`), or the native viewer (:func:`spawn_viewer`)."""
 
 from __future__ import annotations
 
 import os
 import socket
 import sys
+import threading
 import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote
 
@@ -61,25 +63,58 @@ def check_port(port: int, host: str = "0.0.0.0") -> None:
 
 
 def serve_recording(path: Path, port: int = DEFAULT_PORT, seconds: float | None = None) -> None:
-    """Serve the recording ``path`` with the web viewer on ``port`` (its gRPC data server on a free port), print the
-    address to open, and keep serving until interrupted (or for ``seconds``)."""
+    """Serve the web viewer on ``port`` and the recording ``path`` beside it (over HTTP, on a free port: the
+    viewer reads a whole file several times faster than a gRPC stream of it), print the address to open, and keep
+    serving until interrupted (or for ``seconds``)."""
     rr = require_rerun()
     check_port(port)
-    rec = _stream_of(path)
+    files = _file_server(Path(path))
     try:
-        uri = rec.serve_grpc(grpc_port=0)
-        rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=uri)
+        rr.serve_web_viewer(web_port=port, open_browser=False)
     except RuntimeError as err:
+        files.shutdown()
         raise ConfigError(f"cannot serve on port {port} ({err}); choose another with --port") from None
-    rec.log_file_from_path(path)
-    rec.flush()
-    print(f"serving {path}: open http://{socket.gethostname()}:{port}/?url={quote(uri, safe='')} (this machine: http://localhost:{port}/?url={quote(uri, safe='')}); Ctrl-C to stop", flush=True)
+    data_port = files.server_address[1]
+    query = quote(f"http://localhost:{data_port}/{Path(path).name}", safe="")
+    remote = quote(f"http://{socket.gethostname()}:{data_port}/{Path(path).name}", safe="")
+    print(
+        f"serving {path} (Ctrl-C to stop)\n  on this machine: http://localhost:{port}/?url={query}\n"
+        f"  from elsewhere: http://{socket.gethostname()}:{port}/?url={remote} (or forward the ports {port} and {data_port})",
+        flush=True,
+    )
     started = time.monotonic()
     try:
         while seconds is None or time.monotonic() - started < seconds:
             time.sleep(0.5)
     except KeyboardInterrupt:
         print("stopped", file=sys.stderr)
+    finally:
+        files.shutdown()
+
+
+def _file_server(path: Path) -> ThreadingHTTPServer:
+    """An HTTP server on a free port, in a thread, that answers ``GET /<name of path>`` with the file (any origin
+    may read it: the viewer's page is on another port) and nothing else."""
+
+    class OneFile(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            if self.path.split("?")[0] != f"/{path.name}":
+                self.send_error(404)
+                return
+            data = path.read_bytes()
+            self.send_response(200)
+            self.send_header("Content-Type", "application/octet-stream")
+            self.send_header("Content-Length", str(len(data)))
+            self.send_header("Access-Control-Allow-Origin", "*")
+            self.end_headers()
+            self.wfile.write(data)
+
+        def log_message(self, *args) -> None:
+            pass
+
+    server = ThreadingHTTPServer(("0.0.0.0", 0), OneFile)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
 
 
 def _stream_of(path: Path):
