@@ -34,24 +34,27 @@ def tabs_shown(shot: np.ndarray) -> bool:
     return shot[40:60, 200:980].std() > 20
 
 
-def settle(page, path: Path, limit: float = 180.0) -> float:
-    """Seconds until the scene tabs are drawn and two screenshots a quarter of a second apart are equal below the
-    top bar (where the viewer counts the stream's latency up)."""
+def settle(page, path: Path, limit: float = 300.0) -> tuple[float, float]:
+    """Seconds until the scene tabs are drawn, and until two screenshots a quarter of a second apart are equal
+    below the top bar as well (the recording has arrived and the timeline stopped playing)."""
     from PIL import Image
 
-    started, previous = time.monotonic(), None
+    started, previous, tabs = time.monotonic(), None, float("nan")
     while time.monotonic() - started < limit:
         page.screenshot(path=str(path))
         shot = np.asarray(Image.open(path).convert("L"), dtype=np.float64)
+        if tabs_shown(shot) and np.isnan(tabs):
+            tabs = time.monotonic() - started
         if previous is not None and tabs_shown(shot) and np.array_equal(shot[40:], previous[40:]):
-            return time.monotonic() - started
+            return tabs, time.monotonic() - started
         previous = shot
         time.sleep(0.25)
-    return float("nan")
+    return tabs, float("nan")
 
 
-def browse(recording: Path, port: int, out: Path) -> tuple[float, float]:
-    """Serve ``recording``; the seconds to a settled page and from a tab click to a settled page."""
+def browse(recording: Path, port: int, out: Path) -> tuple[float, float, float]:
+    """Serve ``recording`` as ``nfmp view --serve`` does; the seconds from opening the page to the scene tabs and to
+    a settled page, and from clicking the second scene's tab to a settled page."""
     from playwright.sync_api import sync_playwright
 
     server = subprocess.Popen(
@@ -63,14 +66,12 @@ def browse(recording: Path, port: int, out: Path) -> tuple[float, float]:
         with sync_playwright() as driver:
             browser = driver.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader"])
             page = browser.new_page(viewport={"width": 1280, "height": 800})
-            started = time.monotonic()
             page.goto(url)
-            settle(page, out / f"{recording.stem}_loaded.png")
-            loaded = time.monotonic() - started
+            tabs, loaded = settle(page, out / f"{recording.stem}_loaded.png")
             page.mouse.click(350, 50)  # the second scene's tab
-            clicked = settle(page, out / f"{recording.stem}_tab.png")
+            clicked = settle(page, out / f"{recording.stem}_tab.png")[1]
             browser.close()
-        return loaded, clicked
+        return tabs, loaded, clicked
     finally:
         server.terminate()
         server.wait()
@@ -98,8 +99,8 @@ def main() -> None:
         write_recording(view, path)
         print(f"{len(view.scenes)} scenes recorded in {time.perf_counter() - started:.2f} s: {path} {path.stat().st_size / 1e6:.2f} MB")
         if args.browser:
-            loaded, clicked = browse(path, 9400 + len(view.scenes) % 100, args.out)
-            print(f"  browser: settled {loaded:.1f} s after opening, {clicked:.1f} s after clicking the second tab")
+            tabs, loaded, clicked = browse(path, 9400 + len(view.scenes) % 100, args.out)
+            print(f"  browser: scene tabs drawn {tabs:.1f} s after opening, settled after {loaded:.1f} s; {clicked:.1f} s from clicking the second tab to a settled page")
 
 
 if __name__ == "__main__":

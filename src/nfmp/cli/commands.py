@@ -260,9 +260,13 @@ def view(args: argparse.Namespace) -> int:
         method = load_method(args.target)
         dataset = load_dataset(args.data) if args.data else None
         content = run_content(method, args.target, dataset, args.predictions, robot, show_progress=True)
+    gathered = time.perf_counter()
     out = args.save or Path(tempfile.mkdtemp(prefix="nfmp-view-")) / "recording.rrd"
     write_recording(content, out)
-    print(f"recorded {len(content.scenes)} scene(s) of {args.target} in {time.perf_counter() - started:.1f} s: {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    print(
+        f"recorded {len(content.scenes)} scene(s) of {args.target} ({gathered - started:.1f} s to load and predict, "
+        f"{time.perf_counter() - gathered:.1f} s to record): {out} ({out.stat().st_size / 1e6:.2f} MB)"
+    )
     if args.spawn:
         spawn_viewer(out)
     if args.serve:

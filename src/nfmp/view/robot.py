@@ -77,5 +77,12 @@ def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...], radius
     rec.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[colour], radii=[radius]), static=True)
     rec.send_columns(f"{path}/joints", indexes=time, columns=rr.Points3D.columns(positions=poses.links.reshape(-1, 3)).partition(np.full(steps, count)))
     rec.log(f"{path}/joints", rr.Points3D.from_fields(colors=[colour], radii=[1.6 * radius]), static=True)
-    rec.send_columns(f"{path}/tool", indexes=time, columns=rr.Points3D.columns(positions=poses.tool))
-    rec.log(f"{path}/tool", rr.Points3D.from_fields(colors=[colour], radii=[2.5 * radius]), static=True)
+    log_tool(rec, f"{path}/tool", poses.tool, colour, 2.5 * radius)
+
+
+def log_tool(rec, path: str, positions: np.ndarray, colour: tuple[int, ...], radius: float) -> None:
+    """The tool tip at ``positions (T, 3)`` (m) as the point ``path`` at each step of the ``step`` timeline."""
+    rr = require_rerun()
+    time = [rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(len(positions)))]
+    rec.send_columns(path, indexes=time, columns=rr.Points3D.columns(positions=positions))
+    rec.log(path, rr.Points3D.from_fields(colors=[colour], radii=[radius]), static=True)

@@ -9,7 +9,8 @@
 - ``weights``: a bar chart of the convex weights over the training demos;
 - ``joints/predicted``, ``joints/expert`` and, with several modes, ``joints/mode_<k>``: the joint values at each
   step of the ``step`` timeline;
-- ``world/robot/predicted`` and ``world/robot/expert``: the animated robot (:mod:`nfmp.view.robot`);
+- ``world/robot/predicted`` and ``world/robot/expert``: the animated robot (:mod:`nfmp.view.robot`), or for
+  motions that are tool positions their ``tool`` point at each step;
   ``world/tool_path/predicted``, ``world/tool_path/expert_<k>`` and ``world/modes/mode_<k>``: the tool-tip paths as
   line strips (every mode, best first, labelled with its cost); ``tool_distance``: the predicted tool tip's
   distance to the expert's at each step.
@@ -25,7 +26,7 @@ import numpy as np
 from nfmp.metrics import joint_error, nearest_trajectories, unit_factor
 from nfmp.view import require_rerun
 from nfmp.view.content import SceneRecord, ViewContent
-from nfmp.view.robot import STEP_TIMELINE, RobotFigure, log_robot
+from nfmp.view.robot import STEP_TIMELINE, RobotFigure, log_robot, log_tool
 
 PREDICTED = (230, 120, 30)
 EXPERT = (40, 170, 60)
@@ -61,15 +62,12 @@ def log_scene(rec, content: ViewContent, record: SceneRecord, figure: RobotFigur
         rec.log(f"{base}/summary", rr.AnyValues(**values), static=True)
     if record.weights is not None:
         rec.log(f"{base}/weights", rr.BarChart(record.weights), static=True)
-    time = [rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(content.steps))]
-    for kind, trajectory in (("predicted", record.predicted), ("expert", None if record.expert is None else record.expert[0])):
-        if trajectory is not None:
-            rec.send_columns(f"{base}/joints/{kind}", indexes=time, columns=rr.Scalars.columns(scalars=trajectory))
-            rec.log(f"{base}/joints/{kind}", rr.SeriesLines(names=[f"{kind} {j}" for j in content.joint_names]), static=True)
+    steps = np.arange(content.steps)
+    for kind, trajectory in _animated(record):
+        log_series(rec, f"{base}/joints/{kind}", STEP_TIMELINE, steps, trajectory, [f"{kind} {j}" for j in content.joint_names])
     if record.modes is not None and len(record.modes) > 1:
         for k, (mode, cost) in enumerate(zip(record.modes, record.costs)):
-            rec.send_columns(f"{base}/joints/mode_{k}", indexes=time, columns=rr.Scalars.columns(scalars=mode))
-            rec.log(f"{base}/joints/mode_{k}", rr.SeriesLines(names=[f"mode {k} (cost {cost:.3g}) {j}" for j in content.joint_names]), static=True)
+            log_series(rec, f"{base}/joints/mode_{k}", STEP_TIMELINE, steps, mode, [f"mode {k} (cost {cost:.3g}) {j}" for j in content.joint_names])
     _log_motions(rec, base, content, record, figure)
 
 
@@ -79,14 +77,13 @@ def _log_motions(rec, base: str, content: ViewContent, record: SceneRecord, figu
     if figure is None and not content.positions_are_tool:
         return
     path = (lambda joints: joints) if figure is None else figure.tool_path
-    if figure is not None:
-        # The expert's robot is thinner, so that the predicted one shows around it where the two overlap.
-        for kind, trajectory, colour, radius in (
-            ("predicted", record.predicted, PREDICTED, 0.014),
-            ("expert", None if record.expert is None else record.expert[0], EXPERT, 0.008),
-        ):
-            if trajectory is not None:
-                log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour, radius)
+    # The expert's robot is thinner, so that the predicted one shows around it where the two overlap.
+    for kind, trajectory in _animated(record):
+        colour, radius = (PREDICTED, 0.014) if kind == "predicted" else (EXPERT, 0.008)
+        if figure is None:
+            log_tool(rec, f"{base}/world/robot/{kind}/tool", trajectory, colour, 2.5 * radius)
+        else:
+            log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour, radius)
     experts = [] if record.expert is None else [path(t) for t in record.expert]
     for k, tool in enumerate(experts):
         rec.log(f"{base}/world/tool_path/expert_{k}", rr.LineStrips3D([tool], colors=[EXPERT], radii=[0.004], labels=[f"expert {k}"]), static=True)
@@ -100,8 +97,22 @@ def _log_motions(rec, base: str, content: ViewContent, record: SceneRecord, figu
             rec.log(f"{base}/world/modes/mode_{k}", rr.LineStrips3D([path(mode)], colors=[colour], radii=[0.004], labels=[f"mode {k}: cost {cost:.3g}"]), static=True)
     if experts:
         distance = np.min([np.linalg.norm(predicted - tool, axis=1) for tool in experts], axis=0)
-        rec.send_columns(f"{base}/tool_distance", indexes=[rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(len(distance)))], columns=rr.Scalars.columns(scalars=distance))
-        rec.log(f"{base}/tool_distance", rr.SeriesLines(names=["tool tip to the nearest expert's (m)"]), static=True)
+        log_series(rec, f"{base}/tool_distance", STEP_TIMELINE, np.arange(len(distance)), distance, ["tool tip to the nearest expert's (m)"])
+
+
+def log_series(rec, path: str, timeline: str, sequence: np.ndarray, values: np.ndarray, names: list[str]) -> None:
+    """Curves: ``values (K,)`` or ``(K, c)`` at the ``sequence (K,)`` of ``timeline``, one series per column, named
+    ``names (c,)``."""
+    rr = require_rerun()
+    rec.send_columns(path, indexes=[rr.TimeColumn(timeline, sequence=sequence)], columns=rr.Scalars.columns(scalars=values))
+    rec.log(path, rr.SeriesLines(names=names), static=True)
+
+
+def _animated(record: SceneRecord) -> list[tuple[str, np.ndarray]]:
+    """The trajectories ``(T, n)`` drawn along the ``step`` timeline: ``predicted`` (the best mode) and ``expert``
+    (the first demonstrated one), where the record has them."""
+    shown = [("predicted", record.predicted), ("expert", None if record.expert is None else record.expert[0])]
+    return [(kind, trajectory) for kind, trajectory in shown if trajectory is not None]
 
 
 def log_observation(rec, base: str, kind: str, observation: Any, modality: str, static: bool = True) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 
 from nfmp.view import require_rerun
 from nfmp.view.content import ViewContent
-from nfmp.view.scenes import log_observation
+from nfmp.view.scenes import log_observation, log_series
 
 TRAIN_TIMELINE = "train_step"
 INTERPOLATION_TIMELINE = "interpolation"
@@ -29,8 +29,7 @@ def log_training(rec, content: ViewContent) -> None:
         steps = np.array([row["step"] for row in log], dtype=np.int64)
         for term in loss_terms(log):
             values = np.array([float(row.get(term, np.nan)) for row in log])
-            rec.send_columns(f"training/loss/{term}", indexes=[rr.TimeColumn(TRAIN_TIMELINE, sequence=steps)], columns=rr.Scalars.columns(scalars=values))
-            rec.log(f"training/loss/{term}", rr.SeriesLines(names=[term]), static=True)
+            log_series(rec, f"training/loss/{term}", TRAIN_TIMELINE, steps, values, [term])
     if content.interpolation:
         first, last = content.interpolation_between
         rec.log("training/interpolation/between", rr.TextDocument(f"from {first} to {last}, {len(content.interpolation)} frames"), static=True)
