@@ -251,6 +251,8 @@ def view(args: argparse.Namespace) -> int:
         raise ConfigError("--robot and --tool-frame go together: the URDF to draw and the link its tool path follows")
     require_rerun()
     robot = read_robot_description(args.robot, args.tool_frame) if args.robot else None
+    if not args.target.exists():
+        raise ConfigError(f"{args.target}: does not exist; nfmp view shows a run folder or a dataset folder")
     started = time.perf_counter()
     if is_dataset_folder(args.target):
         if args.data or args.predictions:
