@@ -1,5 +1,5 @@
 """The ``nfmp`` command line: validate, train, predict, evaluate, replan, calibrate, reconstruct, fuse, demo,
-benchmark, sweep (+ generate, execute, view with ``sim``). :mod:`nfmp.cli.parser` holds the commands and their
+benchmark, sweep, view (with ``view``) (+ generate, execute with ``sim``). :mod:`nfmp.cli.parser` holds the commands and their
 arguments, :mod:`nfmp.cli.commands` their handlers; :func:`main` runs one and turns nfmp's errors into a message
 and an exit status."""
 

@@ -24,7 +24,9 @@ def _scene_tab(rrb, content: ViewContent, record: SceneRecord):
         pictures = [rrb.Spatial2DView(origin=f"{base}/scene", name="scene")]
         if record.reconstruction is not None:
             pictures.append(rrb.Spatial2DView(origin=f"{base}/reconstruction", name="reconstruction"))
-        left = rrb.Vertical(world, rrb.Horizontal(*pictures), row_shares=[2, 1])
+        # Without a robot or tool positions there is nothing 3-D to draw for an image scene.
+        drawn = content.robot is not None or content.positions_are_tool
+        left = rrb.Vertical(world, rrb.Horizontal(*pictures), row_shares=[2, 1]) if drawn else rrb.Horizontal(*pictures)
     else:
         left = world
     right = [rrb.TextDocumentView(origin=f"{base}/summary", name="summary")]
