@@ -26,6 +26,7 @@ pytest.importorskip("pinocchio")
 
 from nfmp.kinematics.chain import Kinematics  # noqa: E402
 from nfmp.view.content import INTERPOLATION_FRAMES, SceneRecord, ViewContent  # noqa: E402
+from nfmp.view.layout import MAX_TABS  # noqa: E402
 from nfmp.view.recording import write_recording  # noqa: E402
 
 IMPLICIT_TINY = [
@@ -160,7 +161,12 @@ def test_sixteen_scenes_with_images_are_recorded_in_under_five_seconds(tmp_path)
     started = time.perf_counter()
     write_recording(content, tmp_path / "sixteen.rrd")
     assert time.perf_counter() - started < 5.0
-    assert len([key for key in read_entities(tmp_path / "sixteen.rrd") if key[0].endswith("/scene")]) == 16
+    entities = read_entities(tmp_path / "sixteen.rrd")
+    assert len([key for key in entities if key[0].endswith("/scene")]) == 16 and ("/scenes_without_a_tab", True) not in entities
+    many = dataclasses.replace(content, scenes=[dataclasses.replace(r, name=f"{r.name}_{k}") for k in range(3) for r in records])
+    write_recording(many, tmp_path / "many.rrd")
+    listed = read_entities(tmp_path / "many.rrd")[("/scenes_without_a_tab", True)]["TextDocument:text"][0][0]
+    assert listed.startswith(f"{48 - MAX_TABS} more scenes") and listed.endswith(", ".join(r.name for r in many.scenes[MAX_TABS:]))
 
 
 def test_bad_input_is_refused_with_a_message(view_task, tmp_path, capsys, monkeypatch):

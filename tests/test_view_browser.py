@@ -1,8 +1,8 @@
 """``nfmp view --serve`` in a real browser: headless Chromium (Debian's ``chromium``, driven by Playwright's Python
 API) opens the served page, waits for the web viewer to draw the recording and compares the screenshot with the
 viewer's own start page. Skipped where Chromium or Playwright is absent (``apt-get install -y chromium`` and ``pip
-install playwright``; Playwright's own browser download is not needed); README "Viewing runs" says how to run it.
-About 20-30 s on 2 cores, most of it the viewer's WebAssembly under the software rasteriser."""
+install playwright``; Playwright's own browser download is not needed); README "Looking at a run" says how to run it (make test-browser).
+47-64 s on 2 busy cores (AMD EPYC, 2026-12-18), most of it the viewer's WebAssembly under the software rasteriser."""
 
 from __future__ import annotations
 

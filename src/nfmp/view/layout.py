@@ -1,5 +1,6 @@
 """The recording's blueprint: one tab per scene (the robot and tool paths in 3D; the scene and its reconstruction;
-the summary, the weights and the joint curves) and a training tab (loss curves, interpolation)."""
+the summary, the weights and the joint curves) up to :data:`MAX_TABS`, and a training tab (loss curves,
+interpolation)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,31 @@ from nfmp.view.content import SceneRecord, ViewContent
 from nfmp.view.scenes import scene_path
 
 
+MAX_TABS = 32
+"""Scenes that get a tab of their own; the viewer's load time grows with the views of the blueprint (200 scenes:
+the tabs were drawn after 25 s with 16 tabs, after 90 s with 200), so the others are listed in one more tab."""
+UNTABBED = "scenes_without_a_tab"
+"""The text document listing the scenes beyond :data:`MAX_TABS`."""
+
+
+def untabbed_text(content: ViewContent) -> str | None:
+    """The list of the scenes without a tab of their own (markdown), or ``None`` when every scene has one."""
+    rest = [record.name for record in content.scenes[MAX_TABS:]]
+    if not rest:
+        return None
+    return (
+        f"{len(rest)} more scenes are in this recording without a tab of their own (each under `scenes/<name>`): "
+        "select one in the streams panel and drag it into a view, or record fewer scenes.\n\n" + ", ".join(rest)
+    )
+
+
 def blueprint(content: ViewContent):
-    """The :class:`rerun.blueprint.Blueprint` of ``content``."""
+    """The :class:`rerun.blueprint.Blueprint` of ``content``: a tab for each of the first :data:`MAX_TABS` scenes,
+    one listing the others, and the training tab."""
     rrb = require_rerun().blueprint
-    tabs = [_scene_tab(rrb, content, record) for record in content.scenes]
+    tabs = [_scene_tab(rrb, content, record) for record in content.scenes[:MAX_TABS]]
+    if untabbed_text(content) is not None:
+        tabs.append(rrb.TextDocumentView(origin=UNTABBED, name=f"{len(content.scenes) - MAX_TABS} more scenes"))
     if content.log or content.interpolation:
         tabs.append(_training_tab(rrb, content))
     return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(state="expanded"), collapse_panels=False)

@@ -16,7 +16,7 @@ from urllib.parse import quote
 from nfmp.errors import ConfigError
 from nfmp.view import require_rerun
 from nfmp.view.content import ViewContent
-from nfmp.view.layout import blueprint
+from nfmp.view.layout import UNTABBED, blueprint, untabbed_text
 from nfmp.view.robot import RobotFigure
 from nfmp.view.scenes import log_scene
 from nfmp.view.training import log_training
@@ -48,6 +48,9 @@ def write_recording(content: ViewContent, path: Path) -> Path:
     for record in content.scenes:
         log_scene(rec, content, record, figure)
     log_training(rec, content)
+    listed = untabbed_text(content)
+    if listed is not None:
+        rec.log(UNTABBED, rr.TextDocument(listed, media_type=rr.MediaType.MARKDOWN), static=True)
     rec.flush()
     rec.disconnect()
     return path
