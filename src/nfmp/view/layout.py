@@ -8,7 +8,6 @@ from nfmp.view import require_rerun
 from nfmp.view.content import SceneRecord, ViewContent
 from nfmp.view.scenes import scene_path
 
-
 MAX_TABS = 32
 """Scenes that get a tab of their own; the viewer's load time grows with the views of the blueprint (200 scenes:
 the tabs were drawn after 25 s with 16 tabs, after 90 s with 200), so the others are listed in one more tab."""
