@@ -237,7 +237,7 @@ def view(args: argparse.Namespace) -> int:
     from nfmp.methods import load_method
     from nfmp.view import require_rerun
     from nfmp.view.content import dataset_content, is_dataset_folder, run_content
-    from nfmp.view.recording import check_output, check_port, has_display, serve_recording, spawn_viewer, write_recording
+    from nfmp.view.recording import check_display, check_output, check_port, serve_recording, spawn_viewer, write_recording
 
     if not (args.save or args.serve or args.spawn):
         raise ConfigError("say where the recording goes: --save FILE.rrd, --serve or --spawn")
@@ -245,8 +245,8 @@ def view(args: argparse.Namespace) -> int:
         check_output(args.save, args.overwrite)
     if args.serve:
         check_port(args.port)
-    if args.spawn and not has_display():
-        spawn_viewer(args.save)  # refuses, saying why
+    if args.spawn:
+        check_display()
     if (args.robot is None) != (args.tool_frame is None):
         raise ConfigError("--robot and --tool-frame go together: the URDF to draw and the link its tool path follows")
     require_rerun()

@@ -19,7 +19,7 @@ from nfmp.errors import ConfigError, DatasetError
 from nfmp.kinematics import RobotDescription
 
 if TYPE_CHECKING:
-    from nfmp.data import DemonstrationSet
+    from nfmp.data import DatasetSummary, DemonstrationSet
     from nfmp.methods import Method, MethodPrediction
 
 DATASET_STEPS = 100
@@ -147,7 +147,7 @@ def run_content(
     return ViewContent(title, info.scene_modality, list(info.joint_names), info.units, steps, scenes, **common)
 
 
-def check_dataset_of_run(dataset: DemonstrationSet, info, run_dir: Path) -> None:
+def check_dataset_of_run(dataset: DemonstrationSet, info: DatasetSummary, run_dir: Path) -> None:
     """Refuse a dataset whose task, scene modality or joints are not the run's (``info``: its
     :class:`nfmp.data.DatasetSummary`)."""
     for what, theirs, ours in (("task", dataset.task, info.task), ("scene modality", dataset.scene_modality, info.scene_modality)):

@@ -132,15 +132,18 @@ def _stream_of(path: Path):
     return rr.RecordingStream(stored[0].application_id, recording_id=stored[0].recording_id)
 
 
-def has_display() -> bool:
-    """Whether a native window can open here (an X or Wayland display on Linux; assumed elsewhere)."""
-    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+def check_display() -> None:
+    """Refuse to open a window where there is no display (Linux without an X or Wayland display; assumed elsewhere)."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ConfigError(
+            "--spawn opens a window, and there is no display here (DISPLAY and WAYLAND_DISPLAY are unset); use --serve and "
+            "open the address in a browser, or --save and copy the file"
+        )
 
 
 def spawn_viewer(path: Path) -> None:
     """Open the recording ``path`` in Rerun's native viewer; :class:`ConfigError` where there is no display."""
-    if not has_display():
-        raise ConfigError("--spawn opens a window, and there is no display here (DISPLAY and WAYLAND_DISPLAY are unset); use --serve and open the address in a browser, or --save and copy the file")
+    check_display()
     rec = _stream_of(path)
     rec.spawn()
     rec.log_file_from_path(path)
