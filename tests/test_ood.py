@@ -53,8 +53,9 @@ def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_r
 
 
 def test_a_box_outside_the_training_range_is_flagged_by_its_novelty(trained_run):
-    """Training boxes span x, y in [0, 1]; one at x = y = 1.3 lies outside every place a training box was (novelty
-    0.049 of the image, as much as a whole box; the limit 0.01)."""
+    """Training boxes span x, y in [0, 1]; one at x = y = 1.3 lies outside every place a training box was (novelty:
+    a whole box's share of the image, counted twice since its red is a colour the demonstrations moved; the limit
+    0.01)."""
     support = trained_run.calibration.support
     assert support is not None and support.limit == DEFAULT_NOVELTY_LIMIT
     outside, inside = render_scene(1.3, 1.3), render_scene(0.3, 0.6)
