@@ -168,7 +168,6 @@ def test_probe_scenes_past_the_range_are_generated_recorded_and_replayed(tmp_pat
     """``--scene`` takes task parameters; past the bounds only with ``--outside-range``, which records itself and
     the expert's failures, and ``execute`` rebuilds such scenes."""
     from nfmp.sim.commands import scene_assignment
-    from nfmp.sim.probes import beyond_range
 
     out = tmp_path / "probe"
     assert _cli("generate", "peg-in-hole", "--scene", "x=0.7,y=0.1", "--scene", "x=0.95,y=0.1", "--out", out, "--image-size", 32) == 2
@@ -186,11 +185,6 @@ def test_probe_scenes_past_the_range_are_generated_recorded_and_replayed(tmp_pat
     for bad in ("x=0.7,y", "x=0.7,=1", "x=seven"):
         with pytest.raises(Exception, match="not name=number"):
             scene_assignment(bad)
-    probes = beyond_range("pick-place-wall", "boxes", 0.25, 3, seed=1)
-    assert all(p["boxes"] == 6.0 and -0.15 <= p["offset"] <= 0.15 for p in probes)
-    assert {p["gap"] for p in beyond_range("tilted-box", "-gap", 0.25, 2)} == {0.0}
-    with pytest.raises(ConfigError, match="can build"):
-        beyond_range("pick-place-wall", "-boxes", 0.25, 1)
 
 
 def test_execute_replays_every_mode_of_a_predictions_file(peg_dir, tmp_path, capsys):

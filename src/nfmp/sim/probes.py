@@ -1,14 +1,11 @@
-"""Scene images a trained model should or should not accept, for measuring an out-of-distribution flag.
+"""Scenes a trained model should or should not accept, for measuring an out-of-distribution flag.
 
-- :func:`out_of_range_scenes`: the task's objects placed well outside the parameter range of the datasets (peg-in-hole:
-  the box at least one box side beyond its bounds; wall-avoidance: a wall height or the gap at least 8 cm beyond
-  them). A model has never seen such a scene; its motion would be an extrapolation.
 - :func:`beyond_range`: the task parameters of scenes with one parameter a given share of its range beyond its
   bounds, for ``generate_dataset(..., outside_range=True)`` (every task, every scene modality, with the expert).
 - :func:`distractor_scenes`: in-range scenes with small objects the task does not involve (cubes of 3-5 cm in
   colours of their own) on free table space. The motion is still the in-range one.
 
-Only images are made: no expert is planned (it may not exist outside the range).
+:func:`distractor_scenes` makes images only, with no expert planned.
 """
 
 from __future__ import annotations
@@ -21,26 +18,6 @@ from nfmp.sim.experts import home_joints
 from nfmp.sim.tasks import get_task
 from nfmp.sim.tasks.base import Task
 from nfmp.sim.world import TABLE_TOP_Z, Box, World
-
-PEG_BEYOND = 0.16
-"""How far (m) beyond its bounds an out-of-range peg-in-hole box centre lies, at least (one box side)."""
-WALL_BEYOND = 0.08
-"""How far (m) beyond its bounds an out-of-range wall height or gap position lies, at least."""
-SPREAD = 0.04
-"""By default the distance beyond the bounds is uniform in [PEG_BEYOND or WALL_BEYOND, that + SPREAD]."""
-
-
-def out_of_range_scenes(
-    task_name: str, count: int, seed: int = 0, image_size: int = 128, beyond: tuple[float, float] | None = None
-) -> tuple[list[np.ndarray], list[dict]]:
-    """``count`` images ``(H, W, 3)`` uint8 of scenes outside the task's parameter range, and their parameters;
-    ``beyond``: the range (m) of the distance beyond the bounds (default: from the task's constant above)."""
-    task, rng = get_task(task_name), np.random.default_rng(seed)
-    if beyond is None:
-        low = PEG_BEYOND if task.name == "peg-in-hole" else WALL_BEYOND
-        beyond = (low, low + SPREAD)
-    parameters = [_outside(task, rng, beyond) for _ in range(count)]
-    return _render(task, parameters, image_size, [[] for _ in parameters]), parameters
 
 
 def beyond_range(task_name: str, parameter: str, fraction: float, count: int, seed: int = 0) -> list[dict[str, float]]:
@@ -73,21 +50,6 @@ def distractor_scenes(
     parameters = task.sample(count, int(rng.integers(2**31)))
     cubes = [[_distractor(task, p, rng) for _ in range(distractors)] for p in parameters]
     return _render(task, parameters, image_size, cubes), parameters
-
-
-def _outside(task: Task, rng: np.random.Generator, beyond: tuple[float, float]) -> dict[str, float]:
-    """In-range parameters with one of them (peg-in-hole: one or both) pushed beyond its bounds by a distance
-    uniform in ``beyond``."""
-    parameters = task.sample(1, int(rng.integers(2**31)))[0]
-    names = task.parameter_names
-    pushed = names if task.name == "peg-in-hole" and rng.random() < 0.3 else [names[rng.integers(len(names))]]
-    for name in pushed:
-        low, high = task.bounds()[name]
-        # a wall height only goes up (a wall cannot be lower than the table)
-        above = rng.random() < 0.5 or (task.name == "wall-avoidance" and name != "gap_y")
-        distance = rng.uniform(*beyond)
-        parameters[name] = high + distance if above else low - distance
-    return parameters
 
 
 def _distractor(task: Task, parameters: dict[str, float], rng: np.random.Generator) -> tuple[float, tuple, tuple]:
