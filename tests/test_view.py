@@ -144,6 +144,7 @@ def test_a_dataset_alone_shows_each_expert_motion_on_its_robot(tmp_path):
         np.testing.assert_allclose(links[:, -1], kinematics.forward(expert)[1], atol=1e-6)
         assert (f"/scenes/{demo.name}/world/tool_path/expert_0", True) in entities
         assert not any(path.startswith(f"/scenes/{demo.name}/world/robot/predicted") for path, _ in entities)
+        assert not any("/meshes/" in path for path, _ in entities)  # a URDF without meshes: the stick figure
 
 
 def test_sixteen_scenes_with_images_are_recorded_in_under_five_seconds(tmp_path):
@@ -235,3 +236,34 @@ def test_a_surface_scene_shows_its_mesh_and_its_samples_coloured_by_distance(tmp
     colours = np.array(samples["Points3D:colors"][0], dtype=np.uint32)
     red, blue = colours >> 24, (colours >> 8) & 255
     assert (red[scene.distances > 0.01] > blue[scene.distances > 0.01]).all() and (blue[scene.distances < -0.01] > red[scene.distances < -0.01]).all()
+
+
+def test_the_simulated_robot_is_drawn_with_its_meshes_at_pinocchios_link_poses(tmp_path):
+    pytest.importorskip("airo_models")
+    from nfmp.kinematics import RobotDescription
+    from nfmp.sim.robot import ARM_JOINT_NAMES, TCP_LINK, RobotConfig, kinematic_urdf, link_meshes
+
+    robot = RobotDescription(kinematic_urdf(RobotConfig((0.1, -0.2, 0.3))), TCP_LINK)
+    rng = np.random.default_rng(0)
+    predicted = np.linspace(0.0, 1.0, 20)[:, None] * rng.uniform(-1.5, 1.5, 6)
+    record = SceneRecord("ur10", rng.integers(0, 255, (16, 16, 3), dtype=np.uint8), (predicted + 0.1)[None], predicted[None], np.zeros(1))
+    started = time.perf_counter()
+    write_recording(ViewContent("ur10", "rgb", list(ARM_JOINT_NAMES), "rad", 20, [record], robot), tmp_path / "ur10.rrd")
+    assert time.perf_counter() - started < 5.0
+    entities = read_entities(tmp_path / "ur10.rrd")
+    names, rotations, positions = Kinematics(robot, list(ARM_JOINT_NAMES)).link_poses(predicted)
+    meshes = link_meshes(RobotConfig((0.0, 0.0, 0.0)))
+    assert {"base_link", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"} <= {m.link for m in meshes}
+    for mesh in meshes:
+        base = f"/scenes/ur10/world/robot/predicted/meshes/{mesh.link}"
+        asset = entities[(f"{base}/mesh", True)]
+        assert bytes(asset["Asset3D:blob"][0][0]) == mesh.path.read_bytes()
+        np.testing.assert_allclose(asset["Transform3D:scale"][0][0], mesh.scale)
+        pose = entities[(base, False)]
+        assert pose["step"] == list(range(20))
+        link = names.index(mesh.link)
+        for k in (0, 7, 19):
+            np.testing.assert_allclose(pose["Transform3D:translation"][k][0], positions[k, link], atol=1e-6)  # float32 in the recording
+            np.testing.assert_allclose(np.reshape(pose["Transform3D:mat3x3"][k][0], (3, 3)).T, rotations[k, link], atol=1e-6)  # stored column-major
+    assert (f"/scenes/ur10/world/robot/expert/meshes/{meshes[0].link}/mesh", True) in entities
+    assert not any(path.endswith("/links") for path, _ in entities)

@@ -140,6 +140,56 @@ def kinematic_urdf(config: RobotConfig) -> str:
     return ET.tostring(robot, encoding="unicode")
 
 
+RERUN_MESH_SUFFIXES = (".stl", ".obj", ".glb", ".gltf")
+"""Mesh file types a viewer such as Rerun reads (the UR10's visual COLLADA ``.dae`` files are not among them)."""
+
+
+@dataclass(frozen=True)
+class LinkMesh:
+    """One link's collision mesh in :func:`build_urdf`'s robot.
+
+    Attributes:
+        link: the link's name (as in :func:`kinematic_urdf`).
+        path: the mesh file (absolute).
+        origin: ``(4, 4)`` the mesh's pose in the link frame (the ``<collision><origin>``).
+        scale: ``(3,)`` the mesh's scale per axis (the ``<mesh scale>``, 1 without one).
+    """
+
+    link: str
+    path: Path
+    origin: np.ndarray
+    scale: np.ndarray
+
+
+def link_meshes(config: RobotConfig, suffixes: tuple[str, ...] = RERUN_MESH_SUFFIXES) -> list[LinkMesh]:
+    """The collision meshes of :func:`build_urdf`'s links whose files end in one of ``suffixes`` (the UR10's STL, the
+    2F-85's OBJ), one per link at most (its first)."""
+    meshes = []
+    for link in ET.fromstring(build_urdf(config)).findall("link"):
+        for collision in link.findall("collision"):
+            mesh = collision.find("geometry/mesh")
+            if mesh is None or Path(mesh.get("filename", "")).suffix.lower() not in suffixes:
+                continue
+            origin = collision.find("origin")
+            xyz, rpy = ((0.0,) * 3, (0.0,) * 3) if origin is None else (_floats(origin.get("xyz")), _floats(origin.get("rpy")))
+            pose = np.eye(4)
+            pose[:3, :3], pose[:3, 3] = _rpy_matrix(rpy), xyz
+            meshes.append(LinkMesh(link.get("name"), Path(mesh.get("filename")), pose, np.array(_floats(mesh.get("scale"), 1.0))))
+            break
+    return meshes
+
+
+def _floats(text: str | None, default: float = 0.0) -> tuple[float, float, float]:
+    """A URDF triple such as ``xyz="0 0 0.1"``; ``default`` three times without one."""
+    return (default,) * 3 if text is None else tuple(float(v) for v in text.split())
+
+
+def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    """``(3, 3)`` the rotation of URDF roll, pitch, yaw (rad): ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], [-sp, cp * sr, cp * cr]])
+
+
 def arm_joint_limits() -> tuple[dict[str, tuple[float, float]], dict[str, float]]:
     """The UR10's position limits ``{joint: (low, high)}`` (rad) and velocity limits ``{joint: rad/s}`` from its URDF."""
     urdf = _parse_urdf(assets.ur10_urdf_path())
