@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -267,3 +268,36 @@ def test_the_simulated_robot_is_drawn_with_its_meshes_at_pinocchios_link_poses(t
             np.testing.assert_allclose(np.reshape(pose["Transform3D:mat3x3"][k][0], (3, 3)).T, rotations[k, link], atol=1e-6)  # stored column-major
     assert (f"/scenes/ur10/world/robot/expert/meshes/{meshes[0].link}/mesh", True) in entities
     assert not any(path.endswith("/links") for path, _ in entities)
+
+
+def test_a_surface_scene_shows_its_depth_cameras_frusta_and_depth_images(tmp_path):
+    pytest.importorskip("skimage")
+    from nfmp.codecs.depth import DepthView, PinholeCamera, write_cameras
+    from nfmp.data.synthetic import grid_points, surface_dataset
+
+    cameras = [PinholeCamera.looking_at((1.0, 0.2 * k, 0.8), (0.0, 0.0, 0.0), 8 + 2 * k, 6, 50.0) for k in range(2)]
+    dataset = surface_dataset(grid_points(2)[:1], near=300, uniform=100)
+    data, depth_dir = tmp_path / "surfaces", tmp_path / "depth"
+    write_dataset(dataclasses.replace(dataset, metadata={**dataset.metadata, "depth_cameras": [c.to_dict(f"view_{k}") for k, c in enumerate(cameras)]}), data)
+    depths = [np.full((c.height, c.width), 0.5 + k, dtype=np.float32) for k, c in enumerate(cameras)]
+    write_cameras([DepthView(d, c) for d, c in zip(depths, cameras)], np.array([[-1.0] * 3, [1.0] * 3]), depth_dir / "demo_000")
+    imported = tmp_path / "imported"  # as nfmp import rosbag --depth keeps them: <demo>/views
+    shutil.copytree(data, imported)
+    shutil.copytree(depth_dir / "demo_000", imported / "demo_000" / "views")
+    for k, (argv, with_images) in enumerate(((["view", str(data)], False), (["view", str(data), "--depth-views", str(depth_dir)], True), (["view", str(imported)], True))):
+        out = tmp_path / f"depth_{k}.rrd"
+        assert main([*argv, "--save", str(out)]) == 0
+        entities = read_entities(out)
+        for k, camera in enumerate(cameras):
+            frustum = entities[(f"/scenes/demo_000/world/cameras/view_{k}", True)]
+            intrinsics = np.reshape(frustum["Pinhole:image_from_camera"][0][0], (3, 3)).T  # stored column-major
+            np.testing.assert_allclose(intrinsics, [[camera.fx, 0, camera.cx], [0, camera.fy, camera.cy], [0, 0, 1]], rtol=1e-6)
+            assert frustum["Pinhole:resolution"][0][0] == [camera.width, camera.height]
+            np.testing.assert_allclose(frustum["Transform3D:translation"][0][0], camera.camera_to_world[:3, 3], atol=1e-6)
+            np.testing.assert_allclose(np.reshape(frustum["Transform3D:mat3x3"][0][0], (3, 3)).T, camera.camera_to_world[:3, :3], atol=1e-6)
+            image = entities.get((f"/scenes/demo_000/world/cameras/view_{k}/depth", True))
+            assert (image is not None) == with_images
+            if with_images:
+                assert image["DepthImage:meter"][0][0] == 1.0
+                np.testing.assert_allclose(np.frombuffer(bytes(image["DepthImage:buffer"][0][0]), dtype=np.float32), depths[k].ravel(), atol=1e-3)
+    assert main(["view", str(data), "--depth-views", str(tmp_path / "nothing"), "--save", str(tmp_path / "none.rrd")]) == 2  # no scene's views there

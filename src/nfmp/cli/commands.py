@@ -222,10 +222,10 @@ def evaluate(args: argparse.Namespace) -> int:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")
     if args.view:
-        from nfmp.view.content import run_content
+        from nfmp.view.content import run_content, with_depth
         from nfmp.view.recording import write_recording
 
-        write_recording(run_content(method, args.run, dataset, prediction=evaluation.prediction), args.view)
+        write_recording(with_depth(run_content(method, args.run, dataset, prediction=evaluation.prediction), dataset, args.data), args.view)
         print(f"wrote {args.view} ({args.view.stat().st_size / 1e6:.2f} MB)")
     return 0
 
@@ -238,7 +238,7 @@ def view(args: argparse.Namespace) -> int:
     from nfmp.kinematics import read_robot_description
     from nfmp.methods import load_method
     from nfmp.view import require_rerun
-    from nfmp.view.content import dataset_content, is_dataset_folder, run_content
+    from nfmp.view.content import dataset_content, is_dataset_folder, run_content, with_depth
     from nfmp.view.recording import check_display, check_output, check_port, serve_recording, spawn_viewer, write_recording
 
     if not (args.save or args.serve or args.spawn):
@@ -259,11 +259,16 @@ def view(args: argparse.Namespace) -> int:
     if is_dataset_folder(args.target):
         if args.data or args.predictions:
             raise ConfigError(f"{args.target} is a dataset folder, shown alone; --data and --predictions go with a run folder")
-        content = dataset_content(load_dataset(args.target), str(args.target), robot)
+        dataset = load_dataset(args.target)
+        content = with_depth(dataset_content(dataset, str(args.target), robot), dataset, args.target, args.depth_views)
     else:
+        if args.depth_views and not args.data:
+            raise ConfigError("--depth-views goes with --data (or a dataset folder): the depth images are of its scenes")
         method = load_method(args.target)
         dataset = load_dataset(args.data) if args.data else None
         content = run_content(method, args.target, dataset, args.predictions, robot, show_progress=True)
+        if dataset is not None:
+            content = with_depth(content, dataset, args.data, args.depth_views)
     gathered = time.perf_counter()
     out = args.save or Path(tempfile.mkdtemp(prefix="nfmp-view-")) / "recording.rrd"
     write_recording(content, out)

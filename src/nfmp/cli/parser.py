@@ -215,6 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--predictions", type=Path, metavar="FILE", help="the .json of nfmp predict (or --modes all) for the scenes of --data, instead of predicting them now")
     view.add_argument("--robot", type=Path, metavar="URDF", help="draw this robot instead of the dataset's or run's (with --tool-frame)")
     view.add_argument("--tool-frame", metavar="FRAME", help="the URDF link the tool path follows, with --robot")
+    view.add_argument(
+        "--depth-views", type=Path, metavar="DIR",
+        help="the depth images and cameras.json of each surface scene in DIR/<demo> (nfmp generate --depth-views DIR), drawn in their camera frusta",
+    )
     view.add_argument("--save", type=Path, metavar="FILE", help="write the recording to FILE (.rrd)")
     view.add_argument("--overwrite", action="store_true", help="replace an existing --save file")
     view.add_argument("--serve", action="store_true", help="serve the recording with the web viewer until Ctrl-C and print its address")

@@ -157,7 +157,7 @@ def read_cameras(path: str | os.PathLike, depth_dir: str | os.PathLike | None = 
     views = []
     for index, entry in enumerate(cameras):
         where = f"{path}: cameras[{index}]"
-        camera = _camera(entry, where)
+        camera = camera_from_dict(entry, where)
         depth = read_depth(folder / str(entry["depth"]))
         if depth.shape != (camera.height, camera.width):
             raise DatasetError(folder / str(entry["depth"]), f"is {depth.shape[1]}x{depth.shape[0]} pixels, {where} says {camera.width}x{camera.height}")
@@ -189,7 +189,9 @@ def _bounds(raw: object, where: Path) -> np.ndarray:
     return bounds
 
 
-def _camera(entry: object, where: str) -> PinholeCamera:
+def camera_from_dict(entry: object, where: str) -> PinholeCamera:
+    """The camera of a ``cameras.json`` entry (or of a dataset's ``depth_cameras`` metadata, :meth:`PinholeCamera.to_dict`);
+    a :class:`DatasetError` naming ``where`` for a malformed one."""
     keys = ("depth", "width", "height", "fx", "fy", "cx", "cy", "camera_to_world")
     if not isinstance(entry, dict) or any(k not in entry for k in keys):
         raise DatasetError(where, f"each camera needs {', '.join(keys)}")

@@ -9,7 +9,7 @@ here, naming the file, before anything is recorded; nothing here needs rerun.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,6 +19,7 @@ from nfmp.errors import ConfigError, DatasetError
 from nfmp.kinematics import RobotDescription
 
 if TYPE_CHECKING:
+    from nfmp.codecs.depth import DepthView, PinholeCamera
     from nfmp.data import DatasetSummary, DemonstrationSet
     from nfmp.methods import Method, MethodPrediction
 
@@ -43,6 +44,7 @@ class SceneRecord:
         weights: ``(N_train,)`` the convex weights over the training demos, or ``None``.
         verdict: the out-of-distribution flag (``in_distribution``, ``novelty``, ``scene_error_bound``,
             ``novelty_limit`` where the run has them; empty for an uncalibrated run or a dataset).
+        depth_views: the depth images the scene was fused from, with their cameras (empty where none are found).
     """
 
     name: str
@@ -54,6 +56,7 @@ class SceneRecord:
     reconstruction_error: float | None = None
     weights: np.ndarray | None = None
     verdict: dict = field(default_factory=dict)
+    depth_views: list[DepthView] = field(default_factory=list)
 
     @property
     def predicted(self) -> np.ndarray | None:
@@ -77,6 +80,8 @@ class ViewContent:
         log: the run's ``log.jsonl`` rows (empty without one).
         interpolation: the scenes the run reconstructs along the straight line between two training embeddings.
         interpolation_between: the names of those two training demos, or ``None``.
+        depth_cameras: the depth cameras every scene is seen by (a surface dataset's ``depth_cameras`` metadata), drawn
+            where a scene has no depth views of its own.
     """
 
     title: str
@@ -90,6 +95,7 @@ class ViewContent:
     log: list[dict] = field(default_factory=list)
     interpolation: list[Any] = field(default_factory=list)
     interpolation_between: tuple[str, str] | None = None
+    depth_cameras: list[PinholeCamera] = field(default_factory=list)
 
     @property
     def positions_are_tool(self) -> bool:
@@ -107,6 +113,26 @@ def dataset_content(dataset: DemonstrationSet, title: str, robot: RobotDescripti
     groups = dataset.trajectory_groups(steps)
     scenes = [SceneRecord(demo.name, demo.scene, expert) for demo, expert in zip(dataset.demos, groups)]
     return ViewContent(title, dataset.scene_modality, list(dataset.joint_names), dataset.units, steps, scenes, robot or dataset.robot)
+
+
+def with_depth(content: ViewContent, dataset: DemonstrationSet, folder: Path | None = None, depth_dir: Path | None = None) -> ViewContent:
+    """``content`` with the depth cameras of ``dataset``'s metadata and each scene's depth views: the
+    ``cameras.json`` of ``depth_dir/<demo>`` (``nfmp generate --depth-views DIR``) or, without ``depth_dir``, of the
+    dataset ``folder``'s ``<demo>/views`` (``nfmp import rosbag --depth``); :class:`ConfigError` for a ``depth_dir``
+    that holds no scene's views."""
+    from nfmp.codecs.depth import camera_from_dict, read_cameras
+    from nfmp.interop.rosbag_depth import VIEWS_FOLDER
+
+    cameras = [camera_from_dict(entry, f"{folder or content.title}: metadata depth_cameras[{k}]") for k, entry in enumerate(dataset.metadata.get("depth_cameras", []))]
+    if depth_dir is not None:
+        places = {r.name: Path(depth_dir) / r.name for r in content.scenes}
+    else:
+        places = {} if folder is None else {r.name: Path(folder) / r.name / VIEWS_FOLDER for r in content.scenes}
+    found = {name: read_cameras(place / "cameras.json")[0] for name, place in places.items() if (place / "cameras.json").is_file()}
+    if depth_dir is not None and not found:
+        raise ConfigError(f"{depth_dir}: --depth-views has no <demo>/cameras.json of any scene here (as nfmp generate --depth-views DIR writes)")
+    scenes = [replace(r, depth_views=found.get(r.name, [])) for r in content.scenes]
+    return replace(content, scenes=scenes, depth_cameras=cameras)
 
 
 def run_content(

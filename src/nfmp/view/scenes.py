@@ -13,13 +13,15 @@
   motions that are tool positions their ``tool`` point at each step;
   ``world/tool_path/predicted``, ``world/tool_path/expert_<k>`` and ``world/modes/mode_<k>``: the tool-tip paths as
   line strips (every mode, best first, labelled with its cost); ``tool_distance``: the predicted tool tip's
-  distance to the expert's at each step.
+  distance to the expert's at each step;
+- ``world/cameras/view_<k>``: the depth cameras (a pinhole frustum at the camera's pose) and, where the scene's
+  depth images were found, ``world/cameras/view_<k>/depth`` (metres).
 """
 
 from __future__ import annotations
 
 import io
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,6 +29,9 @@ from nfmp.metrics import joint_error, nearest_trajectories, unit_factor
 from nfmp.view import require_rerun
 from nfmp.view.content import SceneRecord, ViewContent
 from nfmp.view.robot import STEP_TIMELINE, RobotFigure, log_robot, log_tool
+
+if TYPE_CHECKING:
+    from nfmp.codecs.depth import PinholeCamera
 
 PREDICTED = (230, 120, 30)
 EXPERT = (40, 170, 60)
@@ -69,6 +74,21 @@ def log_scene(rec, content: ViewContent, record: SceneRecord, figure: RobotFigur
         for k, (mode, cost) in enumerate(zip(record.modes, record.costs)):
             log_series(rec, f"{base}/joints/mode_{k}", STEP_TIMELINE, steps, mode, [f"mode {k} (cost {cost:.3g}) {j}" for j in content.joint_names])
     _log_motions(rec, base, content, record, figure)
+    cameras = [view.camera for view in record.depth_views] or content.depth_cameras
+    for k, camera in enumerate(cameras):
+        log_camera(rec, f"{base}/world/cameras/view_{k}", camera, record.depth_views[k].depth if record.depth_views else None)
+
+
+def log_camera(rec, path: str, camera: PinholeCamera, depth: np.ndarray | None = None) -> None:
+    """The depth camera ``camera`` as the pinhole frustum ``path`` at its pose (OpenCV axes: x right, y down, z
+    forward) and, if given, its depth image ``depth (H, W)`` (m, 0 where nothing was measured) as ``path/depth``."""
+    rr = require_rerun()
+    pose = np.asarray(camera.camera_to_world, dtype=np.float64)
+    rec.log(path, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]), static=True)
+    intrinsics = [[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]]
+    rec.log(path, rr.Pinhole(image_from_camera=intrinsics, resolution=[camera.width, camera.height], camera_xyz=rr.ViewCoordinates.RDF), static=True)
+    if depth is not None:
+        rec.log(f"{path}/depth", rr.DepthImage(np.asarray(depth, dtype=np.float32), meter=1.0), static=True)
 
 
 def _log_motions(rec, base: str, content: ViewContent, record: SceneRecord, figure: RobotFigure | None) -> None:
