@@ -266,8 +266,9 @@ def test_the_simulated_robot_is_drawn_with_its_meshes_at_pinocchios_link_poses(t
         for k in (0, 7, 19):
             np.testing.assert_allclose(pose["Transform3D:translation"][k][0], positions[k, link], atol=1e-6)  # float32 in the recording
             np.testing.assert_allclose(np.reshape(pose["Transform3D:mat3x3"][k][0], (3, 3)).T, rotations[k, link], atol=1e-6)  # stored column-major
-    assert (f"/scenes/ur10/world/robot/expert/meshes/{meshes[0].link}/mesh", True) in entities
-    assert not any(path.endswith("/links") for path, _ in entities)
+    # The expert's robot, drawn inside the predicted one, is a stick figure.
+    assert not any(path.startswith("/scenes/ur10/world/robot/expert/meshes") for path, _ in entities)
+    assert ("/scenes/ur10/world/robot/expert/links", False) in entities and not any(path.endswith("predicted/links") for path, _ in entities)
 
 
 def test_a_surface_scene_shows_its_depth_cameras_frusta_and_depth_images(tmp_path):

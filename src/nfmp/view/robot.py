@@ -91,15 +91,15 @@ def simulated_meshes(description: RobotDescription) -> tuple[LinkMesh, ...]:
     return tuple(meshes) if meshes and all(mesh.link in links for mesh in meshes) else ()
 
 
-def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...], radius: float = 0.012) -> None:
-    """Log ``poses`` to the recording stream ``rec`` under ``path`` on the ``step`` timeline: with meshes, each as
-    ``path/meshes/<link>`` (its pose per step) with ``path/meshes/<link>/mesh`` (the file, at its origin and scale);
-    otherwise ``path/links`` (segments of ``radius`` m) and ``path/joints`` (link origins); and ``path/tool`` (the
-    tool tip), in ``colour``."""
+def log_robot(rec, path: str, poses: RobotPoses, colour: tuple[int, ...], radius: float = 0.012, meshes: bool = True) -> None:
+    """Log ``poses`` to the recording stream ``rec`` under ``path`` on the ``step`` timeline: with ``meshes`` and poses
+    that have them, each as ``path/meshes/<link>`` (its pose per step) with ``path/meshes/<link>/mesh`` (the file, at
+    its origin and scale); otherwise ``path/links`` (segments of ``radius`` m) and ``path/joints`` (link origins); and
+    ``path/tool`` (the tool tip), in ``colour``."""
     rr = require_rerun()
     steps, count = poses.links.shape[:2]
     time = [rr.TimeColumn(STEP_TIMELINE, sequence=np.arange(steps))]
-    if poses.meshes:
+    if meshes and poses.meshes:
         for k, mesh in enumerate(poses.meshes):
             link = f"{path}/meshes/{rr.escape_entity_path_part(mesh.link)}"
             rec.send_columns(link, indexes=time, columns=rr.Transform3D.columns(translation=poses.mesh_positions[:, k], mat3x3=poses.mesh_rotations[:, k]))

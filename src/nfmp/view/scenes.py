@@ -97,13 +97,14 @@ def _log_motions(rec, base: str, content: ViewContent, record: SceneRecord, figu
     if figure is None and not content.positions_are_tool:
         return
     path = (lambda joints: joints) if figure is None else figure.tool_path
-    # The expert's robot is thinner, so that the predicted one shows around it where the two overlap.
-    for kind, trajectory in _animated(record):
+    # The expert's robot is thinner, so that the predicted one shows around it where the two overlap; only the first
+    # robot drawn has meshes (two meshes at one pose flicker into each other, and each copy of them is ~0.4 MB).
+    for k, (kind, trajectory) in enumerate(_animated(record)):
         colour, radius = (PREDICTED, 0.014) if kind == "predicted" else (EXPERT, 0.008)
         if figure is None:
             log_tool(rec, f"{base}/world/robot/{kind}/tool", trajectory, colour, 2.5 * radius)
         else:
-            log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour, radius)
+            log_robot(rec, f"{base}/world/robot/{kind}", figure.poses(trajectory), colour, radius, meshes=k == 0)
     experts = [] if record.expert is None else [path(t) for t in record.expert]
     for k, tool in enumerate(experts):
         rec.log(f"{base}/world/tool_path/expert_{k}", rr.LineStrips3D([tool], colors=[EXPERT], radii=[0.004], labels=[f"expert {k}"]), static=True)
