@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -144,6 +145,7 @@ def test_a_dataset_alone_shows_each_expert_motion_on_its_robot(tmp_path):
         np.testing.assert_allclose(links[:, -1], kinematics.forward(expert)[1], atol=1e-6)
         assert (f"/scenes/{demo.name}/world/tool_path/expert_0", True) in entities
         assert not any(path.startswith(f"/scenes/{demo.name}/world/robot/predicted") for path, _ in entities)
+        assert not any("/meshes/" in path for path, _ in entities)  # a URDF without meshes: the stick figure
 
 
 def test_sixteen_scenes_with_images_are_recorded_in_under_five_seconds(tmp_path):
@@ -235,3 +237,68 @@ def test_a_surface_scene_shows_its_mesh_and_its_samples_coloured_by_distance(tmp
     colours = np.array(samples["Points3D:colors"][0], dtype=np.uint32)
     red, blue = colours >> 24, (colours >> 8) & 255
     assert (red[scene.distances > 0.01] > blue[scene.distances > 0.01]).all() and (blue[scene.distances < -0.01] > red[scene.distances < -0.01]).all()
+
+
+def test_the_simulated_robot_is_drawn_with_its_meshes_at_pinocchios_link_poses(tmp_path):
+    pytest.importorskip("airo_models")
+    from nfmp.kinematics import RobotDescription
+    from nfmp.sim.robot import ARM_JOINT_NAMES, TCP_LINK, RobotConfig, kinematic_urdf, link_meshes
+
+    robot = RobotDescription(kinematic_urdf(RobotConfig((0.1, -0.2, 0.3))), TCP_LINK)
+    rng = np.random.default_rng(0)
+    predicted = np.linspace(0.0, 1.0, 20)[:, None] * rng.uniform(-1.5, 1.5, 6)
+    record = SceneRecord("ur10", rng.integers(0, 255, (16, 16, 3), dtype=np.uint8), (predicted + 0.1)[None], predicted[None], np.zeros(1))
+    started = time.perf_counter()
+    write_recording(ViewContent("ur10", "rgb", list(ARM_JOINT_NAMES), "rad", 20, [record], robot), tmp_path / "ur10.rrd")
+    assert time.perf_counter() - started < 5.0
+    entities = read_entities(tmp_path / "ur10.rrd")
+    names, rotations, positions = Kinematics(robot, list(ARM_JOINT_NAMES)).link_poses(predicted)
+    meshes = link_meshes(RobotConfig((0.0, 0.0, 0.0)))
+    assert {"base_link", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"} <= {m.link for m in meshes}
+    for mesh in meshes:
+        base = f"/scenes/ur10/world/robot/predicted/meshes/{mesh.link}"
+        asset = entities[(f"{base}/mesh", True)]
+        assert bytes(asset["Asset3D:blob"][0][0]) == mesh.path.read_bytes()
+        np.testing.assert_allclose(asset["Transform3D:scale"][0][0], mesh.scale)
+        pose = entities[(base, False)]
+        assert pose["step"] == list(range(20))
+        link = names.index(mesh.link)
+        for k in (0, 7, 19):
+            np.testing.assert_allclose(pose["Transform3D:translation"][k][0], positions[k, link], atol=1e-6)  # float32 in the recording
+            np.testing.assert_allclose(np.reshape(pose["Transform3D:mat3x3"][k][0], (3, 3)).T, rotations[k, link], atol=1e-6)  # stored column-major
+    # The expert's robot, drawn inside the predicted one, is a stick figure.
+    assert not any(path.startswith("/scenes/ur10/world/robot/expert/meshes") for path, _ in entities)
+    assert ("/scenes/ur10/world/robot/expert/links", False) in entities and not any(path.endswith("predicted/links") for path, _ in entities)
+
+
+def test_a_surface_scene_shows_its_depth_cameras_frusta_and_depth_images(tmp_path):
+    pytest.importorskip("skimage")
+    from nfmp.codecs.depth import DepthView, PinholeCamera, write_cameras
+    from nfmp.data.synthetic import grid_points, surface_dataset
+
+    cameras = [PinholeCamera.looking_at((1.0, 0.2 * k, 0.8), (0.0, 0.0, 0.0), 8 + 2 * k, 6, 50.0) for k in range(2)]
+    dataset = surface_dataset(grid_points(2)[:1], near=300, uniform=100)
+    data, depth_dir = tmp_path / "surfaces", tmp_path / "depth"
+    write_dataset(dataclasses.replace(dataset, metadata={**dataset.metadata, "depth_cameras": [c.to_dict(f"view_{k}") for k, c in enumerate(cameras)]}), data)
+    depths = [np.full((c.height, c.width), 0.5 + k, dtype=np.float32) for k, c in enumerate(cameras)]
+    write_cameras([DepthView(d, c) for d, c in zip(depths, cameras)], np.array([[-1.0] * 3, [1.0] * 3]), depth_dir / "demo_000")
+    imported = tmp_path / "imported"  # as nfmp import rosbag --depth keeps them: <demo>/views
+    shutil.copytree(data, imported)
+    shutil.copytree(depth_dir / "demo_000", imported / "demo_000" / "views")
+    for k, (argv, with_images) in enumerate(((["view", str(data)], False), (["view", str(data), "--depth-views", str(depth_dir)], True), (["view", str(imported)], True))):
+        out = tmp_path / f"depth_{k}.rrd"
+        assert main([*argv, "--save", str(out)]) == 0
+        entities = read_entities(out)
+        for k, camera in enumerate(cameras):
+            frustum = entities[(f"/scenes/demo_000/world/cameras/view_{k}", True)]
+            intrinsics = np.reshape(frustum["Pinhole:image_from_camera"][0][0], (3, 3)).T  # stored column-major
+            np.testing.assert_allclose(intrinsics, [[camera.fx, 0, camera.cx], [0, camera.fy, camera.cy], [0, 0, 1]], rtol=1e-6)
+            assert frustum["Pinhole:resolution"][0][0] == [camera.width, camera.height]
+            np.testing.assert_allclose(frustum["Transform3D:translation"][0][0], camera.camera_to_world[:3, 3], atol=1e-6)
+            np.testing.assert_allclose(np.reshape(frustum["Transform3D:mat3x3"][0][0], (3, 3)).T, camera.camera_to_world[:3, :3], atol=1e-6)
+            image = entities.get((f"/scenes/demo_000/world/cameras/view_{k}/depth", True))
+            assert (image is not None) == with_images
+            if with_images:
+                assert image["DepthImage:meter"][0][0] == 1.0
+                np.testing.assert_allclose(np.frombuffer(bytes(image["DepthImage:buffer"][0][0]), dtype=np.float32), depths[k].ravel(), atol=1e-3)
+    assert main(["view", str(data), "--depth-views", str(tmp_path / "nothing"), "--save", str(tmp_path / "none.rrd")]) == 2  # no scene's views there
