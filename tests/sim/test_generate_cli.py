@@ -10,7 +10,7 @@ import sys  # noqa: E402
 import numpy as np  # noqa: E402
 
 from nfmp.data import load_dataset  # noqa: E402
-from nfmp.errors import ConfigError  # noqa: E402
+from nfmp.errors import ConfigError, NfmpError  # noqa: E402
 from nfmp.sim.commands import register  # noqa: E402
 from nfmp.sim.execute import execute_trajectories  # noqa: E402
 from nfmp.sim.generate import generate_dataset  # noqa: E402
@@ -167,7 +167,7 @@ def test_a_sequence_moves_the_box_its_step_per_frame_inside_the_bounds(tmp_path,
 def test_probe_scenes_past_the_range_are_generated_recorded_and_replayed(tmp_path, capsys):
     """``--scene`` takes task parameters; past the bounds only with ``--outside-range``, which records itself and
     the expert's failures, and ``execute`` rebuilds such scenes."""
-    from nfmp.sim.commands import scene_assignment
+    from nfmp.assignments import number_assignments
 
     out = tmp_path / "probe"
     assert _cli("generate", "peg-in-hole", "--scene", "x=0.7,y=0.1", "--scene", "x=0.95,y=0.1", "--out", out, "--image-size", 32) == 2
@@ -181,10 +181,10 @@ def test_probe_scenes_past_the_range_are_generated_recorded_and_replayed(tmp_pat
     assert "success: 2/2" in capsys.readouterr().out
     assert _cli("generate", "peg-in-hole", "--scene", "x=5,y=0", "--outside-range", "--out", tmp_path / "far", "--image-size", 32) == 2
     assert "what the simulator can build" in capsys.readouterr().err
-    assert scene_assignment("x=0.7, y=-0.1") == {"x": 0.7, "y": -0.1}
+    assert number_assignments("x=0.7, y=-0.1", "--scene") == {"x": 0.7, "y": -0.1}
     for bad in ("x=0.7,y", "x=0.7,=1", "x=seven"):
-        with pytest.raises(Exception, match="not name=number"):
-            scene_assignment(bad)
+        with pytest.raises(NfmpError, match="--scene .* is not name=number"):
+            number_assignments(bad, "--scene")
 
 
 def test_execute_replays_every_mode_of_a_predictions_file(peg_dir, tmp_path, capsys):

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from nfmp.assignments import number_assignments
 from nfmp.errors import ConfigError, NfmpError, OutOfDistributionError, UnsafeOutputError
 
 if TYPE_CHECKING:
@@ -168,13 +169,10 @@ def _task_parameters(given: list[str], names: list[str], count: int) -> np.ndarr
         raise NfmpError(f"got {len(given)} --task-parameters for {count} --scene; give one per scene, in the same order")
     rows = []
     for text in given:
-        pairs = dict(item.split("=", 1) for item in text.split(",") if "=" in item)
+        pairs = number_assignments(text, "--task-parameters")
         if sorted(pairs) != sorted(names):
             raise NfmpError(f"--task-parameters {text!r}: expected exactly {', '.join(names)} (as name=value,...)")
-        try:
-            rows.append([float(pairs[name]) for name in names])
-        except ValueError:
-            raise NfmpError(f"--task-parameters {text!r}: the values must be numbers") from None
+        rows.append([pairs[name] for name in names])
     return np.array(rows)
 
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from nfmp.assignments import number_assignments
 from nfmp.errors import NfmpError
 
 if TYPE_CHECKING:
@@ -97,7 +98,7 @@ def _run_generate(args: argparse.Namespace) -> int:
             raise NfmpError("--step-mm is the step of a --sequence; give --sequence N too")
         if args.outside_range and not args.scenes:
             raise NfmpError("--outside-range accepts the parameters of --scene past the task's bounds; give --scene K=V,... too")
-        scenes = None if args.scenes is None else [scene_assignment(text) for text in args.scenes]
+        scenes = None if args.scenes is None else [number_assignments(text, "--scene") for text in args.scenes]
         grid = None if any(option is not None for option in (args.random, args.named, args.sequence, scenes)) else args.grid
         dataset = generate(
             args.task,
@@ -122,21 +123,6 @@ def _run_generate(args: argparse.Namespace) -> int:
         return 0
 
     return _guarded(run)
-
-
-def scene_assignment(text: str) -> dict[str, float]:
-    """``"x=0.7,y=0.1"`` -> ``{"x": 0.7, "y": 0.1}``: one ``--scene``'s task parameters; :class:`NfmpError` naming
-    the part that is not ``name=number``."""
-    parameters = {}
-    for part in text.split(","):
-        name, equals, value = part.partition("=")
-        try:
-            parameters[name.strip()] = float(value)
-        except ValueError:
-            equals = ""
-        if not equals or not name.strip():
-            raise NfmpError(f"--scene {text!r}: {part!r} is not name=number (e.g. --scene x=0.7,y=0.1)")
-    return parameters
 
 
 def _run_execute(args: argparse.Namespace, predict_run: PredictRun | None) -> int:
