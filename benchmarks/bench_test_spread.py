@@ -14,7 +14,7 @@ mean error of a side's expert to its matched mode and the least to the other mod
 error, mm; ``surface-mixture``: the largest weight error and motion error, deg, of TTO on known mixtures) with
 every seed and thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood own-demo plugin grouped implicit surface-volume surface-mixture]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood ood-foreign own-demo plugin grouped implicit surface-volume surface-mixture]
 """
 
 from __future__ import annotations
@@ -91,6 +91,17 @@ def ood_ratios(seed: int, train_set, test_set, folder: Path) -> tuple[float, flo
     return float(ratio[: len(scenes)].max()), float(ratio[len(scenes) :].min())
 
 
+def foreign_ratios(seed: int, train_set, test_set, folder: Path) -> tuple[float, float]:
+    """test_ood's foreign-pixel test: the judged error of the scene with a green patch / the plain scene's, and the
+    distracted scene's full error / the plain scene's judged error."""
+    plain = render_scene(0.3, 0.6)
+    foreign = plain.copy()
+    foreign[2:5, 26:29] = (20, 230, 40)
+    result = predict(load_run(small_nfmp_run(seed, train_set, folder)), [plain, foreign])
+    judged, full = result.verdict.error, result.tto.reconstruction_error
+    return float(judged[1] / judged[0]), float(full[1] / judged[0])
+
+
 def own_demo_numbers(seed: int, train_set, folder: Path) -> tuple[float, float]:
     """test_tto's field TTO on the training scenes of the small NFMP model: how many of the 9 find their own demo
     (largest weight), and the 8th smallest joint error (deg) of their motions to their own demos (the test lets
@@ -133,7 +144,8 @@ def surface_errors(case: str, seed: int, folder: Path) -> tuple[float, float]:
 
 LIMITS = {
     "nfmp": "NFMP deg / ratio to nearest < 0.75",
-    "ood": "unseen error / bound <= 1 / blank or noise error / bound > 3",
+    "ood": "unseen error / bound <= 1 / blank or noise error / bound > 1.3",
+    "ood-foreign": "judged error with a foreign patch / plain < 1.2 / full error / plain > 1.2",
     "own-demo": "own demo found >= 8 of 9 / 8th smallest error < 2.0 deg",
     "plugin": "end-point error < 0.06 / motion loss < 1e-3",
     "grouped": "to the mean < 0.04 / to the first > 0.06",
@@ -147,7 +159,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "own-demo", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "ood-foreign", "own-demo", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture"])
     args = parser.parse_args()
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
@@ -165,6 +177,8 @@ def main() -> None:
                         values.append(nfmp_ratio(seed, train_set, test_set, Path(folder)))
                     elif case == "ood":
                         values.append(ood_ratios(seed, train_set, test_set, Path(folder)))
+                    elif case == "ood-foreign":
+                        values.append(foreign_ratios(seed, train_set, test_set, Path(folder)))
                     elif case == "own-demo":
                         values.append(own_demo_numbers(seed, train_set, Path(folder)))
                     elif case == "plugin":

@@ -45,9 +45,8 @@ def test_unseen_grid_scenes_pass_and_blank_or_noise_images_are_flagged(trained_r
     assert result.verdict.error_bound == trained_run.calibration.error.bound
     assert result.in_distribution[: len(scenes)].all(), result.tto.reconstruction_error
     assert not result.in_distribution[len(scenes) :].any(), result.tto.reconstruction_error[len(scenes) :]
-    # over seeds 0-4 and 1-2 threads (benchmarks/bench_test_spread.py --cases ood, measured at margin 1.25): unseen
-    # scenes at most 0.70 of the largest leave-one-out error, blank and noise at least 6.9 times it (1.7 times the
-    # bound at the image margin 4)
+    # over seeds 0-2 and 1-2 threads at the image margin 4 (benchmarks/bench_test_spread.py --cases ood): unseen
+    # scenes at most 0.14 of the bound, blank and noise at least 1.73 times it
     assert result.tto.reconstruction_error[len(scenes) :].min() > 1.3 * result.verdict.error_bound
     assert (result.verdict.novelty[: len(scenes)] == 0).all()
 
@@ -161,8 +160,9 @@ def test_an_object_of_a_colour_of_its_own_leaves_the_error_and_a_known_colour_do
     result = predict(trained_run, [plain, foreign, known])
     judged, full, novelty = result.verdict.error, result.tto.reconstruction_error, result.verdict.novelty
     assert judged[0] == full[0] and judged[2] == full[2] and judged[1] < full[1]
-    # measured: judged 1.2 times the plain scene's (the blend reads the blurred patch a little), full 2.2 times
-    assert judged[1] < 1.5 * judged[0] < full[1]
+    # over seeds 0-2 and 1-2 threads (benchmarks/bench_test_spread.py --cases ood-foreign): judged 0.91-1.04 times
+    # the plain scene's judged error, full 1.34-2.00 times it
+    assert judged[1] < 1.2 * judged[0] < full[1]
     assert novelty[2] == pytest.approx(2 * novelty[1]) and novelty[1] < support.limit < novelty[2]
     assert result.in_distribution.tolist() == [True, True, False]
 
