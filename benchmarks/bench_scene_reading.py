@@ -15,6 +15,8 @@ readings (convex weights ``(M, N)`` on the N training demos):
                  (m task parameters: a grid cell's corners), the others at weight 0
   blend-field    ``blend``'s weights refined by the paper's field objective (``tto.objective=field`` warm-started
                  there, 75 Adam steps)
+  centroid       ``tto.objective=centroid``: the nearest convex combination of the training images whose centroids
+                 of changed pixels average to the scene's (:mod:`nfmp.scenes.centroid`)
 motions:
   tool-blend     the demonstrations' own tool poses blended with the weights (no network: the reading alone)
   decoded        the motion field decoded at the weights' embedding (what ``nfmp predict`` does), in the run's
@@ -64,6 +66,7 @@ def grid_weights(train: np.ndarray, queries: np.ndarray) -> np.ndarray:
 def score(bench: Path, task: str, seed: int, blurs: tuple[float, ...]) -> list[dict]:
     """Every (set, reading, motion) of one seed's run: joint error and simulated success."""
     torch.set_num_threads(1)
+    from nfmp.blend import blend_basis, blend_weights
     from nfmp.data import load_dataset
     from nfmp.kinematics.tool_space import JointMotion, ToolSpace
     from nfmp.metrics import joint_error
@@ -73,7 +76,7 @@ def score(bench: Path, task: str, seed: int, blurs: tuple[float, ...]) -> list[d
     from nfmp.sim.execute import execute_trajectories
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
-    from nfmp.tto import blend_basis, blend_weights, test_time_optimise
+    from nfmp.tto import test_time_optimise
 
     run = load_run(bench / "runs" / task / "nfmp" / f"seed_{seed}")
     train = load_dataset(bench / "data" / task / "train_3")
@@ -88,8 +91,9 @@ def score(bench: Path, task: str, seed: int, blurs: tuple[float, ...]) -> list[d
 
     codes = run.model.embeddings.detach()
     vertex_tools = best_trajectories(decode_motion(run.model, codes, 100)[0])  # (N, T, 9)
-    blend = run.config.tto
+    blend = dataclasses.replace(run.config.tto, objective="blend")
     training_scenes = SceneBatch(run.modality, train.scene_list())
+    centroid_reading = run.modality.fit_centroid_reading(train.scene_list())
     near = 2 ** len(train.task_parameter_names)
     world = World(get_task(task).robot_config())
     records = []
@@ -113,6 +117,7 @@ def score(bench: Path, task: str, seed: int, blurs: tuple[float, ...]) -> list[d
                 "blend": default,
                 "blend-near": np.stack([nearest(target) for target in targets]),
                 "blend-field": test_time_optimise(run.model, batch, field, start_weights=default).weights,
+                "centroid": test_time_optimise(run.model, batch, dataclasses.replace(blend, objective="centroid"), reading=centroid_reading).weights,
             }
             for blur in blurs:
                 blurred = dataclasses.replace(blend, blur=blur)

@@ -5,8 +5,10 @@ inference override still holds one).
 - ``train.final_lr_fraction``: :data:`AUTO_FINAL_LR_FRACTION` for explicit motion from RGB images, 1 (constant
   learning rates) otherwise;
 - ``tto.objective``: ``blend`` where the scene modality is :attr:`nfmp.scenes.SceneModality.blendable` (RGB
-  images), ``field`` otherwise;
-- ``tto.motion``: ``vertices`` for the ``blend`` objective with the explicit motion field, ``embedding`` otherwise;
+  images), ``field`` otherwise; before that, training takes ``centroid`` for the explicit motion field on images
+  where one object moved (:func:`with_data_objective`);
+- ``tto.motion``: ``vertices`` for the ``blend`` and ``centroid`` objectives with the explicit motion field,
+  ``embedding`` otherwise;
 - ``tto.blur``: :data:`AUTO_BLUR` of that motion;
 - ``motion_space`` of every method that has one (:func:`resolved_motion_space`): ``tool`` for a dataset with a
   robot description, ``recorded`` otherwise.
@@ -21,6 +23,7 @@ from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
 from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.scenes import SCENE_MODALITIES
+from nfmp.scenes.centroid import CentroidReading
 
 AUTO_FINAL_LR_FRACTION = 0.1
 """``train.final_lr_fraction`` where ``auto`` chooses the decay: explicit motion from RGB images. Tasks A and B
@@ -28,6 +31,10 @@ AUTO_FINAL_LR_FRACTION = 0.1
 spike; on the two-way implicit test it widened the spread (one of six runs 0.45 rad against at most 0.29 with
 constant rates), and the surface and implicit benchmarks were not measured with it, so those keep constant rates."""
 
+
+GRID_OBJECTIVES = ("blend", "centroid")
+"""The test-time objectives that read a scene on its pixel grid (RGB images), and whose weights ``tto.motion``
+``vertices`` blends the training motions with."""
 
 AUTO_BLUR = {"vertices": 0.16, "embedding": 0.08}
 """``tto.blur`` where ``auto`` chooses it, by ``tto.motion``. With the vertex blend in tool space 0.16 of the image
@@ -52,13 +59,37 @@ def resolved_config(config: Config, scene_modality: str) -> Config:
         train = dataclasses.replace(train, final_lr_fraction=AUTO_FINAL_LR_FRACTION if measured else 1.0)
     if tto.objective == AUTO:
         tto = dataclasses.replace(tto, objective="blend" if modality.blendable else "field")
-    elif tto.objective == "blend":
+    elif tto.objective in GRID_OBJECTIVES:
         modality.require_blendable()
     if tto.motion == AUTO:
-        tto = dataclasses.replace(tto, motion="vertices" if tto.objective == "blend" and config.model.motion.name == "explicit" else "embedding")
+        explicit = config.model.motion.name == "explicit"
+        tto = dataclasses.replace(tto, motion="vertices" if tto.objective in GRID_OBJECTIVES and explicit else "embedding")
     if tto.blur == AUTO:
         tto = dataclasses.replace(tto, blur=AUTO_BLUR[tto.motion])
     return config.replace(model=dataclasses.replace(config.model, scene=scene), train=train, tto=tto)
+
+
+def with_data_objective(config: Config, scene_modality: str, reading: CentroidReading | None) -> Config:
+    """``config`` with an ``auto`` ``tto.objective`` chosen from the training scenes where they decide it: ``centroid``
+    for the explicit motion field on blendable scenes (RGB images) of the modality named ``scene_modality`` where
+    every training image changed in one patch (``reading``, :attr:`CentroidReading.one_object`: one object moved);
+    otherwise unchanged (:func:`resolved_config` resolves it). Where the changed pixels form several patches (a
+    wall growing while another moves) their centroid mixes them, and the blend reads the scene better; the implicit
+    field keeps the ``blend`` its multi-valued benchmark was measured with (BENCHMARKS.md, "Reading the scene by its
+    centroid")."""
+    modality = SCENE_MODALITIES.lookup(scene_modality)
+    chosen = config.tto.objective == AUTO and modality.blendable and config.model.motion.name == "explicit"
+    if not chosen or reading is None or not reading.one_object:
+        return config
+    return config.replace(tto=dataclasses.replace(config.tto, objective="centroid"))
+
+
+def resolved_for_training(config: Config, dataset: DemonstrationSet) -> tuple[Config, CentroidReading | None]:
+    """``config`` resolved for training on ``dataset`` (:func:`with_data_objective`, then :func:`resolved_config`),
+    and the training scenes' centroid reading it was chosen with (``None`` where the modality has none or the scenes
+    give none)."""
+    reading = SCENE_MODALITIES.lookup(dataset.scene_modality)().fit_centroid_reading(dataset.scene_list())
+    return resolved_config(with_data_objective(config, dataset.scene_modality, reading), dataset.scene_modality), reading
 
 
 def resolved_motion_space(requested: str, dataset: DemonstrationSet) -> str:

@@ -22,11 +22,17 @@ from nfmp.ood import Calibration, SceneErrorBound, without_calibration
 from nfmp.predict import TrainedRun
 from nfmp.runs import read_run, write_run
 from nfmp.scenes.batch import SceneBatch
+from nfmp.scenes.centroid import CentroidReading
 from nfmp.tto import test_time_optimise
 
 
 def calibrate(
-    model: NFMP, scenes: Sequence[Any], tto: TTOConfig, margin: float | None = None, novelty_limit: float | None = None
+    model: NFMP,
+    scenes: Sequence[Any],
+    tto: TTOConfig,
+    margin: float | None = None,
+    novelty_limit: float | None = None,
+    reading: CentroidReading | None = None,
 ) -> Calibration | None:
     """Leave-one-out TTO of the N training ``scenes`` (observations of the model's scene modality, in training
     order) on ``model`` with the bound's ``margin`` (``None``: the modality's
@@ -34,7 +40,8 @@ def calibrate(
     ``None`` for the modality's default); ``None`` with fewer than two distinct training scenes (nothing to leave one out from).
 
     A scene is left out together with every training scene identical to it (the same scene recorded with several
-    right motions, one demo each): otherwise its twin would explain it exactly and tighten the bound."""
+    right motions, one demo each): otherwise its twin would explain it exactly and tighten the bound. ``reading``:
+    the training scenes' centroids, for the ``centroid`` objective (fitted from ``scenes`` when ``None``)."""
     if len(scenes) < 2:
         return None
     modality = model.scene_modality
@@ -44,7 +51,9 @@ def calibrate(
     if all(len(group) == len(scenes) for group in twins):
         return None
     tto = dataclasses.replace(tto, starts=min(tto.starts, len(scenes) - max(len(group) for group in twins)))
-    result = test_time_optimise(model, batch, tto, leave_out=twins)
+    if reading is None and tto.objective == "centroid":
+        reading = modality.fit_centroid_reading(scenes)
+    result = test_time_optimise(model, batch, tto, leave_out=twins, reading=reading)
     margin = modality.error_margin if margin is None else float(margin)
     return Calibration(SceneErrorBound(tuple(float(e) for e in result.reconstruction_error), margin), support)
 
@@ -62,7 +71,7 @@ def calibrate_run(
     if [d.name for d in dataset.demos] != run.dataset.demo_names:
         raise ConfigError(f"the dataset's demos are not the ones {weights} was trained on (names or order differ)")
     run.modality.check_compatible(dataset.scene_list(), run.dataset.scene_signature, "training scene")
-    calibration = calibrate(run.model, dataset.scene_list(), run.config.tto, margin, novelty_limit)
+    calibration = calibrate(run.model, dataset.scene_list(), run.config.tto, margin, novelty_limit, run.reading)
     if calibration is None:
         raise ConfigError(f"{weights} was trained on a single scene: there is nothing to leave one out from")
     extra, entries = calibration.to_state()

@@ -187,7 +187,7 @@ class TrainConfig:
 
 
 TTO_INITS = ("uniform", "best-demo")
-TTO_OBJECTIVES = ("auto", "field", "blend")
+TTO_OBJECTIVES = ("auto", "field", "blend", "centroid")
 TTO_MOTIONS = ("auto", "embedding", "vertices")
 
 
@@ -208,15 +208,17 @@ class TTOConfig:
     standard deviation ``blur`` (in the scene's normalised coordinates: a share of the image side), solved exactly
     (non-negative least squares); the motion is then decoded at those weights' embedding as with ``field``. A
     box between two training positions is not drawn by any hull embedding, nor by a blend of sharp renders, but
-    a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``blend``
-    needs scenes on one grid (RGB images); ``auto`` (the default) is resolved at training
-    (:func:`nfmp.auto.resolved_config`): ``blend`` for them and ``field`` otherwise.
+    a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``centroid``:
+    the nearest convex weights whose training images' centroids of changed pixels average to the scene's
+    (:mod:`nfmp.scenes.centroid`), exact where the blend leans towards the nearest demo. Both need RGB images;
+    ``auto`` (the default, :func:`nfmp.auto.resolved_config`): ``centroid`` for the explicit motion field where one
+    object moved in every training image (:func:`nfmp.auto.with_data_objective`), else ``blend``; ``field`` otherwise.
 
     ``motion`` is how the motion follows from the weights ``w``: ``embedding`` (the paper's) decodes the motion
     field at the hull embedding ``w · Z``; ``vertices`` decodes it at every training embedding and blends those
     motions with ``w``, as the ``blend`` objective blends their scenes, so that the motion is as linear between the
     demonstrations as the scene's explanation (single-valued motion fields only). ``auto``: ``vertices`` for the
-    ``blend`` objective with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is
+    ``blend`` and ``centroid`` objectives with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is
     :data:`nfmp.auto.AUTO_BLUR` of the resolved ``motion``.
     """
 

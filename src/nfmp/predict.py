@@ -29,6 +29,7 @@ from nfmp.ood import Calibration, Verdict
 from nfmp.runs import read_run
 from nfmp.scenes import SceneModality
 from nfmp.scenes.batch import SceneBatch
+from nfmp.scenes.centroid import CentroidReading
 from nfmp.tto import TTOResult, scene_reconstruction_error, test_time_optimise
 
 
@@ -46,6 +47,8 @@ class TrainedRun:
             calibration, or trained on a single scene; ``nfmp calibrate`` adds it).
         tool_space: for a run whose motion field learned tool poses, their kinematics (:meth:`ToolSpace.joint_motion`
             turns :func:`predict`'s tool paths into joints); ``None`` for one that learned the dataset's columns.
+        reading: the training scenes' centroids, for the ``centroid`` objective of test-time optimisation
+            (:class:`nfmp.scenes.centroid.CentroidReading`); ``None`` for a run that has none.
     """
 
     model: NFMP
@@ -54,6 +57,7 @@ class TrainedRun:
     path: Path
     calibration: Calibration | None = None
     tool_space: ToolSpace | None = None
+    reading: CentroidReading | None = None
 
     @classmethod
     def restore(cls, tensors: dict[str, torch.Tensor], meta: dict, path: Path, device: str = "cpu") -> TrainedRun:
@@ -76,7 +80,8 @@ class TrainedRun:
         load_module_state(model, tensors, "model.", str(path))
         model.eval().requires_grad_(False)
         calibration = Calibration.from_state(tensors, meta, model.scene_modality, str(path))
-        return cls(model.to(resolve_device(device)), config, dataset, path, calibration, tool_space)
+        reading = CentroidReading.from_state(tensors, meta, str(path))
+        return cls(model.to(resolve_device(device)), config, dataset, path, calibration, tool_space, reading)
 
     @property
     def modality(self) -> SceneModality:
@@ -137,7 +142,7 @@ def predict(
     run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
     batch = SceneBatch(run.modality, scenes)
     tto = run.config.tto if tto is None else resolved_config(run.config.replace(tto=tto), run.modality.name).tto
-    result = test_time_optimise(run.model, batch, tto, show_progress=show_progress)
+    result = test_time_optimise(run.model, batch, tto, show_progress=show_progress, reading=run.reading)
     return decoded_prediction(run, batch, result, steps, init, tto)
 
 

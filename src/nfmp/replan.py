@@ -12,12 +12,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from nfmp.blend import blend_basis
 from nfmp.data import DatasetSummary, load_dataset, read_scene_file
 from nfmp.errors import ConfigError, DatasetError
 from nfmp.kinematics.tool_space import JointMotion
 from nfmp.predict import Prediction, TrainedRun, decoded_prediction
 from nfmp.scenes.batch import SceneBatch
-from nfmp.tto import blend_basis, test_time_optimise
+from nfmp.tto import test_time_optimise
 
 
 @dataclass(frozen=True)
@@ -115,11 +116,11 @@ class Replanner:
         if run.config.tto.objective == "blend" and self._basis is None:
             self._basis = blend_basis(run.model, batch, run.config.tto)
         if self._weights is None:
-            result = test_time_optimise(run.model, batch, run.config.tto, basis=self._basis)
+            result = test_time_optimise(run.model, batch, run.config.tto, basis=self._basis, reading=run.reading)
         else:
             result = test_time_optimise(
                 run.model, batch, self.warm_tto, start_weights=self._weights, recheck=self.config.recheck,
-                error_samples=self.config.error_pixels, basis=self._basis,
+                error_samples=self.config.error_pixels, basis=self._basis, reading=run.reading,
             )
         self._weights = result.weights
         prediction = decoded_prediction(run, batch, result, self.time_steps)

@@ -28,8 +28,8 @@ MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 10
-"""10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
+RUN_VERSION = 11
+"""11: the ``centroid`` test-time objective and a run's ``centroid_reading``; 10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
 ``tool_space``, ``tto.motion``; 9: ``model.scene`` / ``model.motion`` sections of the named modalities, ``model.motion_field``, ``auto``
 spelled as such; 8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
 ``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config

@@ -20,13 +20,13 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from nfmp.auto import resolved_config, resolved_tool_space
+from nfmp.auto import resolved_for_training, resolved_tool_space
 from nfmp.calibration import calibrate
 from nfmp.checkpoint import load_module_state, save_checkpoint
 from nfmp.config import Config
 from nfmp.data import DatasetSummary, DemonstrationSet
 from nfmp.device import precision_context, resolve_device
-from nfmp.errors import CheckpointError
+from nfmp.errors import CheckpointError, ConfigError
 from nfmp.model import NFMP, ModelSpec
 from nfmp.ood import Calibration, calibration_state
 from nfmp.runs import (
@@ -40,6 +40,7 @@ from nfmp.runs import (
     write_run_json,
 )
 from nfmp.scenes import SCENE_MODALITIES, SceneBank
+from nfmp.scenes.centroid import reading_state
 
 
 @dataclass
@@ -84,7 +85,14 @@ class Trainer:
         dataset.validate("training dataset")
         if len(dataset) == 1:
             warnings.warn("the training dataset has one scene: test-time optimisation can only return its motion", stacklevel=2)
-        config = resolved_config(config, dataset.scene_modality)
+        config, self.reading = resolved_for_training(config, dataset)
+        """The training scenes' centroids (:class:`nfmp.scenes.centroid.CentroidReading`), kept by the run; ``None``
+        for a modality without them or scenes without a centroid."""
+        if config.tto.objective == "centroid" and self.reading is None:
+            raise ConfigError(
+                "tto.objective 'centroid' needs every training scene to differ from the others' pixelwise median somewhere (each has a centroid of "
+                "changed pixels); these do not: use 'blend' or 'auto'"
+            )
         self.dataset = dataset
         self.config = config
         self.run_dir = Path(run_dir)
@@ -221,12 +229,13 @@ class Trainer:
         write_run_json(self.run_dir, self.meta)
 
     def save_model(self, calibration: Calibration | None, training: dict) -> None:
-        """Write the final weights (no optimiser state), their out-of-distribution ``calibration`` (``None``: none)
-        and the ``training`` info (under ``"training"``) to ``model.safetensors``."""
+        """Write the final weights (no optimiser state), their out-of-distribution ``calibration`` (``None``: none),
+        the training scenes' centroid reading and the ``training`` info (under ``"training"``) to ``model.safetensors``."""
         extra, entries = calibration_state(calibration)
-        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()} | extra
+        centroid_tensors, centroid_entries = reading_state(self.reading)
+        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()} | extra | centroid_tensors
         meta = {**self.meta, "training": training, "kind": "model", "step": self.step, "schedule_steps": self.schedule_steps}
-        write_run(self.run_dir, tensors, meta | entries)
+        write_run(self.run_dir, tensors, meta | entries | centroid_entries)
 
     def save_state(self) -> None:
         """Write the full training state to ``checkpoint.safetensors``."""
@@ -277,7 +286,7 @@ def train(
     trainer = Trainer(dataset, config, run_dir, device)
     result = trainer.run(resume=resume, show_progress=show_progress)  # to the last step: the run is complete
     model = trainer.model.eval()
-    calibration = calibrate(model, trainer.dataset.scene_list(), trainer.config.tto)
+    scenes = trainer.dataset.scene_list()
     result.training = {
         "steps": result.steps,
         "best_step": result.steps,  # NFMP keeps its last weights
@@ -286,6 +295,7 @@ def train(
         "seed": trainer.config.train.seed,
         "device": device,
     }
+    calibration = calibrate(model, scenes, trainer.config.tto, reading=trainer.reading)
     trainer.save_model(calibration, result.training)
     return result
 

@@ -10,6 +10,9 @@ TTO freezes the networks and, for each new scene, finds convex weights ``w (N_tr
   place in the input.
 - ``blend``: the exact convex blend of the training embeddings' rendered scenes closest to the scene's blurred
   image (non-negative least squares, :func:`blend_weights`), for modalities on one grid (RGB images).
+- ``centroid``: the nearest convex combination of the training scenes whose centroids of changed pixels average to
+  the scene's (:class:`nfmp.scenes.centroid.CentroidReading`, kept by the run), RGB images too; a scene with no
+  changed pixel is read by the blend.
 
 The scenes come as a :class:`nfmp.scenes.batch.SceneBatch` (or a plain sequence, made into one), encoded once.
 """
@@ -23,9 +26,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.optimize import nnls
 from tqdm.auto import tqdm
 
+from nfmp.blend import blend_basis, blend_weights
 from nfmp.config import AUTO, TTOConfig
 from nfmp.device import precision_context
 from nfmp.errors import ConfigError
@@ -33,16 +36,11 @@ from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP
 from nfmp.scenes import SceneBank
 from nfmp.scenes.batch import SceneBatch
+from nfmp.scenes.centroid import CentroidReading
 
 WARM_START_FLOOR = 1e-6
 """Smallest weight a warm start (:func:`test_time_optimise` ``start_weights``) keeps: its logit is log(1e-6) =
 -13.8, where a zero weight would be -inf and could never grow back."""
-
-BLEND_SUM_WEIGHT = 10.0
-"""Weight of the sum-to-one row of the blend's non-negative least squares, relative to the mean norm of the
-basis' columns: a weight sum off by 1 % costs as much as a tenth of a whole scene left unexplained, so the
-solution sums to 1 within about 1e-4 before it is normalised."""
-
 
 @dataclass
 class TTOResult:
@@ -76,6 +74,7 @@ def test_time_optimise(
     recheck: bool = False,
     error_samples: int = 0,
     basis: torch.Tensor | None = None,
+    reading: CentroidReading | None = None,
 ) -> TTOResult:
     """Find convex-hull embeddings for M ``scenes`` (a batch, or observations of the model's scene modality) by
     minimising the scene loss alone.
@@ -94,11 +93,13 @@ def test_time_optimise(
     generator) instead of computing it over every sample: the full-image error of a 128 x 128 scene costs more
     than a few re-planning steps.
 
-    ``config.objective`` is ``field`` or ``blend`` (``auto`` is resolved when a run is trained or read,
-    :func:`nfmp.auto.resolved_config`, and refused here). With ``blend`` the weights are the exact solution of the blend objective (:func:`blend_weights`) on
-    ``basis`` (:func:`blend_basis`; computed here when ``None``): no steps, no samples, so ``start_weights`` and
-    ``recheck`` do not change them (every scene counts as warm) and ``loss_history`` has one row, the blend
-    objective at the solution.
+    ``config.objective`` is ``field``, ``blend`` or ``centroid`` (``auto`` is resolved when a run is trained or
+    read, :func:`nfmp.auto.resolved_config`, and refused here). With ``blend`` the weights are the exact solution
+    of the blend objective (:func:`blend_weights`) on ``basis`` (:func:`blend_basis`; computed here when ``None``):
+    no steps, no samples, so ``start_weights`` and ``recheck`` do not change them (every scene counts as warm) and
+    ``loss_history`` has one row, the blend objective at the solution. ``centroid`` likewise, from the training
+    scenes' ``reading`` (required; :meth:`CentroidReading.weights`), its loss the squared distance of the
+    centroids (shares of the image); a scene without a centroid takes the blend's weights on ``basis``.
     """
     batch = SceneBatch.of(model.scene_modality, scenes)
     if error_samples < 0:
@@ -113,7 +114,14 @@ def test_time_optimise(
     if config.starts > len(model.embeddings) - left:
         raise ConfigError(f"tto.starts is {config.starts} but the model has only {len(model.embeddings) - left} training scenes to start from")
     if config.objective == AUTO:
-        raise ConfigError("tto.objective 'auto' is resolved when a run is trained or read (nfmp.auto.resolved_config); give 'field' or 'blend'")
+        raise ConfigError("tto.objective 'auto' is resolved when a run is trained or read (nfmp.auto.resolved_config); give 'field', 'blend' or 'centroid'")
+    if config.objective == "centroid":
+        if reading is None:
+            raise ConfigError(
+                "tto.objective 'centroid' needs the training scenes' centroids, which this run does not keep (trained before nfmp had them, "
+                "or on scenes without one): use 'blend', or retrain"
+            )
+        return _centroid_optimise(model, batch, config, reading, basis, leave_out, start_logits is not None, error_samples)
     if config.objective == "blend":
         if basis is None:
             basis = blend_basis(model, batch, config)
@@ -208,41 +216,6 @@ def _optimise_batch(
     return TTOResult(weights[best].cpu().numpy(), embeddings[best], errors[best], history[:, best], None if start_logits is None else warm)
 
 
-def blend_basis(model: NFMP, scenes: SceneBatch, config: TTOConfig) -> torch.Tensor:
-    """The ``blend`` objective's basis ``(N_train, F)`` float64: each training embedding's scene, rendered on the
-    whole sample grid of the first of ``scenes`` (any scene the model takes) and turned into features by
-    ``modality.blend_features`` (blur ``config.blur``). Computed once per model and scene size, and reused for
-    every scene (:class:`nfmp.replan.Replanner` keeps it)."""
-    modality = scenes.modality
-    modality.require_blendable()
-    codes = model.embeddings.detach()
-    coords, _ = scenes.bank.everything(0)
-    with torch.no_grad(), precision_context(codes.device, config.precision, "tto.precision")():
-        values = torch.cat([_render(model, coords.to(codes.device), code[None]) for code in codes])
-    return modality.blend_features(values.float(), scenes.signature, config.blur).double().cpu()
-
-
-def _render(model: NFMP, coords: torch.Tensor, embedding: torch.Tensor, chunk: int = 16384) -> torch.Tensor:
-    """The scene field at ``coords (1, P, d)`` for one ``embedding (1, k)``: ``(1, P, c)``, ``chunk`` samples at a time."""
-    return torch.cat([model.scene(coords[:, start : start + chunk], embedding)[0] for start in range(0, coords.shape[1], chunk)], dim=1)
-
-
-def blend_weights(basis: np.ndarray, target: np.ndarray, allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-    """Convex weights ``(N,)`` whose blend of ``basis (N, F)`` rows is closest to ``target (F,)`` in least
-    squares, only the ``allowed (N,)`` rows taking weight (default all), and the mean squared error of that blend.
-
-    Non-negative least squares (Lawson-Hanson, exact) with the sum-to-one constraint as an extra row of weight
-    :data:`BLEND_SUM_WEIGHT`, then normalised.
-    """
-    allowed = np.ones(len(basis), bool) if allowed is None else np.asarray(allowed, bool)
-    columns = basis[allowed].T
-    row = BLEND_SUM_WEIGHT * float(np.linalg.norm(columns, axis=0).mean())
-    solution, _ = nnls(np.vstack([columns, np.full((1, columns.shape[1]), row)]), np.append(target, row), maxiter=50 * columns.shape[1])
-    weights = np.zeros(len(basis))
-    weights[allowed] = solution / solution.sum() if solution.sum() > 0 else 1.0 / allowed.sum()
-    return weights, float(((weights @ basis - target) ** 2).mean())
-
-
 def _blend_optimise(
     model: NFMP,
     batch: SceneBatch,
@@ -255,7 +228,6 @@ def _blend_optimise(
     """:func:`test_time_optimise` with the ``blend`` objective, one scene at a time (each result is its own)."""
     if basis.shape[0] != len(model.embeddings):
         raise ConfigError(f"the blend basis has {basis.shape[0]} rows but the model has {len(model.embeddings)} training embeddings")
-    device = model.embeddings.device
     rows, losses = [], []
     for index, target in enumerate(batch.blend_targets(config.blur)):
         allowed = np.ones(len(basis), bool)
@@ -264,12 +236,51 @@ def _blend_optimise(
         weights, loss = blend_weights(basis.numpy(), target, allowed)
         rows.append(weights)
         losses.append(loss)
-    weights = torch.from_numpy(np.stack(rows)).float().to(device)
+    return _solved(model, batch, config, np.stack(rows), losses, warm_started, error_samples)
+
+
+def _centroid_optimise(
+    model: NFMP,
+    batch: SceneBatch,
+    config: TTOConfig,
+    reading: CentroidReading,
+    basis: torch.Tensor | None,
+    leave_out: Sequence[np.ndarray] | None,
+    warm_started: bool,
+    error_samples: int,
+) -> TTOResult:
+    """:func:`test_time_optimise` with the ``centroid`` objective, one scene at a time; scenes without a centroid
+    by the blend (its ``basis`` rendered only if one needs it)."""
+    if len(reading.centroids) != len(model.embeddings):
+        raise ConfigError(f"the centroid reading has {len(reading.centroids)} training scenes but the model has {len(model.embeddings)} training embeddings")
+    centroids = reading.scene_centroids(batch.stacked)
+    rows, losses = [], []
+    for index, centroid in enumerate(centroids):
+        allowed = np.ones(len(reading.centroids), bool)
+        if leave_out is not None:
+            allowed[leave_out[index]] = False
+        if np.isnan(centroid).any():
+            basis = blend_basis(model, batch, config) if basis is None else basis
+            weights, loss = blend_weights(basis.numpy(), batch.blend_targets(config.blur)[index], allowed)
+        else:
+            weights, loss = reading.weights(centroid, allowed)
+        rows.append(weights)
+        losses.append(loss)
+    return _solved(model, batch, config, np.stack(rows), losses, warm_started, error_samples)
+
+
+def _solved(
+    model: NFMP, batch: SceneBatch, config: TTOConfig, weights: np.ndarray, losses: list[float], warm_started: bool, error_samples: int
+) -> TTOResult:
+    """The result of an exactly solved objective: ``weights (M, N_train)`` and each scene's objective ``losses``,
+    with the embeddings and reconstruction errors they give."""
+    device = model.embeddings.device
+    rows = torch.from_numpy(weights).float().to(device)
     codes = model.embeddings.detach()
-    embeddings = torch.cat([row[None] @ codes for row in weights])  # one row at a time, as _hull_embeddings
+    embeddings = torch.cat([row[None] @ codes for row in rows])  # one row at a time, as _hull_embeddings
     scenes = torch.arange(len(batch), device=device)
     errors = _final_errors(model, batch.bank_on(device), scenes, embeddings, config, batch.digests, error_samples)
-    return TTOResult(weights.cpu().numpy(), embeddings, errors, np.array([losses]), np.ones(len(batch), bool) if warm_started else None)
+    return TTOResult(rows.cpu().numpy(), embeddings, errors, np.array([losses]), np.ones(len(batch), bool) if warm_started else None)
 
 
 def _final_errors(

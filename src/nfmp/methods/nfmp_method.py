@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from nfmp.auto import resolved_config
+from nfmp.auto import resolved_config, resolved_for_training
 from nfmp.config import PRESETS, Config, with_overrides
 from nfmp.data import DemonstrationSet
 from nfmp.device import precision_context, resolve_device
@@ -27,6 +27,7 @@ from nfmp.methods.base import Method, register
 from nfmp.methods.prediction import MethodPrediction
 from nfmp.ood import calibration_state
 from nfmp.predict import TrainedRun, load_run, predict, render_scenes
+from nfmp.scenes.centroid import reading_state
 from nfmp.train import train
 
 
@@ -83,9 +84,9 @@ class NFMPMethod(Method):
         return NFMPMethod(self.config.replace(train=dataclasses.replace(self.config.train, steps=steps)))
 
     def fit_key(self, dataset: DemonstrationSet) -> dict:
-        """The config resolved for ``dataset`` (:func:`nfmp.auto.resolved_config`), without ``train.seed`` and with
+        """The config resolved for ``dataset`` (:func:`nfmp.auto.resolved_for_training`), without ``train.seed`` and with
         the demos a step actually trains (0 and anything above the dataset's size both mean all of them)."""
-        config = resolved_config(self.config, dataset.scene_modality)
+        config, _ = resolved_for_training(self.config, dataset)
         key = json.loads(json.dumps(dataclasses.asdict(config)))
         key["train"].pop("seed")
         key["train"]["demos_per_step"] = min(config.train.demos_per_step or len(dataset), len(dataset))
@@ -141,10 +142,12 @@ class NFMPMethod(Method):
             "kind": "model",
             "step": self.run.config.train.optimiser_steps(len(self.run.dataset.demo_names)),
             **calibration_state(self.run.calibration)[1],
+            **reading_state(self.run.reading)[1],
         }
 
     def _tensors(self) -> dict[str, torch.Tensor]:
-        return {f"model.{k}": v.cpu() for k, v in self.run.model.state_dict().items()} | calibration_state(self.run.calibration)[0]
+        tensors = {f"model.{k}": v.cpu() for k, v in self.run.model.state_dict().items()}
+        return tensors | calibration_state(self.run.calibration)[0] | reading_state(self.run.reading)[0]
 
     def _restore(self, tensors: dict[str, torch.Tensor], meta: dict, where: str) -> None:
         self.run = TrainedRun.restore(tensors, meta, Path(where))

@@ -49,9 +49,11 @@ class SceneModality(SceneCodec):
 
     @classmethod
     def require_blendable(cls) -> None:
-        """Refuse the ``blend`` TTO objective for a modality without :meth:`blend_features`."""
+        """Refuse the ``blend`` and ``centroid`` TTO objectives for a modality without :meth:`blend_features`."""
         if not cls.blendable:
-            raise ConfigError(f"tto.objective 'blend' needs scenes on one grid (rgb images); the {cls.name!r} scene modality has none: use 'field' or 'auto'")
+            raise ConfigError(
+                f"tto.objective 'blend' and 'centroid' need scenes on one grid (rgb images); the {cls.name!r} scene modality has none: use 'field' or 'auto'"
+            )
 
     @abstractmethod
     def bank(self, observations: Sequence[Any]) -> SceneBank:
@@ -84,6 +86,12 @@ class SceneModality(SceneCodec):
         """Where the training ``observations`` differ, to flag new scenes that changed elsewhere
         (:class:`SceneSupport`, with novelty ``limit``, ``None``: the modality's default); ``None`` (the default)
         if the modality has no such check."""
+        return None
+
+    def fit_centroid_reading(self, observations: Sequence[Any]) -> Any:
+        """The ``centroid`` objective's reading of the training ``observations``
+        (:class:`nfmp.scenes.centroid.CentroidReading`); ``None`` (the default) if the modality has none or they
+        give no centroid."""
         return None
 
     def restore_support(self, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> SceneSupport:

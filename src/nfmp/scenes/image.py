@@ -10,6 +10,7 @@ from torch.nn import functional
 
 from nfmp.codecs import ImageCodec
 from nfmp.scenes.base import FieldEvaluator, GridBank, SceneModality
+from nfmp.scenes.centroid import CentroidReading
 from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, IMAGE_ERROR_MARGIN, ImageSupport
 
 _RENDER_CHUNK = 16384
@@ -60,6 +61,10 @@ class RGBImageModality(ImageCodec, SceneModality):
     def fit_support(self, observations: Sequence[np.ndarray], limit: float | None = None) -> ImageSupport | None:
         """The colour range and demonstrated region of the training images (:class:`nfmp.scenes.image_support.ImageSupport`)."""
         return ImageSupport.fit(self.stack(observations), DEFAULT_NOVELTY_LIMIT if limit is None else limit)
+
+    def fit_centroid_reading(self, observations: Sequence[np.ndarray]) -> CentroidReading | None:
+        """The reference and centroids of the training images (:class:`nfmp.scenes.centroid.CentroidReading`)."""
+        return CentroidReading.fit(self.stack(observations))
 
     def restore_support(self, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
         return ImageSupport.from_state(tensors, meta, prefix, where)

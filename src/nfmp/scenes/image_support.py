@@ -126,7 +126,7 @@ class ImageSupport(SceneSupport):
         """The support of training ``images (N, H, W, 3)``; ``None`` when they never differ (nothing was demonstrated
         to move, so there is nothing to be new against)."""
         reference = np.round(np.median(images, axis=0)).astype(np.uint8)
-        changed = _changed(images, reference)
+        changed = changed_pixels(images, reference)
         if not changed.any():
             return None
         region = _filled_hull(changed.any(axis=0))
@@ -155,7 +155,7 @@ class ImageSupport(SceneSupport):
         side = max(1, round(SOLID * min(self.region.shape)))
         solid = ndimage.binary_opening(new & self.region, structure=np.ones((1, side, side), dtype=bool))
         new = solid | (new & ~self.region)
-        shortfall = np.maximum(self.least - _changed(images, self.reference).mean(axis=(1, 2)), 0.0)
+        shortfall = np.maximum(self.least - changed_pixels(images, self.reference).mean(axis=(1, 2)), 0.0)
         patches = []
         for mask, weight in zip(new, weights):
             labels, count = ndimage.label(mask, structure=_EIGHT_NEIGHBOURS)
@@ -206,7 +206,7 @@ def _in(bins: np.ndarray, images: np.ndarray) -> np.ndarray:
     return bins[tuple(np.moveaxis(np.asarray(images).astype(np.intp) // PALETTE_STEP, -1, 0))]
 
 
-def _changed(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
+def changed_pixels(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """``(N, H, W)`` bool: pixels of ``images (N, H, W, 3)`` with a colour off ``reference`` by more than the tolerance."""
     difference = np.abs(np.asarray(images, dtype=np.int16) - reference.astype(np.int16)).max(axis=-1)
     return difference > TOLERANCE * 255
