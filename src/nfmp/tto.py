@@ -11,8 +11,8 @@ TTO freezes the networks and, for each new scene, finds convex weights ``w (N_tr
 - ``blend``: the exact convex blend of the training embeddings' rendered scenes closest to the scene's blurred
   image (non-negative least squares, :func:`blend_weights`), for modalities on one grid (RGB images).
 - ``centroid``: the nearest convex combination of the training scenes whose centroids of changed pixels average to
-  the scene's (:class:`nfmp.scenes.centroid.CentroidReading`, kept by the run), RGB images too; a scene with no
-  changed pixel is read by the blend.
+  the scene's (:class:`nfmp.scenes.centroid.CentroidReading`, kept by the run), RGB images too; a scene whose
+  change is not one patch of a size the training scenes showed is read by the blend.
 
 The scenes come as a :class:`nfmp.scenes.batch.SceneBatch` (or a plain sequence, made into one), encoded once.
 """
@@ -41,6 +41,7 @@ from nfmp.scenes.centroid import CentroidReading
 WARM_START_FLOOR = 1e-6
 """Smallest weight a warm start (:func:`test_time_optimise` ``start_weights``) keeps: its logit is log(1e-6) =
 -13.8, where a zero weight would be -inf and could never grow back."""
+
 
 @dataclass
 class TTOResult:
@@ -99,7 +100,7 @@ def test_time_optimise(
     no steps, no samples, so ``start_weights`` and ``recheck`` do not change them (every scene counts as warm) and
     ``loss_history`` has one row, the blend objective at the solution. ``centroid`` likewise, from the training
     scenes' ``reading`` (required; :meth:`CentroidReading.weights`), its loss the squared distance of the
-    centroids (shares of the image); a scene without a centroid takes the blend's weights on ``basis``.
+    centroids (shares of the image); a scene without a readable centroid takes the blend's weights on ``basis``.
     """
     batch = SceneBatch.of(model.scene_modality, scenes)
     if error_samples < 0:
