@@ -26,6 +26,9 @@ class CameraConfig:
         near: near clipping distance (m).
         far: far clipping distance (m).
         light_direction: direction ``(3,)`` towards the light, for TinyRenderer's diffuse shading.
+        light_colour: RGB gains ``(3,)`` of the light (white: 1, 1, 1; a colour temperature tints it).
+        light_ambient, light_diffuse, light_specular: TinyRenderer's shading coefficients (its defaults; scaled
+            together they make the light brighter or dimmer).
     """
 
     eye: tuple[float, float, float] = (1.9, 0.0, 1.75)
@@ -36,6 +39,10 @@ class CameraConfig:
     near: float = 0.1
     far: float = 5.0
     light_direction: tuple[float, float, float] = (0.6, 0.3, 1.0)
+    light_colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    light_ambient: float = 0.6
+    light_diffuse: float = 0.35
+    light_specular: float = 0.05
 
     def to_dict(self) -> dict:
         """JSON-serialisable settings (for dataset metadata)."""
@@ -45,7 +52,8 @@ class CameraConfig:
 def render(client, camera: CameraConfig) -> np.ndarray:
     """Render the current state of ``client``'s world: an ``(H, W, 3)`` uint8 RGB image, H = W = image_size.
 
-    TinyRenderer runs on the CPU and is deterministic: the same world state gives the same bytes.
+    TinyRenderer runs on the CPU and is deterministic: the same world state gives the same bytes. Every light
+    setting is passed on each call: TinyRenderer keeps the last one given otherwise.
     """
     view = client.computeViewMatrix(camera.eye, camera.target, camera.up)
     projection = client.computeProjectionMatrixFOV(camera.fov_deg, 1.0, camera.near, camera.far)
@@ -57,6 +65,10 @@ def render(client, camera: CameraConfig) -> np.ndarray:
         projectionMatrix=projection,
         renderer=client.ER_TINY_RENDERER,
         lightDirection=list(camera.light_direction),
+        lightColor=list(camera.light_colour),
+        lightAmbientCoeff=camera.light_ambient,
+        lightDiffuseCoeff=camera.light_diffuse,
+        lightSpecularCoeff=camera.light_specular,
         shadow=0,
         flags=client.ER_NO_SEGMENTATION_MASK,
     )

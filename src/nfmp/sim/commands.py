@@ -36,6 +36,8 @@ def register(subparsers, predict_run: PredictRun | None = None) -> None:
 
     Each parser's ``func`` default takes the parsed arguments and returns an exit code.
     """
+    from nfmp.sim.perturb import PERTURBATIONS
+
     generate = subparsers.add_parser(
         "generate",
         help="generate a simulated dataset of expert demonstrations",
@@ -64,6 +66,16 @@ def register(subparsers, predict_run: PredictRun | None = None) -> None:
     generate.add_argument("--image-size", type=int, default=128, help="scene image side in pixels (default 128)")
     generate.add_argument("--depth-noise", type=float, default=0.0, metavar="MM", help="Gaussian noise (standard deviation, mm) on every depth pixel (tilted-box; default 0)")
     generate.add_argument("--depth-dropout", type=float, default=0.0, metavar="SHARE", help="share of depth pixels left without a measurement (tilted-box; default 0)")
+    generate.add_argument(
+        "--perturb",
+        metavar="NAME=LEVEL,...",
+        help=(
+            "what a real camera adds, drawn per scene from --seed (default: none): "
+            + "; ".join(f"{p.name}= {p.description} ({p.unit}, {p.low:g}-{p.high:g})" for p in PERTURBATIONS.values())
+            + ". 'realistic' is light=0.3,camera=5,noise=3,jpeg=85,clutter=2 (tilted-box: depth-noise=3,depth-edge=0.05); "
+            "levels after it replace its own, e.g. realistic,noise=6"
+        ),
+    )
     generate.set_defaults(func=_run_generate)
 
     execute = subparsers.add_parser(
@@ -98,7 +110,15 @@ def _run_generate(args: argparse.Namespace) -> int:
             raise NfmpError("--step-mm is the step of a --sequence; give --sequence N too")
         if args.outside_range and not args.scenes:
             raise NfmpError("--outside-range accepts the parameters of --scene past the task's bounds; give --scene K=V,... too")
+        from nfmp.sim.perturb import Perturbations
+        from nfmp.sim.tasks import get_task
+
         scenes = None if args.scenes is None else [number_assignments(text, "--scene") for text in args.scenes]
+        perturbations = None
+        if args.perturb is not None:
+            task = get_task(args.task)
+            perturbations = Perturbations.parse(args.perturb, task.scene_modality)
+            perturbations.check_task(task)
         grid = None if any(option is not None for option in (args.random, args.named, args.sequence, scenes)) else args.grid
         dataset = generate(
             args.task,
@@ -117,6 +137,7 @@ def _run_generate(args: argparse.Namespace) -> int:
             image_size=args.image_size,
             depth_noise_mm=args.depth_noise,
             depth_dropout=args.depth_dropout,
+            perturbations=perturbations,
             progress=True,
         )
         print(f"wrote {len(dataset)} {args.task} demonstrations to {args.out}")

@@ -29,8 +29,9 @@ from nfmp.sim import assets
 from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
 from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
+from nfmp.sim.perturb import CLUTTER_STREAM, Perturbations, finish_image, perturbed_camera, perturbed_pose, place_clutter, pose_jitter, recolour
 from nfmp.sim.robot import ARM_JOINT_NAMES, TCP_LINK, arm_joint_limits, kinematic_urdf
-from nfmp.sim.tasks import Task, get_task
+from nfmp.sim.tasks import Scene, Task, get_task
 from nfmp.sim.world import World
 
 MAX_IMAGE_SIZE = 1024
@@ -87,6 +88,7 @@ def generate_dataset(
     distractors: int = 0,
     depth_noise_mm: float = 0.0,
     depth_dropout: float = 0.0,
+    perturbations: Perturbations | None = None,
     depth_views: dict[str, list] | None = None,
     world: World | None = None,
     progress: bool = False,
@@ -114,6 +116,10 @@ def generate_dataset(
         depth_noise_mm: Gaussian noise (standard deviation, mm) on every depth pixel of an ``sdf`` task, and
         depth_dropout: the share of its depth pixels left without a measurement; both drawn from ``seed`` and the
             scene's index, closer to a real sensor than the exact render.
+        perturbations: what a real camera adds (:mod:`nfmp.sim.perturb`: light, camera pose, image noise and
+            JPEG, colours, clutter; depth noise, edge dropout and pose error), drawn per scene from ``seed`` and
+            its index; recorded in ``metadata["perturbations"]`` (levels and units) and
+            ``metadata["perturbed_scenes"]`` (what each scene drew). One the task cannot apply is refused first.
         depth_views: a dict to fill with each demo's depth views (``{name: [DepthView, ...]}``, ``sdf`` tasks), what
             was fused into its scene (:func:`generate` writes them for ``nfmp fuse``).
         world: a world built for this task to reuse (its camera's image size is overridden).
@@ -126,7 +132,7 @@ def generate_dataset(
         demo's task parameters and the bounds.
 
     Raises:
-        ConfigError: unknown task, bad grid size, bad image size.
+        ConfigError: unknown task, bad grid size, bad image size, a perturbation the task cannot apply.
         ExpertError: the expert failed in some scene (IK out of reach, or its replay did not succeed).
     """
     task = get_task(task_name)
@@ -136,6 +142,11 @@ def generate_dataset(
         raise ConfigError(f"the number of distractors must be a whole number >= 0, got {distractors!r}")
     if not (np.isfinite(depth_noise_mm) and depth_noise_mm >= 0 and 0 <= depth_dropout < 1):
         raise ConfigError(f"depth noise must be >= 0 mm and depth dropout in [0, 1), got {depth_noise_mm} and {depth_dropout}")
+    perturbations = perturbations or Perturbations()
+    perturbations.check_task(task)
+    if depth_noise_mm > 0 and perturbations.depth_noise > 0:
+        raise ConfigError("--perturb depth-noise= and --depth-noise both set the depth noise; give one of them")
+    depth_noise_mm = depth_noise_mm or perturbations.depth_noise
     scenes = [task.validate(p, outside_range) for p in scene_parameters(task, grid, random, seed, named, sequence, step_mm, scenes)]
     rng = np.random.default_rng(seed)
     extras = [task.distractors(p, distractors, rng) if distractors else [] for p in scenes]
@@ -143,6 +154,7 @@ def generate_dataset(
     own_world = world is None
     world = world or World(task.robot_config(), camera)
     world.camera = camera
+    drawn: dict[str, dict] = {}
     try:
         items = enumerate(zip(scenes, extras))
         if progress:
@@ -150,13 +162,20 @@ def generate_dataset(
 
             items = tqdm(items, total=len(scenes), desc=f"generate {task.name}", unit="demo")
         home = home_joints(task, world.robot)
-        observe = _observer(task, world, depth_noise_mm, depth_dropout, seed, depth_views)
+        observe = _observer(task, world, depth_noise_mm, depth_dropout, seed, perturbations, drawn, depth_views)
         failures: dict[str, list[str]] = {}
-        demos = [
-            _demo(task, world, home, f"demo_{index:03d}", parameters, extra, observe, failures if outside_range else None)
-            for index, (parameters, extra) in items
-        ]
+        demos = []
+        for index, (parameters, extra) in items:
+            name = f"demo_{index:03d}"
+            if perturbations.clutter:
+                built = task.build_with(world, parameters, extra)
+                rng = perturbations.rng(seed, index, CLUTTER_STREAM)
+                extra = extras[index] = extra + place_clutter(task, world, parameters, list(built.bodies.values()), perturbations.clutter, rng, camera)
+            demos.append(_demo(task, world, home, name, parameters, extra, observe, failures if outside_range else None))
     finally:
+        if perturbations.colour:
+            recolour(world, [], None)
+        world.camera = camera
         if own_world:
             world.close()
     metadata = {
@@ -187,7 +206,10 @@ def generate_dataset(
         metadata["depth_noise_mm"], metadata["depth_dropout"] = float(depth_noise_mm), float(depth_dropout)
     if outside_range:
         metadata["expert_failures"] = failures
-    if distractors:
+    if perturbations.active:
+        metadata["perturbations"] = perturbations.to_dict()
+        metadata["perturbed_scenes"] = drawn
+    if any(extras):
         metadata["distractor_objects"] = {demo.name: [item.to_dict() for item in extra] for demo, extra in zip(demos, extras)}
     robot = None
     if task.motion_space == "position":
@@ -213,18 +235,55 @@ def generate_dataset(
     )
 
 
-def _observer(task: Task, world: World, noise_mm: float, dropout: float, seed: int, keep: dict[str, list] | None = None) -> Callable[[str], Any]:
-    """``demo name -> observation`` of the scene built in ``world`` now, in the task's scene modality (``keep``:
-    a dict that receives each demo's depth views)."""
+def _observer(
+    task: Task,
+    world: World,
+    noise_mm: float,
+    dropout: float,
+    seed: int,
+    perturbations: Perturbations,
+    drawn: dict[str, dict],
+    keep: dict[str, list] | None = None,
+) -> Callable[[str, Scene], Any]:
+    """``(demo name, its built scene) -> observation`` of the scene built in ``world`` now, in the task's scene
+    modality, with ``perturbations`` drawn for it (what it drew goes into ``drawn[name]``; ``keep``: a dict that
+    receives each demo's depth views)."""
+    def draw(name: str) -> tuple[Any, np.random.Generator]:
+        rng = perturbations.rng(seed, int(name.rsplit("_", 1)[-1]))
+        scene = perturbations.draw(rng)
+        if perturbations.active:
+            drawn[name] = scene.to_dict()
+        return scene, rng
+
     if task.scene_modality == "rgb":
-        return lambda name: world.render()
+        camera = world.camera
+
+        def observe_image(name: str, built: Scene) -> np.ndarray:
+            if not perturbations.active:
+                return world.render()
+            scene, _ = draw(name)
+            if perturbations.colour:
+                recolour(world, list(built.bodies.values()), scene)
+            world.camera = perturbed_camera(camera, scene)
+            try:
+                return finish_image(world.render(), perturbations, scene)
+            finally:
+                world.camera = camera
+
+        return observe_image
     from nfmp.sim.depth_render import render_depth_views
 
     cameras, bounds = task.depth_cameras(), task.fusion_bounds()
 
-    def observe(name: str) -> Any:
+    def observe(name: str, built: Scene) -> Any:
         rng = np.random.default_rng([seed, int(name.rsplit("_", 1)[-1])])
-        views = render_depth_views(world.client, cameras, noise_mm=noise_mm, dropout=dropout, rng=rng)
+        recorded = cameras
+        if perturbations.depth_pose:
+            _, pose_rng = draw(name)
+            jitters = [pose_jitter(pose_rng, perturbations.depth_pose) for _ in cameras]
+            recorded = [dataclasses.replace(c, camera_to_world=perturbed_pose(c.camera_to_world, *jitter)) for c, jitter in zip(cameras, jitters)]
+            drawn[name] = {"depth_pose_shift_mm": [float(1000 * np.linalg.norm(shift)) for shift, _ in jitters], "depth_pose_turn_deg": [float(np.degrees(np.linalg.norm(turn))) for _, turn in jitters]}
+        views = render_depth_views(world.client, cameras, noise_mm=noise_mm, dropout=dropout, rng=rng, edge_dropout=perturbations.depth_edge, recorded=recorded)
         if keep is not None:
             keep[name] = views
         return fuse_scene(views, bounds, FusionConfig())
@@ -239,14 +298,14 @@ def _demo(
     name: str,
     parameters: dict[str, float],
     distractors: list,
-    observe: Callable[[str], Any],
+    observe: Callable[[str, Scene], Any],
     failures: dict[str, list[str]] | None = None,
 ) -> Demonstration:
     """The demo ``name`` of the scene ``parameters``; an expert motion that fails raises :class:`ExpertError`, or
     with ``failures`` (probe scenes past the range) is kept and its reasons recorded there under ``name``."""
-    task.build_with(world, parameters, distractors)
+    built = task.build_with(world, parameters, distractors)
     world.robot.reset(task.image_pose(home))
-    image = observe(name)
+    image = observe(name, built)
     trajectories = []
     for mode in task.modes:
         around = f" ({mode})" if mode else ""

@@ -27,7 +27,8 @@ TIME_STEP = 1.0 / 240.0
 """Physics time step (s)."""
 GRAVITY = -9.81
 
-_TABLE_RGBA = (0.72, 0.58, 0.42, 1.0)
+TABLE_RGBA = (0.72, 0.58, 0.42, 1.0)
+"""The table's colour (``--perturb colour=`` scales it per scene)."""
 _LEG_RGBA = (0.35, 0.3, 0.25, 1.0)
 _GROUND_RGBA = (0.82, 0.82, 0.85, 1.0)
 
@@ -99,7 +100,7 @@ class World:
             for x in (x0 + 0.05, x1 - 0.05)
             for y in (y0 + 0.05, y1 - 0.05)
         )
-        self.table = self._create((top,), _TABLE_RGBA, (0.0, 0.0, 0.0))
+        self.table = self._create((top,), TABLE_RGBA, (0.0, 0.0, 0.0))
         self.table_legs = self._create(legs, _LEG_RGBA, (0.0, 0.0, 0.0))
 
     def add_object(
