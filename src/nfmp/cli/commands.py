@@ -364,6 +364,11 @@ def benchmark(args: argparse.Namespace) -> int:
 
     given = {"tasks": args.tasks, "methods": args.methods, "seeds": args.seeds, "method_preset": args.preset}
     changes = {k: tuple(name.strip() for name in v.split(",")) if k in ("tasks", "methods") else v for k, v in given.items() if v is not None}
+    if args.kind == "robustness":
+        return _robustness(args, changes)
+    robust_only = [option for option, value in (("--perturbations", args.perturbations), ("--factors", args.factors), ("--trainings", args.trainings), ("--test-scenes", args.test_scenes)) if value is not None]
+    if robust_only:
+        raise NfmpError(f"{', '.join(robust_only)}: options of the robustness benchmark, not of generalisation")
     if args.set:
         changes["nfmp_overrides"] = tuple(args.set)
     if args.cnmp_set:
@@ -372,6 +377,36 @@ def benchmark(args: argparse.Namespace) -> int:
     report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet, backend=_backend(args))
     print((args.out / "table.md").read_text())
     print(f"{report['wall_seconds']:.0f} s; wrote {args.out / 'results.json'}, {args.out / 'table.md'} and {args.out / 'figures'}")
+    return 0
+
+
+def _robustness(args: argparse.Namespace, changes: dict) -> int:
+    """``nfmp benchmark robustness``: :func:`nfmp.eval.robustness.run_robustness` in this process."""
+    from nfmp.eval.robustness import ROBUSTNESS_PRESETS, run_robustness
+
+    if args.cnmp_set or args.backend != "local" or args.jobs not in (None, 1) or args.address:
+        raise NfmpError("--cnmp-set, --backend, --jobs and --address are options of the generalisation benchmark; the robustness benchmark runs in this process")
+    if args.set:
+        changes["nfmp_overrides"] = tuple(args.set)
+    if args.perturbations is not None:
+        changes["perturbations"] = tuple(name.strip() for name in args.perturbations.split(","))
+    if args.trainings is not None:
+        changes["trainings"] = tuple(name.strip() for name in args.trainings.split(","))
+    if args.factors is not None:
+        try:
+            changes["factors"] = tuple(float(text) for text in args.factors.split(","))
+        except ValueError:
+            raise NfmpError(f"--factors: expected comma-separated numbers, got {args.factors!r}") from None
+    if args.test_scenes is not None:
+        changes["test_scenes"] = args.test_scenes
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    config = dataclasses.replace(ROBUSTNESS_PRESETS["quick" if args.quick else "default"], **changes)
+    report = run_robustness(args.out, config, device=args.device, progress=not args.quiet)
+    print((args.out / "table.md").read_text())
+    print(f"{report['wall_seconds']:.0f} s; wrote {args.out / 'results.json'}, {args.out / 'table.md'} and {args.out / 'robustness.png'}")
     return 0
 
 

@@ -151,21 +151,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     benchmark = commands.add_parser(
         "benchmark",
-        help="run the paper's generalisation benchmark (Table II) on the simulated tasks",
+        help="run the paper's generalisation benchmark (Table II) or the robustness benchmark on the simulated tasks",
         description=(
             "Generate (or reuse) each task's training grid 3, test grids 4 and 5 and 20 random scenes in DIR/data, fit "
             "every method with every seed in DIR/runs (finished runs are reused, so an interrupted benchmark continues), "
             "score joint error and MAE on every set, replay every prediction in simulation, and write DIR/results.json, "
-            "DIR/table.md and DIR/figures. Needs the sim extra."
+            "DIR/table.md and DIR/figures. The robustness benchmark scores the same unseen scenes clean and as a real "
+            "camera sees them (DIR/table.md, DIR/robustness.png). Needs the sim extra."
         ),
     )
-    benchmark.add_argument("kind", choices=["generalisation"], help="which benchmark (generalisation: Table II)")
+    benchmark.add_argument("kind", choices=["generalisation", "robustness"], help="which benchmark (generalisation: Table II; robustness: success on unseen scenes under each camera perturbation of nfmp generate --perturb alone at three levels and all realistic ones together, trained on clean and on perturbed demos, NFMP and C-CNMP by default, in this process)")
     benchmark.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder; reused when run again")
     benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole); pick-place-wall runs the multi-valued benchmark (its own table: NFMP with the implicit and the explicit motion field); tilted-box the surface benchmark (depth cameras, its own table)")
     benchmark.add_argument("--methods", metavar="LIST", help="comma-separated methods (default nfmp,tp-cnmp,tp-cnmp-encoder,c-cnmp,nearest,tp-interp)")
     benchmark.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")
-    benchmark.add_argument("--quick", action="store_true", help="small (peg-in-hole, 1 seed, NFMP demo budget, CNMP 1000 steps, test grid 4 and 5 random scenes): about 5 minutes")
+    benchmark.add_argument("--quick", action="store_true", help="small (peg-in-hole, 1 seed, NFMP demo budget, CNMP 1000 steps; generalisation: test grid 4 and 5 random scenes, about 5 minutes; robustness: 5 unseen scenes at the realistic levels, clean training)")
+    benchmark.add_argument("--perturbations", metavar="LIST", help="robustness: the perturbations scored alone (default light,camera,noise,jpeg,clutter; tilted-box: depth-noise,depth-edge)")
+    benchmark.add_argument("--factors", metavar="LIST", help="robustness: the levels of each, as multiples of its realistic level (default 0.5,1,2; --quick: 1)")
+    benchmark.add_argument("--trainings", metavar="LIST", help="robustness: the training demos, clean and/or realistic (default clean,realistic; --quick: clean)")
+    benchmark.add_argument("--test-scenes", type=int, metavar="N", help="robustness: unseen scenes per test set (default 20; --quick: 5)")
     benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     benchmark.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an nfmp config option for every NFMP run, e.g. train.precision=bf16 (repeatable; a benchmark folder keeps the options it was made with)")
     benchmark.add_argument("--cnmp-set", action="append", default=[], metavar="KEY=VALUE", help="a config option for every CNMP baseline run, e.g. motion_space=recorded to learn joint angles instead of tool poses (repeatable)")

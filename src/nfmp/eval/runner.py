@@ -49,11 +49,12 @@ def claim_folder(out: Path, file: str, settings: dict, what: str) -> None:
 
 
 def generated_dataset(folder: Path, task: str, options: dict, image_size: int, progress: bool) -> DemonstrationSet:
-    """The dataset in ``folder`` when one is there (it must match ``options``), otherwise generate it
-    (:func:`nfmp.sim.generate.generate` with ``options``)."""
+    """The dataset in ``folder`` when one is there (it must match ``options``; an option with a ``to_dict``, such as
+    ``perturbations``, matches its metadata in that form), otherwise generate it (:func:`nfmp.sim.generate.generate`
+    with ``options``)."""
     if (folder / "manifest.json").exists():
         dataset = load_dataset(folder)
-        wanted = {**options, "image_size": image_size}
+        wanted = {key: value.to_dict() if hasattr(value, "to_dict") else value for key, value in {**options, "image_size": image_size}.items()}
         found = {key: dataset.metadata.get(key) for key in wanted}
         if dataset.task != task or found != wanted:
             raise ConfigError(f"{folder} holds {dataset.task} {found}, not {task} {wanted}; remove it or choose another --out")
