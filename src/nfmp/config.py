@@ -188,7 +188,7 @@ class TrainConfig:
 
 TTO_INITS = ("uniform", "best-demo")
 TTO_OBJECTIVES = ("auto", "field", "blend")
-TTO_MOTIONS = ("auto", "embedding", "vertices")
+TTO_MOTIONS, TTO_ALIGNMENTS = ("auto", "embedding", "vertices"), ("none", "reference")
 
 
 @dataclass(frozen=True)
@@ -216,8 +216,8 @@ class TTOConfig:
     field at the hull embedding ``w · Z``; ``vertices`` decodes it at every training embedding and blends those
     motions with ``w``, as the ``blend`` objective blends their scenes, so that the motion is as linear between the
     demonstrations as the scene's explanation (single-valued motion fields only). ``auto``: ``vertices`` for the
-    ``blend`` objective with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is
-    :data:`nfmp.auto.AUTO_BLUR` of the resolved ``motion``.
+    ``blend`` objective with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is :data:`nfmp.auto.AUTO_BLUR` of
+    the resolved ``motion``. ``align`` ``reference`` first undoes the light and camera shift of RGB scenes (:mod:`nfmp.scenes.alignment`).
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -234,6 +234,7 @@ class TTOConfig:
     objective: str = AUTO
     blur: float | str = AUTO
     motion: str = AUTO
+    align: str = "none"
 
 
 @dataclass(frozen=True)
@@ -281,6 +282,7 @@ class Config:
             (o.objective in TTO_OBJECTIVES, f"tto.objective must be one of {TTO_OBJECTIVES}, got {o.objective!r}"),
             (o.blur == AUTO or (isinstance(o.blur, float) and 0.0 < o.blur <= 1.0), f"tto.blur must be 'auto' or in (0, 1] (a share of the scene's size), got {o.blur!r}"),
             (o.motion in TTO_MOTIONS, f"tto.motion must be one of {TTO_MOTIONS}, got {o.motion!r}"),
+            (o.align in TTO_ALIGNMENTS, f"tto.align must be one of {TTO_ALIGNMENTS}, got {o.align!r}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
         problems = [message for ok, message in checks if not ok]

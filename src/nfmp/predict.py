@@ -28,6 +28,7 @@ from nfmp.motions import MotionSolutions, best_trajectories
 from nfmp.ood import Calibration, Verdict
 from nfmp.runs import read_run
 from nfmp.scenes import SceneModality
+from nfmp.scenes.alignment import aligned_scenes
 from nfmp.scenes.batch import SceneBatch
 from nfmp.tto import TTOResult, scene_reconstruction_error, test_time_optimise
 
@@ -129,14 +130,17 @@ def predict(
     init: np.ndarray | None = None,
     show_progress: bool = False,
 ) -> Prediction:
-    """TTO on M ``scenes`` (observations of the run's scene modality) then the motion at ``steps`` time steps
-    (default: the training resolution); ``init (M, steps, n)`` as :func:`decode_motion`'s."""
+    """TTO on M ``scenes`` (observations of the run's scene modality; aligned to the training reference first
+    where ``tto.align`` asks) then the motion at ``steps`` time steps (default: the training resolution);
+    ``init (M, steps, n)`` as :func:`decode_motion`'s."""
     steps = run.dataset.trajectory_steps if steps is None else steps
     if steps < 2:
         raise ConfigError(f"need at least 2 time steps, got {steps}")
     run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
-    batch = SceneBatch(run.modality, scenes)
     tto = run.config.tto if tto is None else resolved_config(run.config.replace(tto=tto), run.modality.name).tto
+    if tto.align == "reference":
+        scenes = aligned_scenes(scenes, run.modality.name, run.calibration)
+    batch = SceneBatch(run.modality, scenes)
     result = test_time_optimise(run.model, batch, tto, show_progress=show_progress)
     return decoded_prediction(run, batch, result, steps, init, tto)
 

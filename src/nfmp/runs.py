@@ -28,8 +28,8 @@ MODEL_FILE = "model.safetensors"
 STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
-RUN_VERSION = 10
-"""10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
+RUN_VERSION = 11
+"""11: ``tto.align``; 10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
 ``tool_space``, ``tto.motion``; 9: ``model.scene`` / ``model.motion`` sections of the named modalities, ``model.motion_field``, ``auto``
 spelled as such; 8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
 ``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config
@@ -193,7 +193,15 @@ def _from_v9(meta: dict) -> dict:
     return meta
 
 
-_UPGRADES = {1: _from_v1, 3: _from_v3, 5: _from_v5, 6: _from_v6, 7: _from_v7, 8: _from_v8, 9: _from_v9}
+def _from_v10(meta: dict) -> dict:
+    """v10: NFMP took every scene as it was (``tto.align`` ``none``)."""
+    tto = _section(meta, "tto")
+    if tto is not None:
+        tto.setdefault("align", "none")
+    return meta
+
+
+_UPGRADES = {1: _from_v1, 3: _from_v3, 5: _from_v5, 6: _from_v6, 7: _from_v7, 8: _from_v8, 9: _from_v9, 10: _from_v10}
 """The step that brings metadata of format ``k`` to ``k + 1`` (a format missing here needs none)."""
 
 

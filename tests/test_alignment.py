@@ -1,0 +1,50 @@
+"""``tto.align=reference``: a scene under another light, from a camera that moved a little, is brought back to the
+training reference (:mod:`nfmp.scenes.alignment`)."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from nfmp.config import preset, with_overrides
+from nfmp.errors import ConfigError
+from nfmp.scenes.alignment import align_images, aligned_scenes
+
+
+def _scene(shift=(0.0, 0.0), gains=(1.0, 1.0, 1.0), size=64):
+    """A smooth textured reference image (a robot and a table edge stand-in), shifted and re-lit, and its static mask."""
+    rng = np.random.default_rng(0)
+    texture = ndimage.gaussian_filter(rng.uniform(0, 1, (size, size, 3)), (2.0, 2.0, 0)) * 0.6 + 0.2
+    texture[: size // 4] *= 0.5  # an edge across the image
+    moved = ndimage.shift(texture, (*shift, 0.0), order=3, mode="nearest") * np.asarray(gains)
+    static = np.ones((size, size), bool)
+    static[24:40, 24:40] = False  # where the demonstrations moved things
+    return (np.clip(texture, 0, 1) * 255).round().astype(np.uint8), (np.clip(moved, 0, 1) * 255).round().astype(np.uint8), static
+
+
+@pytest.mark.parametrize("shift, gains", [((1.3, -0.7), (1.2, 0.9, 1.1)), ((-1.7, 1.4), (0.75, 0.8, 0.85)), ((0.0, 0.0), (1.0, 1.0, 1.0))])
+def test_the_light_and_the_shift_are_recovered_and_undone(shift, gains):
+    reference, image, static = _scene(shift, gains)
+    image[28:36, 28:36] = (0, 0, 255)  # an object where things move: it must not pull the estimates
+    aligned, found_gains, found_shift = align_images(image[None], reference, static)
+    assert np.allclose(found_gains[0], gains, atol=0.02), found_gains
+    assert np.allclose(found_shift[0], shift, atol=0.15), found_shift
+    inner = static.copy()
+    inner[:4], inner[-4:], inner[:, :4], inner[:, -4:] = False, False, False, False
+    before = np.abs(image.astype(int) - reference)[inner].mean()
+    after = np.abs(aligned[0].astype(int) - reference)[inner].mean()
+    assert after < 2.5 and (before > 10 or shift == (0.0, 0.0)), (before, after)
+    if shift == (0.0, 0.0):
+        assert np.array_equal(aligned[0][static], image[static])  # nothing to undo: the image is left as it is
+
+
+def test_bad_input_is_refused():
+    reference, image, static = _scene()
+    with pytest.raises(ConfigError, match="must be"):
+        align_images(image, reference, static)
+    with pytest.raises(ConfigError, match="fewer than 16 pixels"):
+        align_images(image[None], reference, np.zeros_like(static))
+    with pytest.raises(ConfigError, match="no calibration"):
+        aligned_scenes([image], "rgb", None)
+    with pytest.raises(ConfigError, match="tto.align must be one of"):
+        with_overrides(preset("demo"), ["tto.align=mirror"]).validate()
+    assert with_overrides(preset("demo"), ["tto.align=reference"]).tto.align == "reference" and preset("demo").tto.align == "none"
