@@ -7,7 +7,8 @@ from scipy import ndimage
 
 from nfmp.config import preset, with_overrides
 from nfmp.errors import ConfigError
-from nfmp.scenes.alignment import align_images, aligned_scenes
+from nfmp.scenes.alignment import align_images, cleaned, self_aligned
+from nfmp.scenes.image_support import ImageSupport
 
 
 def _scene(shift=(0.0, 0.0), gains=(1.0, 1.0, 1.0), size=64):
@@ -43,8 +44,46 @@ def test_bad_input_is_refused():
         align_images(image, reference, static)
     with pytest.raises(ConfigError, match="fewer than 16 pixels"):
         align_images(image[None], reference, np.zeros_like(static))
-    with pytest.raises(ConfigError, match="no calibration"):
-        aligned_scenes([image], "rgb", None)
     with pytest.raises(ConfigError, match="tto.align must be one of"):
         with_overrides(preset("demo"), ["tto.align=mirror"]).validate()
     assert with_overrides(preset("demo"), ["tto.align=reference"]).tto.align == "reference" and preset("demo").tto.align == "none"
+
+
+def test_training_images_under_varying_light_give_the_support_of_one_light():
+    """Demonstrations recorded under other lights and from a bumped camera are aligned before the support is fitted:
+    the pixels no demonstration changed stay static, a shifted, re-lit in-range image is not new once aligned, and
+    clutter on those pixels is put back as the reference shows it."""
+    reference, _, static = _scene()
+    training = []
+    for k, (shift, gains) in enumerate([((0.0, 0.0), (1.0, 1.0, 1.0)), ((1.2, -0.8), (1.25, 1.2, 1.1)), ((-0.9, 0.6), (0.8, 0.85, 0.9))]):
+        _, image, _ = _scene(shift, gains)
+        image[26 + 4 * k : 30 + 4 * k, 28:36] = (0, 0, 255)  # the object the demonstrations moved
+        training.append(image)
+    assert np.array_equal(self_aligned(np.stack([reference, reference])), np.stack([reference, reference]))  # one light: untouched
+    support = ImageSupport.fit(np.stack(training))
+    assert support.region.sum() < 0.25 * support.region.size  # without the alignment every pixel changed
+    _, test, _ = _scene((0.7, 1.1), (1.15, 1.1, 1.2))
+    test[30:34, 28:36] = (0, 0, 255)
+    test[2:6, 2:6] = (250, 20, 200)  # clutter where nothing moves
+    aligned, seen = support.align([test])
+    assert support.novelty(np.stack(aligned))[0] < support.limit < support.novelty(test[None])[0]
+    assert np.abs(seen[0][2:6, 2:6].astype(int) - support.reference[2:6, 2:6]).max() < 10
+    assert np.array_equal(cleaned(support.reference[None], support.reference, ~support.region, 0.1)[0], support.reference)
+
+
+def test_a_run_trained_with_alignment_predicts_and_judges_aligned_scenes(tmp_path):
+    from nfmp.data.synthetic import grid_dataset
+    from nfmp.methods import NFMPMethod
+
+    tiny = ["train.steps=10", "train.pixels_per_scene=64", "tto.steps=3", "tto.pixels_per_scene=64", "train.trajectory_steps=20"]
+    dataset = grid_dataset(3)
+    method = NFMPMethod(with_overrides(preset("demo"), [*tiny, "tto.align=reference"]))
+    method.fit(dataset, tmp_path / "run", seed=0, show_progress=False)
+    scenes = dataset.scene_list()[:2]
+    brighter = [np.clip(scene.astype(int) * 1.2, 0, 255).astype(np.uint8) for scene in scenes]
+    plain, lit = method.predict(scenes, None, 20), method.predict(brighter, None, 20)
+    assert np.abs(lit.trajectories - plain.trajectories).max() < 0.02  # the light's gain is undone
+    assert lit.verdict.in_distribution.all() and plain.verdict.in_distribution.all()
+    method.run.calibration = None
+    with pytest.raises(ConfigError, match="calibrated run"):
+        method.predict(scenes, None, 20)

@@ -21,6 +21,7 @@ from nfmp.model import NFMP
 from nfmp.ood import Calibration, SceneErrorBound, without_calibration
 from nfmp.predict import TrainedRun
 from nfmp.runs import read_run, write_run
+from nfmp.scenes.alignment import as_trained
 from nfmp.scenes.batch import SceneBatch
 from nfmp.tto import test_time_optimise
 
@@ -62,7 +63,7 @@ def calibrate_run(
     if [d.name for d in dataset.demos] != run.dataset.demo_names:
         raise ConfigError(f"the dataset's demos are not the ones {weights} was trained on (names or order differ)")
     run.modality.check_compatible(dataset.scene_list(), run.dataset.scene_signature, "training scene")
-    calibration = calibrate(run.model, dataset.scene_list(), run.config.tto, margin, novelty_limit)
+    calibration = calibrate(run.model, as_trained(dataset.scene_list(), dataset.scene_modality, run.config.tto.align), run.config.tto, margin, novelty_limit)
     if calibration is None:
         raise ConfigError(f"{weights} was trained on a single scene: there is nothing to leave one out from")
     extra, entries = calibration.to_state()

@@ -28,7 +28,6 @@ from nfmp.motions import MotionSolutions, best_trajectories
 from nfmp.ood import Calibration, Verdict
 from nfmp.runs import read_run
 from nfmp.scenes import SceneModality
-from nfmp.scenes.alignment import aligned_scenes
 from nfmp.scenes.batch import SceneBatch
 from nfmp.tto import TTOResult, scene_reconstruction_error, test_time_optimise
 
@@ -138,18 +137,29 @@ def predict(
         raise ConfigError(f"need at least 2 time steps, got {steps}")
     run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
     tto = run.config.tto if tto is None else resolved_config(run.config.replace(tto=tto), run.modality.name).tto
+    judged = None
     if tto.align == "reference":
-        scenes = aligned_scenes(scenes, run.modality.name, run.calibration)
+        if run.calibration is None or run.calibration.support is None:
+            raise ConfigError("tto.align=reference aligns scenes to the training reference of a calibrated run; calibrate it first: nfmp calibrate RUN_DIR --data TRAIN_DIR")
+        aligned, scenes = run.calibration.support.align(scenes)
+        judged = SceneBatch(run.modality, aligned)
     batch = SceneBatch(run.modality, scenes)
     result = test_time_optimise(run.model, batch, tto, show_progress=show_progress)
-    return decoded_prediction(run, batch, result, steps, init, tto)
+    return decoded_prediction(run, batch, result, steps, init, tto, judged)
 
 
 def decoded_prediction(
-    run: TrainedRun, scenes: SceneBatch, result: TTOResult, steps: int, init: np.ndarray | None = None, tto: TTOConfig | None = None
+    run: TrainedRun,
+    scenes: SceneBatch,
+    result: TTOResult,
+    steps: int,
+    init: np.ndarray | None = None,
+    tto: TTOConfig | None = None,
+    judged: SceneBatch | None = None,
 ) -> Prediction:
     """The :class:`Prediction` of M ``scenes`` from their TTO ``result``: the motions at ``steps`` time steps and,
-    for a calibrated run, the out-of-distribution verdict. The motions follow ``tto.motion`` (default: the run's):
+    for a calibrated run, the out-of-distribution verdict (on ``judged``, the same scenes as they were seen, where
+    the optimisation saw them changed: ``tto.align``). The motions follow ``tto.motion`` (default: the run's):
     :func:`decode_motion` at the TTO embeddings (from ``init (M, steps, n)`` where given), or
     :func:`blended_motion` of the TTO weights."""
     motion = (run.config.tto if tto is None else tto).motion
@@ -160,23 +170,25 @@ def decoded_prediction(
     else:
         solutions, times = decode_motion(run.model, result.embeddings, steps, init)
     calibration = run.calibration
-    verdict = None if calibration is None else calibration.judge(scenes, judged_errors(run.model, scenes, result, calibration.foreign(scenes)))
+    verdict = None
+    if calibration is not None:
+        seen = scenes if judged is None else judged
+        verdict = calibration.judge(seen, judged_errors(run.model, seen, result, calibration.foreign(seen), every=judged is not None))
     return Prediction(best_trajectories(solutions), times, result, solutions, verdict)
 
 
-def judged_errors(model: NFMP, scenes: SceneBatch, result: TTOResult, foreign: np.ndarray | None) -> np.ndarray:
-    """``(M,)`` the reconstruction errors the out-of-distribution flag judges: ``result``'s, recomputed without
-    the ``foreign (M, P)`` samples (:meth:`nfmp.ood.Calibration.foreign`) of each scene that has some but not only
-    those (a scene of nothing but foreign samples keeps its whole error; its novelty flags it)."""
+def judged_errors(model: NFMP, scenes: SceneBatch, result: TTOResult, foreign: np.ndarray | None, every: bool = False) -> np.ndarray:
+    """``(M,)`` the reconstruction errors the out-of-distribution flag judges: ``result``'s, recomputed on
+    ``scenes`` without the ``foreign (M, P)`` samples (:meth:`nfmp.ood.Calibration.foreign`) of each scene that
+    has some but not only those (a scene of nothing but foreign samples keeps its whole error; its novelty flags
+    it); ``every``: recomputed for every scene (``result`` optimised other observations of them)."""
     errors = np.array(result.reconstruction_error, dtype=np.float64)
-    if foreign is None:
-        return errors
-    rows = [i for i, samples in enumerate(foreign) if samples.any() and not samples.all()]
-    if rows:
+    some = np.zeros(len(errors), bool) if foreign is None else foreign.any(axis=1) & ~foreign.all(axis=1)
+    rows = np.flatnonzero(some | every)
+    if len(rows):
         device = result.embeddings.device
-        errors[rows] = scene_reconstruction_error(
-            model, scenes.bank_on(device), result.embeddings[rows], torch.tensor(rows, device=device), keep=[~foreign[i] for i in rows]
-        )
+        keep = None if foreign is None else [~foreign[i] if some[i] else np.ones_like(foreign[i]) for i in rows]
+        errors[rows] = scene_reconstruction_error(model, scenes.bank_on(device), result.embeddings[rows], torch.tensor(rows, device=device), keep=keep)
     return errors
 
 

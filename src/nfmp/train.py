@@ -40,6 +40,7 @@ from nfmp.runs import (
     write_run_json,
 )
 from nfmp.scenes import SCENE_MODALITIES, SceneBank
+from nfmp.scenes.alignment import as_trained
 
 
 @dataclass
@@ -92,7 +93,8 @@ class Trainer:
         self.tool_space = resolved_tool_space(config.model.motion_space, dataset)
         learned = dataset if self.tool_space is None else self.tool_space.learned_dataset(dataset)
         self.model = build_model(config, learned).to(self.device)
-        self.bank: SceneBank = self.model.scene_modality.bank(dataset.scene_list()).to(self.device)
+        self.scenes = as_trained(dataset.scene_list(), dataset.scene_modality, config.tto.align)
+        self.bank: SceneBank = self.model.scene_modality.bank(self.scenes).to(self.device)
         self.motion_targets = self.model.motion_field.prepare([d.trajectories for d in learned.demos], config.train, self.device)
         self.optimizer = torch.optim.Adam(
             [
@@ -277,7 +279,7 @@ def train(
     trainer = Trainer(dataset, config, run_dir, device)
     result = trainer.run(resume=resume, show_progress=show_progress)  # to the last step: the run is complete
     model = trainer.model.eval()
-    calibration = calibrate(model, trainer.dataset.scene_list(), trainer.config.tto)
+    calibration = calibrate(model, trainer.scenes, trainer.config.tto)
     result.training = {
         "steps": result.steps,
         "best_step": result.steps,  # NFMP keeps its last weights

@@ -14,22 +14,22 @@ floor), which are the same in every scene:
    image to the reference there (least truncated squares, on the pixels within a shift of an edge of the
    reference: elsewhere a shift changes nothing), undone by bilinear interpolation.
 
-``tto.align=reference`` applies it to every scene before test-time optimisation (:func:`nfmp.predict.predict`).
+The training images are aligned to their own median before their support is fitted (:func:`self_aligned`, in
+:meth:`ImageSupport.fit`), so the reference and the pixels no demonstration changed hold for demonstrations
+recorded under varying light and a camera that moved too. ``tto.align=reference`` aligns every scene before
+test-time optimisation (:func:`nfmp.predict.predict`), which also sees the static pixels that are off the reference
+replaced by it (:func:`cleaned`: clutter); the out-of-distribution verdict judges the aligned scene as it is.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
 from nfmp.errors import ConfigError
-from nfmp.scenes.image_support import ImageSupport
-
-if TYPE_CHECKING:
-    from nfmp.ood import Calibration
 
 MAX_SHIFT = 5 / 128
 """The largest shift searched, a share of the image's larger side (5 px at 128: a 0.5 deg turn of the scene camera
@@ -39,20 +39,14 @@ TRUNCATION = 40 / 255
 on the table the training scenes did not have (clutter) must not pull the image towards itself."""
 EDGE = 8 / 255
 """A colour step (of the full scale) between neighbouring reference pixels that makes an edge the shift is judged on."""
+STILL_GAIN = 0.005
+STILL_SHIFT = 0.05
+"""Gains within this of 1 and shifts (px) below this are measurement noise: left at 1 and 0, so an image from the
+training camera under the training light is left exactly as it is."""
 REFINEMENTS = 5
 """Gauss-Newton steps that refine the whole-pixel shift to a sub-pixel one (they converge in two or three)."""
 DARK = 16
 """Reference pixels darker than this (of 255) in a channel do not vote on that channel's gain (their ratio is noise)."""
-
-
-def aligned_scenes(scenes: Sequence[np.ndarray], modality: str, calibration: Calibration | None) -> list[np.ndarray]:
-    """``tto.align=reference``: the RGB ``scenes`` ``(H, W, 3)`` uint8 aligned (:func:`align_images`) to the training
-    reference of a run's ``calibration``; :class:`ConfigError` for another scene modality or an uncalibrated run."""
-    support = None if calibration is None else calibration.support
-    if modality != "rgb" or support is None or not isinstance(support, ImageSupport):
-        raise ConfigError(f"tto.align=reference aligns RGB scenes to a calibrated run's training reference; this run has {modality} scenes{'' if calibration else ' and no calibration (nfmp calibrate RUN_DIR --data TRAIN_DIR)'}")
-    aligned, _, _ = align_images(np.stack(scenes), support.reference, ~support.region)
-    return list(aligned)
 
 
 def align_images(images: np.ndarray, reference: np.ndarray, static: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -70,15 +64,50 @@ def align_images(images: np.ndarray, reference: np.ndarray, static: np.ndarray) 
     near_edges = static & ndimage.binary_dilation(_edges(target), iterations=radius)
     compared = near_edges if near_edges.sum() >= 16 else static
     aligned, gains, shifts = [], [], []
-    for image in images.astype(np.float64) / 255.0:
+    for original, image in zip(images, images.astype(np.float64) / 255.0):
         gain = _gains(image, target, static)
+        gain[np.abs(gain - 1) < STILL_GAIN] = 1.0
         corrected = image / gain
         shift = _shift(corrected, target, compared, radius)
-        moved = ndimage.shift(corrected, (-shift[0], -shift[1], 0.0), order=1, mode="nearest")
-        aligned.append(np.clip(np.rint(moved * 255.0), 0, 255).astype(np.uint8))
+        shift[np.abs(shift) < STILL_SHIFT] = 0.0
+        if (gain == 1).all() and (shift == 0).all():
+            aligned.append(original)  # the training camera's view already: left exactly as it is
+        else:
+            moved = ndimage.shift(corrected, (-shift[0], -shift[1], 0.0), order=1, mode="nearest") if shift.any() else corrected
+            aligned.append(np.clip(np.rint(moved * 255.0), 0, 255).astype(np.uint8))
         gains.append(gain)
         shifts.append(shift)
     return np.stack(aligned), np.stack(gains), np.stack(shifts)
+
+
+def as_trained(scenes: Sequence[Any], modality: str, align: str) -> list[Any]:
+    """The training ``scenes`` as a run with ``tto.align`` = ``align`` learns and calibrates them: ``reference``
+    :func:`self_aligned` (RGB images only), ``none`` as they are."""
+    if align == "none":
+        return list(scenes)
+    if modality != "rgb":
+        raise ConfigError(f"tto.align={align} aligns RGB images to their training reference; this run has {modality} scenes")
+    return list(self_aligned(np.stack(scenes)))
+
+
+def self_aligned(images: np.ndarray) -> np.ndarray:
+    """N training ``images (N, H, W, 3)`` uint8 aligned to their own pixelwise median on every pixel (the objects
+    the demonstrations moved cover a minority of them, and the truncated least squares leave them out), so that a
+    demonstration recorded under another light or from a camera that moved looks like the others."""
+    if len(images) < 2:
+        return np.asarray(images)
+    reference = np.round(np.median(images, axis=0)).astype(np.uint8)
+    return align_images(images, reference, np.ones(reference.shape[:2], bool))[0]
+
+
+def cleaned(images: np.ndarray, reference: np.ndarray, static: np.ndarray, tolerance: float) -> np.ndarray:
+    """``images (M, H, W, 3)`` uint8 (aligned) with every ``static (H, W)`` pixel whose colour is off ``reference``
+    by more than ``tolerance`` (of 255), and its static neighbours, replaced by the reference's: no demonstration
+    changed those pixels, so what is there (clutter on the table) is no part of the task and must not steer the
+    scene's reading."""
+    off = (np.abs(np.asarray(images, dtype=np.int16) - reference.astype(np.int16)).max(axis=-1) > tolerance * 255) & static
+    off = ndimage.binary_dilation(off, structure=np.ones((1, 3, 3), bool)) & static
+    return np.where(off[..., None], reference[None], images).astype(np.uint8)
 
 
 def _edges(image: np.ndarray) -> np.ndarray:

@@ -112,6 +112,12 @@ class SceneSupport(ABC):
         range. ``None`` (the default): the support tells no such samples apart."""
         return None
 
+    def align(self, observations: Sequence[Any]) -> tuple[list[Any], list[Any]]:
+        """M observations brought back to the training scenes' view (``tto.align=reference``): ``(aligned, for the
+        optimisation)``, the second with what no demonstration changed put back as the training scenes showed it.
+        The default: the modality cannot be aligned."""
+        raise ConfigError("tto.align=reference aligns RGB images to their training reference; this scene modality has none")
+
     @abstractmethod
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
         """Tensors (names starting with ``prefix``) and JSON metadata that :meth:`SceneModality.restore_support`

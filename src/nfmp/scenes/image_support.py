@@ -34,8 +34,11 @@ larger of
 - how much less it differs from the reference than the least-changing training image: an object that left the
   image (or the scene) scores the share it covered.
 
-Where the training images vary everywhere (a moving camera, changing light) every colour is in range and novelty is
-always 0: the check is as sharp as the demonstrations are controlled.
+The training images are first aligned to their median (:mod:`nfmp.scenes.alignment`: a per-channel light gain and
+a camera shift), so demonstrations under a changing light, from a camera that was bumped, give the support of one
+camera under one light; a new image is judged aligned the same way where ``tto.align=reference`` asks. What the
+alignment cannot undo (a light from another direction, a camera moved far) widens the colour ranges: the check is as
+sharp as the demonstrations are controlled.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ from scipy import ndimage
 from scipy.spatial import Delaunay, QhullError
 
 from nfmp.errors import CheckpointError, ConfigError
+from nfmp.scenes.alignment import align_images, cleaned, self_aligned
 from nfmp.scenes.base import SceneSupport
 
 TOLERANCE = 0.1
@@ -123,8 +127,11 @@ class ImageSupport(SceneSupport):
 
     @classmethod
     def fit(cls, images: np.ndarray, limit: float = DEFAULT_NOVELTY_LIMIT) -> ImageSupport | None:
-        """The support of training ``images (N, H, W, 3)``; ``None`` when they never differ (nothing was demonstrated
-        to move, so there is nothing to be new against)."""
+        """The support of training ``images (N, H, W, 3)``, each first aligned to their median (light and camera
+        shift, :func:`nfmp.scenes.alignment.self_aligned`; images of one camera under one light are left as they
+        are); ``None`` when they never differ (nothing was demonstrated to move, so there is nothing to be new
+        against)."""
+        images = self_aligned(np.asarray(images))
         reference = np.round(np.median(images, axis=0)).astype(np.uint8)
         changed = _changed(images, reference)
         if not changed.any():
@@ -161,6 +168,14 @@ class ImageSupport(SceneSupport):
             labels, count = ndimage.label(mask, structure=_EIGHT_NEIGHBOURS)
             patches.append(np.bincount(labels.ravel(), weights=weight.ravel())[1:].max() / mask.size if count else 0.0)
         return np.maximum(np.array(patches), shortfall)
+
+    def align(self, observations: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """M images ``(H, W, 3)`` uint8 aligned to :attr:`reference` on the pixels outside :attr:`region`
+        (:func:`nfmp.scenes.alignment.align_images`), and the same with those static pixels that are off the
+        reference by more than :data:`TOLERANCE` put back as the reference shows them (:func:`~nfmp.scenes.alignment.cleaned`)."""
+        static = ~self.region
+        aligned = align_images(np.stack(observations), self.reference, static)[0]
+        return list(aligned), list(cleaned(aligned, self.reference, static, TOLERANCE))
 
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
         arrays = {"low": self.low, "high": self.high, "reference": self.reference, "region": self.region.astype(np.uint8)}
