@@ -140,7 +140,11 @@ def _shift(image: np.ndarray, target: np.ndarray, compared: np.ndarray, radius: 
             # the image content at (y + dy, x + dx) compared with the target's at (y, x)
             window = padded[radius + dy : radius + dy + height, radius + dx : radius + dx + width]
             costs[i, j] = np.minimum((window[compared] - target[compared]) ** 2, TRUNCATION**2).sum()
-    i, j = np.unravel_index(np.argmin(costs), costs.shape)
+    offsets = np.arange(-radius, radius + 1)
+    # ties (a direction along which nothing in view changes, e.g. a uniform table) go to the smallest shift
+    distance = offsets[:, None] ** 2 + offsets[None, :] ** 2
+    best = np.flatnonzero(costs.ravel() <= costs.min() * (1 + 1e-9) + 1e-12)
+    i, j = np.unravel_index(best[np.argmin(distance.ravel()[best])], costs.shape)
     shift = np.array([i - radius, j - radius], dtype=np.float64)
     for _ in range(REFINEMENTS):
         warped = ndimage.shift(image, (-shift[0], -shift[1], 0.0), order=1, mode="nearest")
