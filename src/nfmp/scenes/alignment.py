@@ -40,7 +40,7 @@ on the table the training scenes did not have (clutter) must not pull the image 
 EDGE = 8 / 255
 """A colour step (of the full scale) between neighbouring reference pixels that makes an edge the shift is judged on."""
 STILL_GAIN = 0.005
-STILL_SHIFT = 0.05
+STILL_SHIFT = 0.2
 """Gains within this of 1 and shifts (px) below this are measurement noise: left at 1 and 0, so an image from the
 training camera under the training light is left exactly as it is."""
 REFINEMENTS = 5
