@@ -87,3 +87,19 @@ def test_a_run_trained_with_alignment_predicts_and_judges_aligned_scenes(tmp_pat
     method.run.calibration = None
     with pytest.raises(ConfigError, match="calibrated run"):
         method.predict(scenes, None, 20)
+
+
+def test_chromaticity_ignores_the_shading_and_keeps_the_hue():
+    import torch
+
+    from nfmp.scenes.chromaticity import blend_values
+
+    rng = np.random.default_rng(1)
+    colours = torch.from_numpy(rng.uniform(0.1, 0.9, (1, 50, 3))).float()
+    shaded = colours * torch.from_numpy(rng.uniform(0.6, 1.0, (1, 50, 1))).float()  # every pixel its own shading
+    plain, dimmed = (blend_values(v - 0.5, "chromaticity", "rgb") for v in (colours, shaded))
+    assert torch.allclose(plain, dimmed, atol=0.02) and not torch.allclose(plain[:, :25], plain[:, 25:], atol=0.02)
+    assert torch.allclose(plain.sum(dim=-1), torch.zeros(1, 50), atol=1e-6)  # grey is 0
+    assert blend_values(colours, "colour", "sdf") is colours
+    with pytest.raises(ConfigError, match="RGB images"):
+        blend_values(colours, "chromaticity", "sdf")

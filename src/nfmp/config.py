@@ -186,9 +186,8 @@ class TrainConfig:
         return -(-self.steps * demos // self.demos_per_step)
 
 
-TTO_INITS = ("uniform", "best-demo")
-TTO_OBJECTIVES = ("auto", "field", "blend")
-TTO_MOTIONS, TTO_ALIGNMENTS = ("auto", "embedding", "vertices"), ("none", "reference")
+TTO_INITS, TTO_OBJECTIVES = ("uniform", "best-demo"), ("auto", "field", "blend")
+TTO_MOTIONS, TTO_ALIGNMENTS, TTO_FEATURES = ("auto", "embedding", "vertices"), ("none", "reference"), ("colour", "chromaticity")
 
 
 @dataclass(frozen=True)
@@ -217,7 +216,7 @@ class TTOConfig:
     motions with ``w``, as the ``blend`` objective blends their scenes, so that the motion is as linear between the
     demonstrations as the scene's explanation (single-valued motion fields only). ``auto``: ``vertices`` for the
     ``blend`` objective with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is :data:`nfmp.auto.AUTO_BLUR` of
-    the resolved ``motion``. ``align`` ``reference`` first undoes the light and camera shift of RGB scenes (:mod:`nfmp.scenes.alignment`).
+    the resolved ``motion``. ``align`` ``reference`` first undoes the light and camera shift of RGB scenes (:mod:`nfmp.scenes.alignment`); ``features`` ``chromaticity``: ``blend`` compares colours without their brightness (:mod:`nfmp.scenes.chromaticity`).
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -235,6 +234,7 @@ class TTOConfig:
     blur: float | str = AUTO
     motion: str = AUTO
     align: str = "none"
+    features: str = "colour"
 
 
 @dataclass(frozen=True)
@@ -282,7 +282,7 @@ class Config:
             (o.objective in TTO_OBJECTIVES, f"tto.objective must be one of {TTO_OBJECTIVES}, got {o.objective!r}"),
             (o.blur == AUTO or (isinstance(o.blur, float) and 0.0 < o.blur <= 1.0), f"tto.blur must be 'auto' or in (0, 1] (a share of the scene's size), got {o.blur!r}"),
             (o.motion in TTO_MOTIONS, f"tto.motion must be one of {TTO_MOTIONS}, got {o.motion!r}"),
-            (o.align in TTO_ALIGNMENTS, f"tto.align must be one of {TTO_ALIGNMENTS}, got {o.align!r}"),
+            (o.align in TTO_ALIGNMENTS and o.features in TTO_FEATURES, f"tto.align must be one of {TTO_ALIGNMENTS} and tto.features one of {TTO_FEATURES}, got {o.align!r}, {o.features!r}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
         problems = [message for ok, message in checks if not ok]

@@ -29,7 +29,7 @@ STATE_FILE = "checkpoint.safetensors"
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
 RUN_VERSION = 11
-"""11: ``tto.align``; 10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
+"""11: ``tto.align``, ``tto.features``; 10: ``motion_space`` (NFMP's ``model.motion_space``, the CNMP baselines' ``motion_space``), a run's
 ``tool_space``, ``tto.motion``; 9: ``model.scene`` / ``model.motion`` sections of the named modalities, ``model.motion_field``, ``auto``
 spelled as such; 8: ``train.final_lr_fraction``; 7: ``tto.objective`` and ``tto.blur``; 6: ``train.steps`` counts passes over the demos, ``train.precision`` and
 ``tto.precision``; 5: ``model.surface``; 4: ``model.implicit.hold_start``; 3: ``model.implicit`` in the config
@@ -194,10 +194,11 @@ def _from_v9(meta: dict) -> dict:
 
 
 def _from_v10(meta: dict) -> dict:
-    """v10: NFMP took every scene as it was (``tto.align`` ``none``)."""
+    """v10: NFMP took every scene as it was (``tto.align`` ``none``) and blended colours (``tto.features``)."""
     tto = _section(meta, "tto")
     if tto is not None:
         tto.setdefault("align", "none")
+        tto.setdefault("features", "colour")
     return meta
 
 

@@ -33,6 +33,7 @@ from nfmp.fields import ALL_BANDS, BandMask
 from nfmp.model import NFMP
 from nfmp.scenes import SceneBank
 from nfmp.scenes.batch import SceneBatch
+from nfmp.scenes.chromaticity import blend_values
 
 WARM_START_FLOOR = 1e-6
 """Smallest weight a warm start (:func:`test_time_optimise` ``start_weights``) keeps: its logit is log(1e-6) =
@@ -219,7 +220,7 @@ def blend_basis(model: NFMP, scenes: SceneBatch, config: TTOConfig) -> torch.Ten
     coords, _ = scenes.bank.everything(0)
     with torch.no_grad(), precision_context(codes.device, config.precision, "tto.precision")():
         values = torch.cat([_render(model, coords.to(codes.device), code[None]) for code in codes])
-    return modality.blend_features(values.float(), scenes.signature, config.blur).double().cpu()
+    return modality.blend_features(blend_values(values.float(), config.features, modality.name), scenes.signature, config.blur).double().cpu()
 
 
 def _render(model: NFMP, coords: torch.Tensor, embedding: torch.Tensor, chunk: int = 16384) -> torch.Tensor:
@@ -257,7 +258,7 @@ def _blend_optimise(
         raise ConfigError(f"the blend basis has {basis.shape[0]} rows but the model has {len(model.embeddings)} training embeddings")
     device = model.embeddings.device
     rows, losses = [], []
-    for index, target in enumerate(batch.blend_targets(config.blur)):
+    for index, target in enumerate(batch.blend_targets(config.blur, config.features)):
         allowed = np.ones(len(basis), bool)
         if leave_out is not None:
             allowed[leave_out[index]] = False

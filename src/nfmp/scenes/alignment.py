@@ -100,13 +100,14 @@ def self_aligned(images: np.ndarray) -> np.ndarray:
     return align_images(images, reference, np.ones(reference.shape[:2], bool))[0]
 
 
-def cleaned(images: np.ndarray, reference: np.ndarray, static: np.ndarray, tolerance: float) -> np.ndarray:
-    """``images (M, H, W, 3)`` uint8 (aligned) with every ``static (H, W)`` pixel whose colour is off ``reference``
-    by more than ``tolerance`` (of 255), and its static neighbours, replaced by the reference's: no demonstration
-    changed those pixels, so what is there (clutter on the table) is no part of the task and must not steer the
-    scene's reading."""
-    off = (np.abs(np.asarray(images, dtype=np.int16) - reference.astype(np.int16)).max(axis=-1) > tolerance * 255) & static
-    off = ndimage.binary_dilation(off, structure=np.ones((1, 3, 3), bool)) & static
+def cleaned(images: np.ndarray, reference: np.ndarray, alien: np.ndarray, tolerance: float) -> np.ndarray:
+    """``images (M, H, W, 3)`` uint8 (aligned) with every ``alien`` pixel (``(H, W)`` or ``(M, H, W)`` bool: where
+    what differs from the reference is no part of the task, e.g. where no demonstration changed anything) whose
+    colour is off ``reference`` by more than ``tolerance`` (of 255), and its alien neighbours, replaced by the
+    reference's, so that clutter on the table does not steer the scene's reading."""
+    alien = np.broadcast_to(alien, np.shape(images)[:3])
+    off = (np.abs(np.asarray(images, dtype=np.int16) - reference.astype(np.int16)).max(axis=-1) > tolerance * 255) & alien
+    off = ndimage.binary_dilation(off, structure=np.ones((1, 3, 3), bool)) & alien
     return np.where(off[..., None], reference[None], images).astype(np.uint8)
 
 

@@ -18,6 +18,7 @@ import torch
 
 from nfmp.errors import ConfigError
 from nfmp.scenes.base import SceneBank, SceneModality
+from nfmp.scenes.chromaticity import blend_values
 
 
 class SceneBatch:
@@ -32,7 +33,7 @@ class SceneBatch:
         self.modality = modality
         self.observations = list(observations)
         self._banks: dict[torch.device, SceneBank] = {}
-        self._blend_targets: dict[float, list[np.ndarray]] = {}
+        self._blend_targets: dict[tuple[float, str], list[np.ndarray]] = {}
 
     @staticmethod
     def of(modality: SceneModality, scenes: SceneBatch | Sequence[Any]) -> SceneBatch:
@@ -74,12 +75,13 @@ class SceneBatch:
         """The observations as one array ``(M, ...)`` (:meth:`SceneModality.stack`), for the novelty check."""
         return self.modality.stack(self.observations)
 
-    def blend_targets(self, blur: float) -> list[np.ndarray]:
+    def blend_targets(self, blur: float, features: str = "colour") -> list[np.ndarray]:
         """The ``blend`` objective's target of each scene: M float64 arrays ``(F,)``, the features
-        (:meth:`SceneModality.blend_features`, blurred by ``blur``) of every sample of its bank, one scene at a time."""
-        if blur not in self._blend_targets:
-            self._blend_targets[blur] = [
-                self.modality.blend_features(self.bank.everything(index)[1], self.signature, blur).double()[0].numpy()
+        (:meth:`SceneModality.blend_features`, blurred by ``blur``) of every sample of its bank, one scene at a time,
+        of its colours or their chromaticity (``features``, :func:`nfmp.scenes.chromaticity.blend_values`)."""
+        if (blur, features) not in self._blend_targets:
+            self._blend_targets[blur, features] = [
+                self.modality.blend_features(blend_values(self.bank.everything(index)[1], features, self.modality.name), self.signature, blur).double()[0].numpy()
                 for index in range(len(self))
             ]
-        return self._blend_targets[blur]
+        return self._blend_targets[blur, features]

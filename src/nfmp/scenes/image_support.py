@@ -171,11 +171,14 @@ class ImageSupport(SceneSupport):
 
     def align(self, observations: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """M images ``(H, W, 3)`` uint8 aligned to :attr:`reference` on the pixels outside :attr:`region`
-        (:func:`nfmp.scenes.alignment.align_images`), and the same with those static pixels that are off the
-        reference by more than :data:`TOLERANCE` put back as the reference shows them (:func:`~nfmp.scenes.alignment.cleaned`)."""
+        (:func:`nfmp.scenes.alignment.align_images`), and the same with the pixels that are off the reference by
+        more than :data:`TOLERANCE` and no part of the task put back as the reference shows them
+        (:func:`~nfmp.scenes.alignment.cleaned`): outside the region, and inside it those of a colour the
+        demonstrations never moved (:attr:`moved`; clutter standing between the task's objects)."""
         static = ~self.region
         aligned = align_images(np.stack(observations), self.reference, static)[0]
-        return list(aligned), list(cleaned(aligned, self.reference, static, TOLERANCE))
+        alien = static[None] if self.moved is None else static[None] | ~_in(self.moved, aligned)
+        return list(aligned), list(cleaned(aligned, self.reference, alien, TOLERANCE))
 
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
         arrays = {"low": self.low, "high": self.high, "reference": self.reference, "region": self.region.astype(np.uint8)}
