@@ -171,14 +171,17 @@ class ImageSupport(SceneSupport):
 
     def align(self, observations: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """M images ``(H, W, 3)`` uint8 aligned to :attr:`reference` on the pixels outside :attr:`region`
-        (:func:`nfmp.scenes.alignment.align_images`), and the same with the pixels that are off the reference by
-        more than :data:`TOLERANCE` and no part of the task put back as the reference shows them
-        (:func:`~nfmp.scenes.alignment.cleaned`): outside the region, and inside it those of a colour the
-        demonstrations never moved (:attr:`moved`; clutter standing between the task's objects)."""
+        (:func:`nfmp.scenes.alignment.align_images`), with the pixels that are off the reference by more than
+        :data:`TOLERANCE` and no part of the task put back as the reference shows them
+        (:func:`~nfmp.scenes.alignment.cleaned`): for the verdict, those of a colour no demonstration moved
+        (:attr:`moved`: clutter; an object of the task past its range keeps its colours and is judged); for the
+        optimisation, also every one outside the region."""
         static = ~self.region
         aligned = align_images(np.stack(observations), self.reference, static)[0]
-        alien = static[None] if self.moved is None else static[None] | ~_in(self.moved, aligned)
-        return list(aligned), list(cleaned(aligned, self.reference, alien, TOLERANCE))
+        if self.moved is None:
+            return list(aligned), list(cleaned(aligned, self.reference, static, TOLERANCE))
+        foreign = ~_in(self.moved, aligned)
+        return list(cleaned(aligned, self.reference, foreign, TOLERANCE)), list(cleaned(aligned, self.reference, static[None] | foreign, TOLERANCE))
 
     def to_state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
         arrays = {"low": self.low, "high": self.high, "reference": self.reference, "region": self.region.astype(np.uint8)}
