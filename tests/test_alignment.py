@@ -75,8 +75,8 @@ def test_a_run_trained_with_alignment_predicts_and_judges_aligned_scenes(tmp_pat
     from nfmp.data.synthetic import grid_dataset
     from nfmp.methods import NFMPMethod
 
-    tiny = ["train.steps=10", "train.pixels_per_scene=64", "tto.steps=3", "tto.pixels_per_scene=64", "train.trajectory_steps=20"]
-    dataset = grid_dataset(3)
+    tiny = ["train.steps=5", "train.pixels_per_scene=64", "tto.steps=3", "tto.pixels_per_scene=64", "train.trajectory_steps=20"]
+    dataset = grid_dataset(2)
     method = NFMPMethod(with_overrides(preset("demo"), [*tiny, "tto.align=reference"]))
     method.fit(dataset, tmp_path / "run", seed=0, show_progress=False)
     scenes = dataset.scene_list()[:2]

@@ -5,23 +5,14 @@ import pytest
 
 pybullet = pytest.importorskip("pybullet")
 
-import argparse  # noqa: E402
-
 import numpy as np  # noqa: E402
 
+from nfmp.cli import main  # noqa: E402
 from nfmp.errors import ConfigError  # noqa: E402
-from nfmp.sim.commands import register  # noqa: E402
 from nfmp.sim.depth_render import depth_edges, render_depth  # noqa: E402
 from nfmp.sim.execute import execute_trajectories  # noqa: E402
 from nfmp.sim.generate import generate_dataset  # noqa: E402
 from nfmp.sim.perturb import REALISTIC, Perturbations, light_colour, perturbed_pose, pose_jitter  # noqa: E402
-
-
-def _cli(*argv):
-    parser = argparse.ArgumentParser(prog="nfmp")
-    register(parser.add_subparsers(required=True))
-    args = parser.parse_args([str(a) for a in argv])
-    return args.func(args)
 
 
 def test_realistic_levels_and_their_doubling():
@@ -62,7 +53,7 @@ def test_bad_levels_are_refused_naming_the_option(text, message):
 )
 def test_generate_refuses_before_any_scene_is_built(tmp_path, capsys, task, text, refused):
     out = tmp_path / "d"
-    assert _cli("generate", task, "--grid", 2, "--out", out, "--perturb", text) == 2
+    assert main(["generate", task, "--grid", "2", "--out", str(out), "--perturb", text]) == 2
     error = capsys.readouterr().err
     assert error.startswith("error: --perturb") and refused in error and "Traceback" not in error
     assert not out.exists()
