@@ -17,12 +17,14 @@ inference override still holds one).
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from nfmp.config import AUTO, Config, SceneOptions
 from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
 from nfmp.kinematics.tool_space import ToolSpace
 from nfmp.scenes import SCENE_MODALITIES
+from nfmp.scenes.alignment import as_trained
 from nfmp.scenes.centroid import CentroidReading
 
 AUTO_FINAL_LR_FRACTION = 0.1
@@ -84,12 +86,14 @@ def with_data_objective(config: Config, scene_modality: str, reading: CentroidRe
     return config.replace(tto=dataclasses.replace(config.tto, objective="centroid"))
 
 
-def resolved_for_training(config: Config, dataset: DemonstrationSet) -> tuple[Config, CentroidReading | None]:
+def resolved_for_training(config: Config, dataset: DemonstrationSet) -> tuple[Config, CentroidReading | None, list[Any]]:
     """``config`` resolved for training on ``dataset`` (:func:`with_data_objective`, then :func:`resolved_config`),
-    and the training scenes' centroid reading it was chosen with (``None`` where the modality has none or the scenes
-    give none)."""
-    reading = SCENE_MODALITIES.lookup(dataset.scene_modality)().fit_centroid_reading(dataset.scene_list())
-    return resolved_config(with_data_objective(config, dataset.scene_modality, reading), dataset.scene_modality), reading
+    the training scenes' centroid reading it was chosen with (``None`` where the modality has none or the scenes give
+    none) and the training scenes as the run learns them (aligned for ``tto.align=reference``,
+    :func:`nfmp.scenes.alignment.as_trained`)."""
+    scenes = as_trained(dataset.scene_list(), dataset.scene_modality, config.tto.align)
+    reading = SCENE_MODALITIES.lookup(dataset.scene_modality)().fit_centroid_reading(scenes)
+    return resolved_config(with_data_objective(config, dataset.scene_modality, reading), dataset.scene_modality), reading, scenes
 
 
 def resolved_motion_space(requested: str, dataset: DemonstrationSet) -> str:

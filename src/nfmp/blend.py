@@ -16,6 +16,7 @@ from nfmp.config import TTOConfig
 from nfmp.device import precision_context
 from nfmp.model import NFMP
 from nfmp.scenes.batch import SceneBatch
+from nfmp.scenes.chromaticity import blend_values
 
 BLEND_SUM_WEIGHT = 10.0
 """Weight of the sum-to-one row of the blend's non-negative least squares, relative to the mean norm of the
@@ -34,7 +35,7 @@ def blend_basis(model: NFMP, scenes: SceneBatch, config: TTOConfig) -> torch.Ten
     coords, _ = scenes.bank.everything(0)
     with torch.no_grad(), precision_context(codes.device, config.precision, "tto.precision")():
         values = torch.cat([render_field(model, coords.to(codes.device), code[None]) for code in codes])
-    return modality.blend_features(values.float(), scenes.signature, config.blur).double().cpu()
+    return modality.blend_features(blend_values(values.float(), config.features, modality.name), scenes.signature, config.blur).double().cpu()
 
 
 def render_field(model: NFMP, coords: torch.Tensor, embedding: torch.Tensor, chunk: int = 16384) -> torch.Tensor:

@@ -186,9 +186,8 @@ class TrainConfig:
         return -(-self.steps * demos // self.demos_per_step)
 
 
-TTO_INITS = ("uniform", "best-demo")
-TTO_OBJECTIVES = ("auto", "field", "blend", "centroid")
-TTO_MOTIONS = ("auto", "embedding", "vertices")
+TTO_INITS, TTO_OBJECTIVES = ("uniform", "best-demo"), ("auto", "field", "blend", "centroid")
+TTO_MOTIONS, TTO_ALIGNMENTS, TTO_FEATURES = ("auto", "embedding", "vertices"), ("none", "reference"), ("colour", "chromaticity")
 
 
 @dataclass(frozen=True)
@@ -206,11 +205,8 @@ class TTOConfig:
     ``starts``, ``init_logit``, ``anneal_until`` and ``seed`` apply to it alone). ``blend``: the convex weights
     whose blend of the training embeddings' own renders best matches the scene, both blurred by a Gaussian of
     standard deviation ``blur`` (in the scene's normalised coordinates: a share of the image side), solved exactly
-    (non-negative least squares); the motion is then decoded at those weights' embedding as with ``field``. A
-    box between two training positions is not drawn by any hull embedding, nor by a blend of sharp renders, but
-    a blend of blurred renders shifts the blur's centre (BENCHMARKS.md, "Precision of peg-in-hole"). ``centroid``:
-    the nearest convex weights whose training images' centroids of changed pixels average to the scene's
-    (:mod:`nfmp.scenes.centroid`), exact where the blend leans towards the nearest demo. Both need RGB images;
+    (non-negative least squares; :mod:`nfmp.blend`). ``centroid``: the nearest convex weights whose training
+    images' centroids of changed pixels average to the scene's (:mod:`nfmp.scenes.centroid`). Both need RGB images;
     ``auto`` (the default, :func:`nfmp.auto.resolved_config`): ``centroid`` for the explicit motion field where one
     object moved in every training image (:func:`nfmp.auto.with_data_objective`), else ``blend``; ``field`` otherwise.
 
@@ -218,8 +214,8 @@ class TTOConfig:
     field at the hull embedding ``w · Z``; ``vertices`` decodes it at every training embedding and blends those
     motions with ``w``, as the ``blend`` objective blends their scenes, so that the motion is as linear between the
     demonstrations as the scene's explanation (single-valued motion fields only). ``auto``: ``vertices`` for the
-    ``blend`` and ``centroid`` objectives with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto`` is
-    :data:`nfmp.auto.AUTO_BLUR` of the resolved ``motion``.
+    ``blend`` and ``centroid`` objectives with the explicit motion field, ``embedding`` otherwise. ``blur`` ``auto``
+    is :data:`nfmp.auto.AUTO_BLUR` of the resolved ``motion``. ``align`` ``reference`` first undoes the light and camera shift of RGB scenes (:mod:`nfmp.scenes.alignment`); ``features`` ``chromaticity``: ``blend`` compares colours without their brightness (:mod:`nfmp.scenes.chromaticity`).
     """
 
     # 75 steps of 1024 pixels at the authors' lr 0.1 score as well as 200 steps of 4096 pixels at the paper's
@@ -236,6 +232,8 @@ class TTOConfig:
     objective: str = AUTO
     blur: float | str = AUTO
     motion: str = AUTO
+    align: str = "none"
+    features: str = "colour"
 
 
 @dataclass(frozen=True)
@@ -283,6 +281,7 @@ class Config:
             (o.objective in TTO_OBJECTIVES, f"tto.objective must be one of {TTO_OBJECTIVES}, got {o.objective!r}"),
             (o.blur == AUTO or (isinstance(o.blur, float) and 0.0 < o.blur <= 1.0), f"tto.blur must be 'auto' or in (0, 1] (a share of the scene's size), got {o.blur!r}"),
             (o.motion in TTO_MOTIONS, f"tto.motion must be one of {TTO_MOTIONS}, got {o.motion!r}"),
+            (o.align in TTO_ALIGNMENTS and o.features in TTO_FEATURES, f"tto.align must be one of {TTO_ALIGNMENTS} and tto.features one of {TTO_FEATURES}, got {o.align!r}, {o.features!r}"),
             (t.precision in PRECISIONS and o.precision in PRECISIONS, f"train.precision and tto.precision must be one of {PRECISIONS}"),
         ]
         problems = [message for ok, message in checks if not ok]

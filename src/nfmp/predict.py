@@ -134,23 +134,37 @@ def predict(
     init: np.ndarray | None = None,
     show_progress: bool = False,
 ) -> Prediction:
-    """TTO on M ``scenes`` (observations of the run's scene modality) then the motion at ``steps`` time steps
-    (default: the training resolution); ``init (M, steps, n)`` as :func:`decode_motion`'s."""
+    """TTO on M ``scenes`` (observations of the run's scene modality; aligned to the training reference first
+    where ``tto.align`` asks) then the motion at ``steps`` time steps (default: the training resolution);
+    ``init (M, steps, n)`` as :func:`decode_motion`'s."""
     steps = run.dataset.trajectory_steps if steps is None else steps
     if steps < 2:
         raise ConfigError(f"need at least 2 time steps, got {steps}")
     run.modality.check_compatible(scenes, run.dataset.scene_signature, "scene")
-    batch = SceneBatch(run.modality, scenes)
     tto = run.config.tto if tto is None else resolved_config(run.config.replace(tto=tto), run.modality.name).tto
+    judged = None
+    if tto.align == "reference":
+        if run.calibration is None or run.calibration.support is None:
+            raise ConfigError("tto.align=reference aligns scenes to the training reference of a calibrated run; calibrate it first: nfmp calibrate RUN_DIR --data TRAIN_DIR")
+        aligned, scenes = run.calibration.support.align(scenes)
+        judged = SceneBatch(run.modality, aligned)
+    batch = SceneBatch(run.modality, scenes)
     result = test_time_optimise(run.model, batch, tto, show_progress=show_progress, reading=run.reading)
-    return decoded_prediction(run, batch, result, steps, init, tto)
+    return decoded_prediction(run, batch, result, steps, init, tto, judged)
 
 
 def decoded_prediction(
-    run: TrainedRun, scenes: SceneBatch, result: TTOResult, steps: int, init: np.ndarray | None = None, tto: TTOConfig | None = None
+    run: TrainedRun,
+    scenes: SceneBatch,
+    result: TTOResult,
+    steps: int,
+    init: np.ndarray | None = None,
+    tto: TTOConfig | None = None,
+    judged: SceneBatch | None = None,
 ) -> Prediction:
     """The :class:`Prediction` of M ``scenes`` from their TTO ``result``: the motions at ``steps`` time steps and,
-    for a calibrated run, the out-of-distribution verdict. The motions follow ``tto.motion`` (default: the run's):
+    for a calibrated run, the out-of-distribution verdict (on ``judged``, the same scenes as they were seen, where
+    the optimisation saw them changed: ``tto.align``). The motions follow ``tto.motion`` (default: the run's):
     :func:`decode_motion` at the TTO embeddings (from ``init (M, steps, n)`` where given), or
     :func:`blended_motion` of the TTO weights."""
     motion = (run.config.tto if tto is None else tto).motion
@@ -161,23 +175,25 @@ def decoded_prediction(
     else:
         solutions, times = decode_motion(run.model, result.embeddings, steps, init)
     calibration = run.calibration
-    verdict = None if calibration is None else calibration.judge(scenes, judged_errors(run.model, scenes, result, calibration.foreign(scenes)))
+    verdict = None
+    if calibration is not None:
+        seen = scenes if judged is None else judged
+        verdict = calibration.judge(seen, judged_errors(run.model, seen, result, calibration.foreign(seen), every=judged is not None))
     return Prediction(best_trajectories(solutions), times, result, solutions, verdict)
 
 
-def judged_errors(model: NFMP, scenes: SceneBatch, result: TTOResult, foreign: np.ndarray | None) -> np.ndarray:
-    """``(M,)`` the reconstruction errors the out-of-distribution flag judges: ``result``'s, recomputed without
-    the ``foreign (M, P)`` samples (:meth:`nfmp.ood.Calibration.foreign`) of each scene that has some but not only
-    those (a scene of nothing but foreign samples keeps its whole error; its novelty flags it)."""
+def judged_errors(model: NFMP, scenes: SceneBatch, result: TTOResult, foreign: np.ndarray | None, every: bool = False) -> np.ndarray:
+    """``(M,)`` the reconstruction errors the out-of-distribution flag judges: ``result``'s, recomputed on
+    ``scenes`` without the ``foreign (M, P)`` samples (:meth:`nfmp.ood.Calibration.foreign`) of each scene that
+    has some but not only those (a scene of nothing but foreign samples keeps its whole error; its novelty flags
+    it); ``every``: recomputed for every scene (``result`` optimised other observations of them)."""
     errors = np.array(result.reconstruction_error, dtype=np.float64)
-    if foreign is None:
-        return errors
-    rows = [i for i, samples in enumerate(foreign) if samples.any() and not samples.all()]
-    if rows:
+    some = np.zeros(len(errors), bool) if foreign is None else foreign.any(axis=1) & ~foreign.all(axis=1)
+    rows = np.flatnonzero(some | every)
+    if len(rows):
         device = result.embeddings.device
-        errors[rows] = scene_reconstruction_error(
-            model, scenes.bank_on(device), result.embeddings[rows], torch.tensor(rows, device=device), keep=[~foreign[i] for i in rows]
-        )
+        keep = None if foreign is None else [~foreign[i] if some[i] else np.ones_like(foreign[i]) for i in rows]
+        errors[rows] = scene_reconstruction_error(model, scenes.bank_on(device), result.embeddings[rows], torch.tensor(rows, device=device), keep=keep)
     return errors
 
 

@@ -85,9 +85,10 @@ class Trainer:
         dataset.validate("training dataset")
         if len(dataset) == 1:
             warnings.warn("the training dataset has one scene: test-time optimisation can only return its motion", stacklevel=2)
-        config, self.reading = resolved_for_training(config, dataset)
-        """The training scenes' centroids (:class:`nfmp.scenes.centroid.CentroidReading`), kept by the run; ``None``
-        for a modality without them or scenes without a centroid."""
+        config, self.reading, self.scenes = resolved_for_training(config, dataset)
+        """:attr:`reading`: the training scenes' centroids (:class:`nfmp.scenes.centroid.CentroidReading`), kept by the
+        run, ``None`` for a modality without them or scenes without a centroid; :attr:`scenes`: the training scenes as
+        the run learns them (:func:`nfmp.scenes.alignment.as_trained`)."""
         if config.tto.objective == "centroid" and self.reading is None:
             raise ConfigError(
                 "tto.objective 'centroid' needs every training scene to differ from the others' pixelwise median somewhere (each has a centroid of "
@@ -100,7 +101,7 @@ class Trainer:
         self.tool_space = resolved_tool_space(config.model.motion_space, dataset)
         learned = dataset if self.tool_space is None else self.tool_space.learned_dataset(dataset)
         self.model = build_model(config, learned).to(self.device)
-        self.bank: SceneBank = self.model.scene_modality.bank(dataset.scene_list()).to(self.device)
+        self.bank: SceneBank = self.model.scene_modality.bank(self.scenes).to(self.device)
         self.motion_targets = self.model.motion_field.prepare([d.trajectories for d in learned.demos], config.train, self.device)
         self.optimizer = torch.optim.Adam(
             [
@@ -286,7 +287,6 @@ def train(
     trainer = Trainer(dataset, config, run_dir, device)
     result = trainer.run(resume=resume, show_progress=show_progress)  # to the last step: the run is complete
     model = trainer.model.eval()
-    scenes = trainer.dataset.scene_list()
     result.training = {
         "steps": result.steps,
         "best_step": result.steps,  # NFMP keeps its last weights
@@ -295,7 +295,7 @@ def train(
         "seed": trainer.config.train.seed,
         "device": device,
     }
-    calibration = calibrate(model, scenes, trainer.config.tto, reading=trainer.reading)
+    calibration = calibrate(model, trainer.scenes, trainer.config.tto, reading=trainer.reading)
     trainer.save_model(calibration, result.training)
     return result
 

@@ -230,7 +230,7 @@ def _blend_optimise(
     if basis.shape[0] != len(model.embeddings):
         raise ConfigError(f"the blend basis has {basis.shape[0]} rows but the model has {len(model.embeddings)} training embeddings")
     rows, losses = [], []
-    for index, target in enumerate(batch.blend_targets(config.blur)):
+    for index, target in enumerate(batch.blend_targets(config.blur, config.features)):
         allowed = np.ones(len(basis), bool)
         if leave_out is not None:
             allowed[leave_out[index]] = False
@@ -262,7 +262,7 @@ def _centroid_optimise(
             allowed[leave_out[index]] = False
         if np.isnan(centroid).any():
             basis = blend_basis(model, batch, config) if basis is None else basis
-            weights, loss = blend_weights(basis.numpy(), batch.blend_targets(config.blur)[index], allowed)
+            weights, loss = blend_weights(basis.numpy(), batch.blend_targets(config.blur, config.features)[index], allowed)
         else:
             weights, loss = reading.weights(centroid, allowed)
         rows.append(weights)

@@ -86,7 +86,7 @@ class NFMPMethod(Method):
     def fit_key(self, dataset: DemonstrationSet) -> dict:
         """The config resolved for ``dataset`` (:func:`nfmp.auto.resolved_for_training`), without ``train.seed`` and with
         the demos a step actually trains (0 and anything above the dataset's size both mean all of them)."""
-        config, _ = resolved_for_training(self.config, dataset)
+        config, _, _ = resolved_for_training(self.config, dataset)
         key = json.loads(json.dumps(dataclasses.asdict(config)))
         key["train"].pop("seed")
         key["train"]["demos_per_step"] = min(config.train.demos_per_step or len(dataset), len(dataset))
