@@ -147,7 +147,11 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
     assert "train 2×2 (reconstruction)" in table and "test 3×3" in table and "random 2" in table
     assert all(label in table for label in ("NFMP", "TP-CNMP", "C-CNMP", "nearest demo", "TP-interp"))
     assert "10 training steps" in table and "5 steps at lr" in table and "Wall time" in table
-    assert "TTO by the blend of the training embeddings' renders (blurred by 0.16 of the image side), the motion the same blend of their decoded motions on images, else 3 TTO steps" in table
+    assert (
+        "TTO by the centroid of the pixels that changed against the training images' median where one object moved in every training image, "
+        "else by the blend of the training embeddings' renders (blurred by 0.16 of the image side), the motion the same blend of their decoded "
+        "motions, on images; else 3 TTO steps"
+    ) in table
     for figure in ("peg-in-hole_scenes.png", "peg-in-hole_trajectories.png", "joint_error.png"):
         assert (tmp_path / "figures" / figure).stat().st_size > 0
 

@@ -62,10 +62,12 @@ def _tto_words(tto: dict) -> str:
         return steps
     vertices = tto.get("motion", "embedding") in (AUTO, "vertices")  # auto: vertices with the blend and an explicit field
     blur = tto["blur"] if tto["blur"] != AUTO else AUTO_BLUR["vertices" if vertices else "embedding"]
-    blend = f"TTO by the blend of the training embeddings' renders (blurred by {blur} of the image side)"
-    if vertices:
-        blend += ", the motion the same blend of their decoded motions"
-    return f"{blend} on images, else {steps}" if objective == "auto" else blend
+    blend = f"the blend of the training embeddings' renders (blurred by {blur} of the image side)"
+    centroid = "the centroid of the pixels that changed against the training images' median"
+    motion = ", the motion the same blend of their decoded motions" if vertices else ""
+    if objective == "auto":
+        return f"TTO by {centroid} where one object moved in every training image, else by {blend}{motion}, on images; else {steps}"
+    return f"TTO by {centroid if objective == 'centroid' else blend}{motion}"
 
 
 def _caption(report: dict, seeds: int) -> str:
