@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 TORCH_SPEC ?= torch==2.13.0
 # What each target needs: the demo the simulator alone; the tests every extra (surfaces, Ray, the import formats, pytest).
 DEMO_EXTRAS := sim
-TEST_EXTRAS := sim,kinematics,surface,dev,cluster,lerobot,robomimic,rosbag,view
+TEST_EXTRAS := sim,kinematics,surface,dev,cluster,lerobot,robomimic,rosbag,view,diffusion
 DEMO_STAMP := $(VENV)/.nfmp-installed-demo
 TEST_STAMP := $(VENV)/.nfmp-installed-test
 # Not named PIP_*: pip reads PIP_<OPTION> from the environment, and make exports command-line variables.

@@ -1,6 +1,6 @@
-"""Learning curves of the CNMP baselines on a benchmark task: training-demo and unseen-scene joint error (degrees)
-against the training step, over seeds, for one CNMP config. The budgets of the CNMP presets and the curves in
-docs/baselines.md come from this script.
+"""Learning curves of the trained baselines (CNMP and diffusion) on a benchmark task: training-demo and
+unseen-scene joint error (degrees) against the training step, over seeds, for one config. The budgets of the CNMP
+and diffusion presets and the curves in docs/baselines.md come from this script.
 
     # a task's datasets as `nfmp benchmark` writes them (DATA/train_3, DATA/test_4, ...)
     .venv/bin/python benchmarks/bench_cnmp_curves.py run --data BENCH/data/peg-in-hole --method tp-cnmp \\
@@ -11,7 +11,8 @@ docs/baselines.md come from this script.
 
 ``run`` prints the mean and the worst seed at every check and writes everything to ``--out`` (JSON). With the
 preset's cosine decay only the last row is what that budget gives (the learning rate is still high earlier); for a
-curve of the error against the budget, run with ``--set lr_decay=none``.
+CNMP curve of the error against the budget, run with ``--set lr_decay=none``. A diffusion baseline's checks use its
+EMA weights (what a run of that many steps would keep, but for the learning rate's decay).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from nfmp.config import with_overrides
 from nfmp.data import load_dataset
 from nfmp.metrics import joint_error, unit_factor
 from nfmp.eval.statistics import machine
-from nfmp.methods import METHODS, CNMPConfig
+from nfmp.methods import METHODS
 
 
 def run(args: argparse.Namespace) -> None:
@@ -118,10 +119,10 @@ def main() -> None:
     commands = parser.add_subparsers(dest="command", required=True)
     runner = commands.add_parser("run", help="train over seeds and record the curves")
     runner.add_argument("--data", type=Path, required=True, help="a task's data folder (holding train_3, test_4, ...)")
-    cnmp_methods = [name for name, cls in METHODS.items() if isinstance(cls.presets["demo"], CNMPConfig)]
-    runner.add_argument("--method", default="tp-cnmp", choices=cnmp_methods)
+    trained = [name for name, cls in METHODS.items() if cls.family in ("cnmp", "diffusion")]
+    runner.add_argument("--method", default="tp-cnmp", choices=trained)
     runner.add_argument("--preset", default="demo")
-    runner.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="CNMPConfig override (repeatable)")
+    runner.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override of the method (repeatable)")
     runner.add_argument("--seeds", type=int, default=3)
     runner.add_argument("--threads", type=int, default=1)
     runner.add_argument("--train", default="train_3")

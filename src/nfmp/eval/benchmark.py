@@ -75,6 +75,8 @@ class BenchmarkConfig:
             preset's).
         cnmp_overrides: ``option=value`` assignments applied to every CNMP baseline's preset (e.g.
             ``motion_space=recorded``: the joint angles instead of tool poses).
+        diffusion_steps: training steps of the diffusion baselines (``diffusion-policy``,
+            ``diffusion-policy-3d``; ``None``: their preset's).
         train_grid: G of the training grid (G values per task parameter, ``G**m`` demos).
         test_grids: the test grids.
         random_scenes: off-grid test scenes drawn uniformly inside the bounds with ``random_seed`` (0: none).
@@ -89,6 +91,7 @@ class BenchmarkConfig:
     nfmp_overrides: tuple[str, ...] = ()
     cnmp_steps: int | None = None
     cnmp_overrides: tuple[str, ...] = ()
+    diffusion_steps: int | None = None
     train_grid: int = 3
     test_grids: tuple[int, ...] = (4, 5)
     random_scenes: int = 20
@@ -105,8 +108,9 @@ class BenchmarkConfig:
             raise ConfigError(f"seeds must be >= 1, got {self.seeds}")
         if not self.test_grids and self.random_scenes < 1:
             raise ConfigError("give at least one test grid or some random scenes")
-        if self.cnmp_steps is not None and self.cnmp_steps < 1:
-            raise ConfigError(f"cnmp_steps must be >= 1, got {self.cnmp_steps}")
+        for option in ("cnmp_steps", "diffusion_steps"):
+            if getattr(self, option) is not None and getattr(self, option) < 1:
+                raise ConfigError(f"{option} must be >= 1, got {getattr(self, option)}")
         for name in self.methods:
             self.method(name)
 
@@ -125,11 +129,14 @@ class BenchmarkConfig:
     def overrides(self, family: str) -> list[str]:
         """The ``option=value`` assignments this benchmark makes to the preset of a method of ``family``
         (:attr:`nfmp.methods.Method.family`): :attr:`nfmp_overrides` to NFMP's, ``steps`` = :attr:`cnmp_steps`
-        and :attr:`cnmp_overrides` to a CNMP baseline's, none to a reference method's."""
+        and :attr:`cnmp_overrides` to a CNMP baseline's, ``steps`` = :attr:`diffusion_steps` to a diffusion
+        baseline's, none to a reference method's."""
         if family == "nfmp":
             return list(self.nfmp_overrides)
         if family == "cnmp":
             return ([f"steps={self.cnmp_steps}"] if self.cnmp_steps is not None else []) + list(self.cnmp_overrides)
+        if family == "diffusion" and self.diffusion_steps is not None:
+            return [f"steps={self.diffusion_steps}"]
         return []
 
     def method(self, name: str) -> Method:
@@ -145,13 +152,15 @@ BENCHMARK_PRESETS = {
         tasks=("peg-in-hole",),
         seeds=1,
         cnmp_steps=1000,
+        diffusion_steps=2000,
         test_grids=(4,),
         random_scenes=5,
     ),
 }
 """``default``: both tasks, 3 seeds, the methods' ``demo`` budgets, training grid 3, test grids 4 and 5 and 20
-random scenes. ``quick``: peg-in-hole, 1 seed, NFMP's ``demo`` budget (1500 steps), CNMP 1000 steps, test grid 4
-and 5 random scenes (about 5 minutes on 2 shared CPU cores, one thread)."""
+random scenes. ``quick``: peg-in-hole, 1 seed, NFMP's ``demo`` budget (1500 steps), CNMP 1000 steps, diffusion
+2000 steps (when asked for with ``methods``), test grid 4 and 5 random scenes (about 5 minutes on 2 shared CPU
+cores, one thread, without the diffusion baseline)."""
 
 
 def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str = "cpu", progress: bool = True, backend: Backend = Backend()) -> dict:
@@ -177,10 +186,11 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
             name: {"kind": "reconstruction" if i == 0 else "generalisation", "scenes": len(d), "label": set_label(name, d)}
             for i, (name, d) in enumerate(datasets.items())
         }
-        results[task] = {name: {} for name in config.methods}
+        methods = _methods_for(config, datasets)
+        results[task] = {name: {} for name in methods}
         world = simulator_world(task)
         try:
-            for name in config.methods:
+            for name in methods:
                 for seed in _seeds(name, config):
                     method, scores = _run(_run_dir(out, task, name, seed), config, task, name, seed, datasets, world, device, progress, bars=progress)
                     for set_name, score in scores.items():
@@ -191,12 +201,13 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
                         }
         finally:
             world.close()
-        renderer = next((name for name in config.methods if METHODS[name].renders_scenes), None)
+        renderer = next((name for name in methods if METHODS[name].renders_scenes), None)
         if renderer is not None:
             scene_figures(out / "figures", task, load_method(_run_dir(out, task, renderer, 0)), datasets)
     multi_valued = None
     if MULTI_VALUED_TASK in config.tasks:
-        multi_valued = run_multi_valued(out, config.method("nfmp"), config.seeds, config.image_size, machine(device), device, progress)
+        samplers = {name: config.method(name) for name in config.methods if METHODS[name].samples_modes}
+        multi_valued = run_multi_valued(out, config.method("nfmp"), config.seeds, config.image_size, machine(device), device, progress, samplers)
     surface = None
     if SURFACE_TASK in config.tasks:
         surface = run_surface(out, config, machine(device), device, progress)
@@ -224,6 +235,12 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
 def _datasets(folder: Path, task: str, config: BenchmarkConfig, progress: bool) -> dict[str, DemonstrationSet]:
     """Every set of ``task`` (the training grid first), loaded from or generated into ``folder`` (``out/data/<task>``)."""
     return {name: generated_dataset(folder / name, task, options, config.image_size, progress) for name, options in config.datasets().items()}
+
+
+def _methods_for(config: BenchmarkConfig, datasets: dict[str, DemonstrationSet]) -> list[str]:
+    """The benchmark's methods that read the scenes of a task's ``datasets`` (:meth:`nfmp.methods.Method.accepts`)."""
+    modality = next(iter(datasets.values())).scene_modality
+    return [name for name in config.methods if METHODS[name].accepts(modality)]
 
 
 def _run_dir(out: Path, task: str, name: str, seed: int) -> Path:
@@ -265,7 +282,7 @@ def _units(out: Path, config: BenchmarkConfig, device: str, bars: bool, progress
     The costliest runs (by :attr:`nfmp.methods.Method.cost_rank`: NFMP, then C-CNMP, on the task with the most
     training demos) come first so the workers finish close together.
     """
-    keys = [(task, name, seed) for task in all_datasets for name in config.methods for seed in _seeds(name, config)]
+    keys = [(task, name, seed) for task, datasets in all_datasets.items() for name in _methods_for(config, datasets) for seed in _seeds(name, config)]
     keys.sort(key=lambda key: (METHODS[key[1]].cost_rank, -len(next(iter(all_datasets[key[0]].values())))))
     return [
         Unit(_worker_run, (config, task, name, seed, device, bars, progress), {"data": out / "data" / task}, _run_dir(out, task, name, seed), f"{task} {name} seed {seed}")

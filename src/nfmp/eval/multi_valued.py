@@ -3,7 +3,9 @@ motions, around the near and around the far end of the wall.
 
 For every seed, NFMP is trained on the 3x3 training grid (9 scenes, both demonstrations of each scene) with the
 implicit motion field and, as the ablation, with the explicit one (which pulls both demonstrations of a scene to
-one trajectory). Each run predicts the 12 unseen scenes (:meth:`~nfmp.sim.tasks.PickPlaceWall.named_sets`), once
+one trajectory), and so is every sampling method of the benchmark (:attr:`nfmp.methods.Method.samples_modes`:
+the diffusion policy), which draws :data:`MODE_SAMPLES` motions per scene and groups them into modes. Each run
+predicts the 12 unseen scenes (:meth:`~nfmp.sim.tasks.PickPlaceWall.named_sets`), once
 as they are and once with 3 distractor objects per scene; every mode it returns is replayed in simulation. Scored
 per set (:func:`score_modes`): success of the best mode, both modes found (two results, each nearer its own
 expert than the other), both found and both succeeding, and the tool position error (per step L2 in mm, mean over
@@ -11,7 +13,8 @@ steps, experts and scenes) of each expert's matched mode. The nearest training s
 two demonstrations, is the reference. The output folder (inside the generalisation benchmark's)::
 
     data/pick-place-wall/<set>/                 train_3, test, test_distractors
-    runs/pick-place-wall/<variant>/seed_<s>/    nfmp-implicit, nfmp-explicit; evaluation.json per run
+    runs/pick-place-wall/<variant>/seed_<s>/    nfmp-implicit, nfmp-explicit, sampling methods by name;
+                                                evaluation.json per run
     figures/pick-place-wall_modes.png           top view of both extracted modes, several unseen scenes
     figures/pick-place-wall_scenes.png          distractor scenes and their reconstructions from the TTO embedding
 """
@@ -30,7 +33,7 @@ from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import bordered, image_grid, save_png
 from nfmp.eval.runner import fit_or_reuse, generated_dataset, simulator_world
 from nfmp.eval.statistics import mean_std, seed_statistics
-from nfmp.methods import Method, MethodPrediction, load_method
+from nfmp.methods import METHODS, Method, MethodPrediction, load_method
 from nfmp.metrics import match_modes
 from nfmp.predict import decode_motion
 
@@ -59,6 +62,9 @@ VARIANTS = {
 REFERENCE_LABEL = "nearest demo (by task parameters)"
 """The table's name of the reference, ``nearest`` in the report: the demonstrations of the training scene nearest in
 task parameters (:func:`nearest_modes`)."""
+MODE_SAMPLES = 16
+"""Motions a sampling method draws per scene (:attr:`nfmp.methods.Method.samples_modes`) before they are grouped
+into modes."""
 METRICS = ("success_best", "both_found", "both_succeed", "position_error_mm", "modes", "extraction_seconds", "starts")
 FIGURE_SCENES = 4
 
@@ -117,6 +123,15 @@ def score_modes(
     }
 
 
+def sampled_modes(method: Method, dataset: DemonstrationSet, steps: int) -> tuple[list[np.ndarray], float]:
+    """A sampling method's modes of every scene ``[(K_i, steps, 3)]`` (most populated first) from
+    :data:`MODE_SAMPLES` draws each, and the prediction time per scene (s)."""
+    method.configure_inference([f"samples={MODE_SAMPLES}"])
+    started = time.perf_counter()
+    prediction = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps)
+    return [solution.trajectories for solution in prediction.solutions], (time.perf_counter() - started) / len(dataset)
+
+
 def predicted_modes(method: Method, dataset: DemonstrationSet, steps: int) -> tuple[list[np.ndarray], float, int, MethodPrediction]:
     """An NFMP method's modes of every scene ``[(K_i, steps, 3)]`` (one for an explicit field), the motion decoding
     time per scene (s; the extraction, for an implicit field, timed on the method's run), the number of starting
@@ -151,6 +166,7 @@ def format_modes_table(report: dict, label: str) -> str:
     (``label``: the display name of the benchmark's NFMP, :attr:`nfmp.methods.Method.label`)."""
     summary, sets = report["summary"], [name for name in SETS if name != "train_3"]
     labels = {variant: f"{label}, {VARIANTS[variant].words}" for variant in VARIANTS} | {"nearest": REFERENCE_LABEL}
+    labels |= {name: f"{METHODS[name].label}, {MODE_SAMPLES} samples" for name in summary if name not in labels}
     columns = [
         ("best mode succeeds (%)", "success_best", 100.0, 0),
         ("both modes found (%)", "both_found", 100.0, 0),
@@ -175,9 +191,19 @@ def format_modes_table(report: dict, label: str) -> str:
         "lowest-cost result (the one trajectory of an explicit field). Both found: two results, each nearer its own "
         "expert (near or far end of the wall) than the other. Position error: per step L2 distance of the tool "
         "position to the matched expert, mean over 100 steps, both experts and the scenes. "
-        f"{_seed_words(report)}.{timing} Machine: {report['machine']}."
+        f"{_sampler_words(report)}{_seed_words(report)}.{timing} Machine: {report['machine']}."
     )
     return "\n".join(["## Multi-valued motion: pick and place around a wall (task C)", "", header, "|---|---|" + "---|" * len(columns), *rows, "", caption])
+
+
+def _sampler_words(report: dict) -> str:
+    samplers = [name for name in report["summary"] if name in METHODS and METHODS[name].samples_modes]
+    if not samplers:
+        return ""
+    return (
+        f"{', '.join(METHODS[name].label for name in samplers)}: trained on the same 18 demonstrations, {MODE_SAMPLES} "
+        "motions drawn per scene and grouped into modes, best mode the most populated. "
+    )
 
 
 def _seed_words(report: dict) -> str:
@@ -245,33 +271,42 @@ def _figures(out: Path, task, unseen: dict[str, DemonstrationSet], steps: int) -
     scenes_figure(out / "figures" / f"{TASK}_scenes.png", runs["nfmp-implicit"], distractors, prediction)
 
 
-def run_multi_valued(out: Path, base: Method, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True) -> dict:
+def run_multi_valued(
+    out: Path, base: Method, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True, samplers: dict[str, Method] | None = None
+) -> dict:
     """Run (or continue) the multi-valued benchmark in ``out`` (the generalisation benchmark's folder); returns its
     report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, ``seeds``, ``machine``) and
-    writes the figures. Finished runs and scored sets are reused."""
+    writes the figures. ``samplers``: fresh sampling methods by name (:attr:`nfmp.methods.Method.samples_modes`),
+    those that read the task's scenes run beside NFMP. Finished runs and scored sets are reused."""
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
     datasets = {name: generated_dataset(out / "data" / TASK / name, TASK, options, image_size, progress) for name, options in SETS.items()}
     train, unseen = datasets["train_3"], {name: d for name, d in datasets.items() if name != "train_3"}
     steps = train.metadata["trajectory_steps"]
-    results: dict = {name: {} for name in (*VARIANTS, "nearest")}
+    sampling = {name: fresh for name, fresh in (samplers or {}).items() if fresh.accepts(train.scene_modality)}
+    fresh_methods = {variant: variant_method(variant, base) for variant in VARIANTS} | sampling
+    results: dict = {name: {} for name in (*fresh_methods, "nearest")}
     world = simulator_world(TASK)
     try:
-        for variant in VARIANTS:
-            for seed in range(seeds):
-                run_dir = out / "runs" / TASK / variant / f"seed_{seed}"
-                method = fit_or_reuse(variant_method(variant, base), train, run_dir, seed, device, progress)
+        for name, fresh in fresh_methods.items():
+            for seed in range(1 if fresh.deterministic else seeds):
+                run_dir = out / "runs" / TASK / name / f"seed_{seed}"
+                method = fit_or_reuse(fresh, train, run_dir, seed, device, progress)
                 path = run_dir / "evaluation.json"
                 done = json.loads(path.read_text()) if path.exists() else {}
                 for set_name, dataset in unseen.items():
                     if set_name not in done:
-                        modes, seconds, starts, _ = predicted_modes(method, dataset, steps)
-                        done[set_name] = score_modes(modes, dataset, world, steps, seconds, starts)
+                        if name in sampling:
+                            modes, seconds = sampled_modes(method, dataset, steps)
+                            done[set_name] = score_modes(modes, dataset, world, steps, seconds, MODE_SAMPLES)
+                        else:
+                            modes, seconds, starts, _ = predicted_modes(method, dataset, steps)
+                            done[set_name] = score_modes(modes, dataset, world, steps, seconds, starts)
                         path.write_text(json.dumps(done, indent=2) + "\n")
-                    results[variant].setdefault(set_name, {})[f"seed_{seed}"] = done[set_name]
+                    results[name].setdefault(set_name, {})[f"seed_{seed}"] = done[set_name]
                 if progress:
-                    print(f"{TASK} {variant} seed {seed}: " + ", ".join(
+                    print(f"{TASK} {name} seed {seed}: " + ", ".join(
                         f"{s} best {100 * v['success_best']:.0f} %, both {100 * v['both_succeed']:.0f} %, {v['position_error_mm']:.1f} mm"
                         for s, v in ((s, done[s]) for s in unseen)), flush=True)
         for set_name, dataset in unseen.items():

@@ -1,7 +1,8 @@
 """Baselines of the NFMP paper behind one :class:`Method` interface.
 
 ``tp-cnmp`` and ``c-cnmp`` and their NFMP-paper variants (:mod:`nfmp.methods.cnmp`), ``nearest`` and
-``tp-interp`` (:mod:`nfmp.methods.reference`), and NFMP itself as ``nfmp`` (:mod:`nfmp.methods.nfmp_method`).
+``tp-interp`` (:mod:`nfmp.methods.reference`), ``diffusion-policy`` and ``diffusion-policy-3d``
+(:mod:`nfmp.methods.diffusion`), and NFMP itself as ``nfmp`` (:mod:`nfmp.methods.nfmp_method`).
 Every method's ``predict`` answers with a :class:`MethodPrediction`; :func:`load_method` loads any of them from a
 run folder.
 """
@@ -18,6 +19,7 @@ from nfmp.methods.cnmp import (
     ImageEncoder,
     TPCNMPEncoderOnly,
 )
+from nfmp.methods.diffusion import DIFFUSION_PRESETS, DiffusionPolicy, DiffusionPolicy3D, DiffusionPolicyConfig
 from nfmp.methods.nfmp_method import NFMPMethod
 from nfmp.methods.prediction import MethodPrediction
 from nfmp.methods.reference import InterpolationConfig, NearestConfig, NearestDemo, TaskParameterInterpolation
@@ -33,6 +35,10 @@ __all__ = [
     "TPCNMP",
     "TPCNMPEncoderOnly",
     "CNMPConfig",
+    "DIFFUSION_PRESETS",
+    "DiffusionPolicy",
+    "DiffusionPolicy3D",
+    "DiffusionPolicyConfig",
     "ImageEncoder",
     "InterpolationConfig",
     "Method",

@@ -82,6 +82,9 @@ class Method(ABC):
     the run is calibrated (:attr:`is_calibrated`)."""
     renders_scenes: ClassVar[bool] = False
     """Whether the method reconstructs scenes (:meth:`training_reconstructions`, :meth:`reconstructions`)."""
+    samples_modes: ClassVar[bool] = False
+    """Whether the method draws its motions at random and groups several draws of a scene into modes: its inference
+    option ``samples`` (:meth:`configure_inference`) sets how many draws per scene."""
 
     def __init__(self, config: Any = None) -> None:
         config = self.presets["paper"] if config is None else config
