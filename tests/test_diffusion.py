@@ -182,3 +182,13 @@ def test_without_diffusers_training_says_how_to_install_it(monkeypatch, tmp_path
     monkeypatch.setitem(sys.modules, "diffusers", None)
     with pytest.raises(ConfigError, match=r"pip install 'nfmp\[diffusion\]'"):
         DiffusionPolicy(TINY).fit(grid_dataset(3, size=64), tmp_path / "run", show_progress=False)
+
+
+def test_the_benchmark_budgets_them_and_runs_each_where_it_reads_the_scenes():
+    from nfmp.eval.benchmark import BENCHMARK_PRESETS, BenchmarkConfig, methods_for
+
+    quick = dataclasses.replace(BENCHMARK_PRESETS["quick"], methods=("nearest", "diffusion-policy", "diffusion-policy-3d"))
+    assert quick.method("diffusion-policy").config.steps == 2000
+    assert BenchmarkConfig(methods=("diffusion-policy",)).method("diffusion-policy").config.steps == DIFFUSION_PRESETS["demo"].steps
+    assert methods_for(quick, {"train": grid_dataset(2)}) == ["nearest", "diffusion-policy"]
+    assert methods_for(quick, {"train": surface_dataset([(0.5, 0.5)])}) == ["nearest", "diffusion-policy-3d"]

@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     benchmark.add_argument("kind", choices=["generalisation"], help="which benchmark (generalisation: Table II)")
     benchmark.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder; reused when run again")
-    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole); pick-place-wall runs the multi-valued benchmark (its own table: NFMP with the implicit and the explicit motion field); tilted-box the surface benchmark (depth cameras, its own table)")
+    benchmark.add_argument("--tasks", metavar="LIST", help="comma-separated tasks (default peg-in-hole,wall-avoidance; --quick: peg-in-hole); pick-place-wall runs the multi-valued benchmark (its own table: NFMP, when in --methods, with the implicit and the explicit motion field, and diffusion-policy with 16 samples per scene grouped into modes); tilted-box the surface benchmark (depth cameras, its own table)")
     benchmark.add_argument("--methods", metavar="LIST", help="comma-separated methods (default nfmp,tp-cnmp,tp-cnmp-encoder,c-cnmp,nearest,tp-interp; add diffusion-policy for images and diffusion-policy-3d for tilted-box: the diffusion baselines, pip install 'nfmp[diffusion]'); each task runs those that read its scenes")
     benchmark.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
     benchmark.add_argument("--preset", help="preset of every method: demo (default) or paper")

@@ -64,8 +64,9 @@ class BenchmarkConfig:
 
     Attributes:
         preset: the benchmark preset this came from (``quick`` or ``default``).
-        tasks: simulated tasks (``peg-in-hole``, ``wall-avoidance``; ``pick-place-wall`` runs NFMP with the implicit
-            and the explicit motion field on its own sets, :mod:`nfmp.eval.multi_valued`; ``tilted-box`` the methods
+        tasks: simulated tasks (``peg-in-hole``, ``wall-avoidance``; ``pick-place-wall`` runs NFMP (when in
+            ``methods``) with the implicit and the explicit motion field and the sampling methods of ``methods`` on
+            its own sets, :mod:`nfmp.eval.multi_valued`; ``tilted-box`` the methods
             that take surface scenes on its own sets, :mod:`nfmp.eval.surface`).
         methods: names in :data:`nfmp.methods.METHODS`.
         seeds: every method is fitted with seeds ``0 .. seeds-1``.
@@ -186,7 +187,7 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
             name: {"kind": "reconstruction" if i == 0 else "generalisation", "scenes": len(d), "label": set_label(name, d)}
             for i, (name, d) in enumerate(datasets.items())
         }
-        methods = _methods_for(config, datasets)
+        methods = methods_for(config, datasets)
         results[task] = {name: {} for name in methods}
         world = simulator_world(task)
         try:
@@ -207,7 +208,8 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
     multi_valued = None
     if MULTI_VALUED_TASK in config.tasks:
         samplers = {name: config.method(name) for name in config.methods if METHODS[name].samples_modes}
-        multi_valued = run_multi_valued(out, config.method("nfmp"), config.seeds, config.image_size, machine(device), device, progress, samplers)
+        base = config.method("nfmp") if "nfmp" in config.methods else None
+        multi_valued = run_multi_valued(out, base, config.seeds, config.image_size, machine(device), device, progress, samplers)
     surface = None
     if SURFACE_TASK in config.tasks:
         surface = run_surface(out, config, machine(device), device, progress)
@@ -237,7 +239,7 @@ def _datasets(folder: Path, task: str, config: BenchmarkConfig, progress: bool) 
     return {name: generated_dataset(folder / name, task, options, config.image_size, progress) for name, options in config.datasets().items()}
 
 
-def _methods_for(config: BenchmarkConfig, datasets: dict[str, DemonstrationSet]) -> list[str]:
+def methods_for(config: BenchmarkConfig, datasets: dict[str, DemonstrationSet]) -> list[str]:
     """The benchmark's methods that read the scenes of a task's ``datasets`` (:meth:`nfmp.methods.Method.accepts`)."""
     modality = next(iter(datasets.values())).scene_modality
     return [name for name in config.methods if METHODS[name].accepts(modality)]
@@ -282,7 +284,7 @@ def _units(out: Path, config: BenchmarkConfig, device: str, bars: bool, progress
     The costliest runs (by :attr:`nfmp.methods.Method.cost_rank`: NFMP, then C-CNMP, on the task with the most
     training demos) come first so the workers finish close together.
     """
-    keys = [(task, name, seed) for task, datasets in all_datasets.items() for name in _methods_for(config, datasets) for seed in _seeds(name, config)]
+    keys = [(task, name, seed) for task, datasets in all_datasets.items() for name in methods_for(config, datasets) for seed in _seeds(name, config)]
     keys.sort(key=lambda key: (METHODS[key[1]].cost_rank, -len(next(iter(all_datasets[key[0]].values())))))
     return [
         Unit(_worker_run, (config, task, name, seed, device, bars, progress), {"data": out / "data" / task}, _run_dir(out, task, name, seed), f"{task} {name} seed {seed}")

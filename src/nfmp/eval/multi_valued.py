@@ -272,12 +272,13 @@ def _figures(out: Path, task, unseen: dict[str, DemonstrationSet], steps: int) -
 
 
 def run_multi_valued(
-    out: Path, base: Method, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True, samplers: dict[str, Method] | None = None
+    out: Path, base: Method | None, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True, samplers: dict[str, Method] | None = None
 ) -> dict:
     """Run (or continue) the multi-valued benchmark in ``out`` (the generalisation benchmark's folder); returns its
     report (``datasets``, ``results``: method -> set -> seed -> scores, ``summary``, ``seeds``, ``machine``) and
-    writes the figures. ``samplers``: fresh sampling methods by name (:attr:`nfmp.methods.Method.samples_modes`),
-    those that read the task's scenes run beside NFMP. Finished runs and scored sets are reused."""
+    writes the figures. ``base``: the benchmark's NFMP, whose two variants run (``None``: no NFMP, no figures);
+    ``samplers``: fresh sampling methods by name (:attr:`nfmp.methods.Method.samples_modes`), those that read the
+    task's scenes run too. Finished runs and scored sets are reused."""
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
@@ -285,7 +286,7 @@ def run_multi_valued(
     train, unseen = datasets["train_3"], {name: d for name, d in datasets.items() if name != "train_3"}
     steps = train.metadata["trajectory_steps"]
     sampling = {name: fresh for name, fresh in (samplers or {}).items() if fresh.accepts(train.scene_modality)}
-    fresh_methods = {variant: variant_method(variant, base) for variant in VARIANTS} | sampling
+    fresh_methods = ({variant: variant_method(variant, base) for variant in VARIANTS} if base is not None else {}) | sampling
     results: dict = {name: {} for name in (*fresh_methods, "nearest")}
     world = simulator_world(TASK)
     try:
@@ -313,7 +314,8 @@ def run_multi_valued(
             results["nearest"][set_name] = {"seed_0": score_modes(nearest_modes(train, dataset, steps), dataset, world, steps)}
     finally:
         world.close()
-    _figures(out, task, unseen, steps)
+    if base is not None:
+        _figures(out, task, unseen, steps)
     report = {
         "datasets": {name: len(d) for name, d in datasets.items()},
         "seeds": seeds,
@@ -321,5 +323,5 @@ def run_multi_valued(
         "results": results,
         "summary": seed_statistics(results, METRICS),
     }
-    report["table"] = format_modes_table(report, base.label)
+    report["table"] = format_modes_table(report, base.label if base is not None else "NFMP")
     return report
