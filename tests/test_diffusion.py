@@ -193,3 +193,15 @@ def test_the_benchmark_budgets_them_and_runs_each_where_it_reads_the_scenes():
     assert BenchmarkConfig(methods=("diffusion-policy",)).method("diffusion-policy").config.steps == DIFFUSION_PRESETS["demo"].steps
     assert methods_for(quick, {"train": grid_dataset(2)}) == ["nearest", "diffusion-policy"]
     assert methods_for(quick, {"train": surface_dataset([(0.5, 0.5)])}) == ["nearest", "diffusion-policy-3d"]
+
+
+def test_the_multi_valued_table_names_a_sampling_method():
+    from nfmp.eval.multi_valued import METRICS, format_modes_table
+    from nfmp.eval.statistics import seed_statistics
+
+    scores = {"seed_0": {metric: 0.5 for metric in METRICS}}
+    results = {name: {"test": scores, "test_distractors": scores} for name in ("diffusion-policy", "nearest")}
+    report = {"datasets": {"test": 12}, "seeds": 1, "machine": "here", "results": results, "summary": seed_statistics(results, METRICS)}
+    table = format_modes_table(report, "NFMP")
+    assert "| Diffusion Policy, 16 samples | test | 50 | 50 | 50 | 0.5 |" in table
+    assert "Diffusion Policy: trained on the same 18 demonstrations, 16 motions drawn per scene" in table
