@@ -14,11 +14,10 @@ from torch import nn
 
 from nfmp.data.synthetic import grid_dataset, surface_dataset
 from nfmp.errors import CheckpointError, ConfigError, DatasetError
-from nfmp.methods import DIFFUSION_PRESETS, DiffusionPolicy, DiffusionPolicy3D, load_method
+from nfmp.methods import DIFFUSION_PRESETS, DiffusionPolicy, DiffusionPolicy3D, NearestDemo, load_method
 from nfmp.methods.diffusion.network import DiffusionPolicyNetwork
 from nfmp.methods.diffusion.schedule import group_modes, sample
 from nfmp.methods.diffusion.training import TrainingData, train
-from nfmp.methods.reference import NearestDemo
 
 HORIZON = 16
 TIMES = np.linspace(0.0, 1.0, HORIZON)
