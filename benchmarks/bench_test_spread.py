@@ -11,10 +11,12 @@ find their own demo, and the 8th smallest joint error of their motions, deg), th
 error to the first one, rad), the two-way implicit fit of ``tests/test_implicit.py`` (``implicit``: the worst
 mean error of a side's expert to its matched mode and the least to the other mode, rad) and the surface field of
 ``tests/test_sdf.py`` (``surface-volume``: the largest |volume ratio - 1| of a decoded sphere and the largest centre
-error, mm; ``surface-mixture``: the largest weight error and motion error, deg, of TTO on known mixtures) with
+error, mm; ``surface-mixture``: the largest weight error and motion error, deg, of TTO on known mixtures) and the
+diffusion recipe of ``tests/test_diffusion.py`` (``diffusion-count``: the 9 / 2-demo error ratio and the 9-demo
+error; ``diffusion-modes``: the worst distance of an expert's nearest sample and of the median sample) with
 every seed and thread count, and prints min / median / max:
 
-    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood ood-foreign own-demo plugin grouped implicit surface-volume surface-mixture]
+    .venv/bin/python benchmarks/bench_test_spread.py [--seeds 0 1 2 3 4] [--threads 1 2] [--cases tp-cnmp c-cnmp nfmp ood ood-foreign own-demo plugin grouped implicit surface-volume surface-mixture diffusion-count diffusion-modes]
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from conftest import SMALL_CONFIG, _tiny_config  # noqa: E402
 from test_baselines import CASES, STEPS  # noqa: E402
+from test_diffusion import RECIPE_LIMITS, demo_count_errors, two_mode_errors  # noqa: E402
 from test_grouped_demos import fit_grouped  # noqa: E402
 from test_implicit import train_two_way, two_way_errors  # noqa: E402
 from test_ood import odd_scenes  # noqa: E402
@@ -152,6 +155,8 @@ LIMITS = {
     "implicit": "two modes in each scene; right mode < 0.32 / wrong mode > 0.45",
     "surface-volume": "|volume ratio - 1| < 0.15 / centre < 6 mm",
     "surface-mixture": "weights < 0.03 / motion < 0.5 deg",
+    "diffusion-count": f"9 / 2 demos error ratio < {RECIPE_LIMITS['ratio']} / 9-demo error < {RECIPE_LIMITS['error']}",
+    "diffusion-modes": f"expert's nearest sample < {RECIPE_LIMITS['nearest']} / median sample to nearest expert < {RECIPE_LIMITS['median']}",
 }
 
 
@@ -159,7 +164,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "ood-foreign", "own-demo", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture"])
+    parser.add_argument("--cases", nargs="+", default=[c for c in CASES if CASES[c][1] is not None] + ["nfmp", "ood", "ood-foreign", "own-demo", "plugin", "grouped", "implicit", "surface-volume", "surface-mixture", "diffusion-count", "diffusion-modes"])
     args = parser.parse_args()
     register_scene_modality(SignalScenes)
     register_motion_modality(LineMotion)
@@ -187,6 +192,10 @@ def main() -> None:
                         values.append(grouped_errors(seed, Path(folder)))
                     elif case == "implicit":
                         values.append(implicit_errors(seed, Path(folder)))
+                    elif case == "diffusion-count":
+                        values.append(demo_count_errors(seed))
+                    elif case == "diffusion-modes":
+                        values.append(two_mode_errors(seed))
                     elif case.startswith("surface-"):
                         values.append(surface_errors(case, seed, Path(folder)))
                     else:

@@ -42,14 +42,13 @@ def wave(scale: np.ndarray) -> np.ndarray:
     return 0.9 * np.sin(np.pi * TIMES[None] * (0.5 + scale[:, None]))
 
 
-def fit_toy(conditions: np.ndarray, trajectories: np.ndarray) -> DiffusionPolicyNetwork:
+def fit_toy(conditions: np.ndarray, trajectories: np.ndarray, seed: int = 0) -> DiffusionPolicyNetwork:
     """The recipe on 1-D trajectories ``(N, HORIZON)`` conditioned on a scalar each (the 'scene' is the number)."""
-    torch.set_num_threads(1)
     data = TrainingData(
         torch.from_numpy(trajectories[..., None]).float(), torch.zeros(len(trajectories), 1), torch.from_numpy(conditions[:, None]).float(),
         lambda scenes, generator: scenes,
     )  # fmt: skip
-    return train(lambda: DiffusionPolicyNetwork(nn.Identity(), 1, 1, TOY), data, TOY, 0, "toy", False, lambda step, average: None)
+    return train(lambda: DiffusionPolicyNetwork(nn.Identity(), 1, 1, TOY), data, TOY, seed, "toy", False, lambda step, average: None)
 
 
 def draw(network: DiffusionPolicyNetwork, conditions: np.ndarray, count: int) -> np.ndarray:
@@ -59,31 +58,51 @@ def draw(network: DiffusionPolicyNetwork, conditions: np.ndarray, count: int) ->
 
 
 HELD_OUT = np.linspace(0.05, 0.95, 7)
+RECIPE_LIMITS = {"ratio": 0.75, "error": 0.12, "nearest": 0.15, "median": 0.3}
+"""Limits of the recipe tests, to be checked against their spread (benchmarks/bench_test_spread.py --cases
+diffusion-count diffusion-modes)."""
 
 
-def test_recipe_more_demos_lower_the_held_out_error():
-    """Diffusion Policy's trend: more demos help. Measured (seed 0, one thread, AMD EPYC): 2 demos 0.139, 3 demos
-    0.087, 9 demos 0.074 mean absolute error on 7 held-out conditions (trajectories of amplitude 0.9)."""
+def demo_count_errors(seed: int = 0) -> tuple[float, float]:
+    """The recipe fitted with ``seed`` on 2 and on 9 demos of :func:`wave`: the ratio of their mean absolute errors on
+    the held-out conditions (9 / 2) and the 9-demo error."""
     errors = {}
     for count in (2, 9):
         conditions = np.linspace(0.0, 1.0, count)
-        errors[count] = np.abs(draw(fit_toy(conditions, wave(conditions)), HELD_OUT, 1)[:, 0] - wave(HELD_OUT)).mean()
-    assert errors[9] < 0.75 * errors[2]
-    assert errors[9] < 0.12
+        errors[count] = np.abs(draw(fit_toy(conditions, wave(conditions), seed), HELD_OUT, 1)[:, 0] - wave(HELD_OUT)).mean()
+    return float(errors[9] / errors[2]), float(errors[9])
 
 
-def test_recipe_gives_both_modes_of_a_two_mode_dataset():
-    """Every held-out condition of a dataset with an upward and a downward bump per condition gets both: the nearest
-    of 16 samples to each expert is within 0.085 (mean absolute, worst condition; 2-9 samples within 0.15 of each)
-    and the median sample is within 0.07-0.20 of its nearest expert (bump heights 0.3-0.9: the experts are 0.4-1.1
-    apart, their average 0.2-0.55 from each). Measured seed 0, one thread, AMD EPYC."""
+def two_mode_errors(seed: int = 0) -> tuple[float, float]:
+    """The recipe fitted with ``seed`` on an upward and a downward :func:`bump` per condition, 16 samples at each
+    held-out condition: the worst (over conditions and the two experts) distance of an expert's nearest sample, and
+    the worst median distance of a sample to its nearest expert (mean absolute)."""
     conditions = np.linspace(0.0, 1.0, 5)
-    network = fit_toy(np.concatenate([conditions, conditions]), np.concatenate([bump(conditions), bump(conditions, -1.0)]))
+    network = fit_toy(np.concatenate([conditions, conditions]), np.concatenate([bump(conditions), bump(conditions, -1.0)]), seed)
+    nearest, median = [], []
     for condition, samples in zip(HELD_OUT, draw(network, HELD_OUT, 16)):
         experts = np.concatenate([bump(np.array([condition])), bump(np.array([condition]), -1.0)])
         distances = np.abs(samples[:, None] - experts[None]).mean(axis=-1)  # (samples, experts)
-        assert distances.min(axis=0).max() < 0.15
-        assert np.median(distances.min(axis=1)) < 0.3
+        nearest.append(distances.min(axis=0).max())
+        median.append(np.median(distances.min(axis=1)))
+    return float(max(nearest)), float(max(median))
+
+
+def test_recipe_more_demos_lower_the_held_out_error():
+    """Diffusion Policy's trend: more demos help, on 7 held-out conditions (trajectories of amplitude 0.9). The
+    limits sit outside the spread over seeds 0-4 and 1-2 threads (BENCHMARKS.md, "Test limits")."""
+    ratio, error = demo_count_errors()
+    assert ratio < RECIPE_LIMITS["ratio"]
+    assert error < RECIPE_LIMITS["error"]
+
+
+def test_recipe_gives_both_modes_of_a_two_mode_dataset():
+    """Every held-out condition of a dataset with an upward and a downward bump per condition gets both (bump heights
+    0.3-0.9: the experts are 0.4-1.1 apart, their average 0.2-0.55 from each): each expert has a sample near it and
+    the median sample is near one expert. Limits from the spread over seeds 0-4 and 1-2 threads."""
+    nearest, median = two_mode_errors()
+    assert nearest < RECIPE_LIMITS["nearest"]
+    assert median < RECIPE_LIMITS["median"]
 
 
 def test_group_modes_joins_near_samples_and_orders_by_share():
@@ -99,7 +118,6 @@ def test_group_modes_joins_near_samples_and_orders_by_share():
 def fitted(tmp_path_factory):
     """``diffusion-policy`` on the 64 px synthetic grid and ``diffusion-policy-3d`` on its surface variant, a few
     steps each: ``{name: (method, run_dir, train_set)}``."""
-    torch.set_num_threads(1)
     runs = {}
     for method, data in ((DiffusionPolicy(TINY), grid_dataset(3, size=64)), (DiffusionPolicy3D(TINY), surface_dataset([(0.2, 0.3), (0.8, 0.6)]))):
         run_dir = tmp_path_factory.mktemp(method.name) / "run"

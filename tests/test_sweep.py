@@ -10,12 +10,12 @@ import pytest
 
 from nfmp.cli import main
 from nfmp.config import Config
-from nfmp.data import write_dataset
+from nfmp.data import load_dataset, write_dataset
 from nfmp.data.synthetic import grid_dataset
 from nfmp.errors import ConfigError
 from nfmp.eval.sweep import SweepConfig, run_sweep
 from nfmp.methods import NFMPMethod
-from nfmp.auto import resolved_config
+from nfmp.auto import resolved_for_training
 from nfmp.predict import load_run
 
 TINY_SWEEP = (
@@ -58,7 +58,8 @@ def test_sweep_writes_sorted_results_and_a_trainable_best_config(sweep_data, tmp
     assert best.model.embedding_dim == int(rows[0]["values"]["model.embedding_dim"]) and best.train.steps == 4
     run_dir = tmp_path / "best_run"
     assert main(["train", str(sweep_data[0]), "--config", str(out / "best_config.json"), "--set", "train.steps=2", "--out", str(run_dir), "--quiet"]) == 0
-    assert load_run(run_dir).config == resolved_config(best.replace(train=dataclasses.replace(best.train, steps=2)), "rgb")
+    expected, _, _ = resolved_for_training(best.replace(train=dataclasses.replace(best.train, steps=2)), load_dataset(sweep_data[0]))
+    assert load_run(run_dir).config == expected
     capsys.readouterr()
 
     # Running it again reuses every run: nothing is trained.
