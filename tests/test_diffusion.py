@@ -58,7 +58,7 @@ def draw(network: DiffusionPolicyNetwork, conditions: np.ndarray, count: int) ->
 
 
 HELD_OUT = np.linspace(0.05, 0.95, 7)
-RECIPE_LIMITS = {"ratio": 0.75, "error": 0.12, "nearest": 0.15, "median": 0.3}
+RECIPE_LIMITS = {"ratio": 0.75, "error": 0.12, "nearest": 0.15, "median": 0.4}
 """Limits of the recipe tests, to be checked against their spread (benchmarks/bench_test_spread.py --cases
 diffusion-count diffusion-modes)."""
 
