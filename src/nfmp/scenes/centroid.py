@@ -73,10 +73,11 @@ class CentroidReading:
         everywhere (it has no centroid, so no scene can be placed by it)."""
         images = np.asarray(images)
         reference = np.round(np.median(images, axis=0)).astype(np.uint8)
-        centroids = image_centroids(images, reference)
+        changed = changed_pixels(images, reference)
+        centroids = changed_centroids(changed)
         if np.isnan(centroids).any():
             return None
-        return cls(reference, centroids, *patch_counts(images, reference))
+        return cls(reference, centroids, *patch_counts(changed))
 
     def scene_centroids(self, images: np.ndarray) -> np.ndarray:
         """``(M, 2)`` centroids of ``images (M, H, W, 3)`` uint8 of the training images' size; ``NaN`` rows for
@@ -85,8 +86,9 @@ class CentroidReading:
         images = np.asarray(images)
         if images.shape[1:] != self.reference.shape:
             raise ConfigError(f"the scenes are {images.shape[1:]} images but the reading was fitted on {self.reference.shape}")
-        centroids = image_centroids(images, self.reference)
-        patches, areas = patch_counts(images, self.reference)
+        changed = changed_pixels(images, self.reference)
+        centroids = changed_centroids(changed)
+        patches, areas = patch_counts(changed)
         readable = (patches == 1) & (areas >= self.areas.min() / AREA_SLACK) & (areas <= self.areas.max() * AREA_SLACK)
         centroids[~readable] = np.nan
         return centroids
@@ -136,11 +138,11 @@ def reading_state(reading: CentroidReading | None) -> tuple[dict[str, torch.Tens
     return ({}, {}) if reading is None else reading.to_state()
 
 
-def image_centroids(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """``(M, 2)`` (row, column) centroids, shares of the image side, of the pixels of ``images (M, H, W, 3)`` that
-    differ from ``reference (H, W, 3)`` (:func:`nfmp.scenes.image_support.changed_pixels`); ``NaN`` where none do."""
-    changed = changed_pixels(images, reference).astype(np.float64)  # (M, H, W)
-    height, width = reference.shape[:2]
+def changed_centroids(changed: np.ndarray) -> np.ndarray:
+    """``(M, 2)`` (row, column) centroids, shares of the image side, of the ``changed (M, H, W)`` bool pixels of M
+    images (:func:`nfmp.scenes.image_support.changed_pixels`); ``NaN`` where none changed."""
+    changed = np.asarray(changed, dtype=np.float64)
+    height, width = changed.shape[1:]
     count = changed.sum(axis=(1, 2))
     rows = (changed.sum(axis=2) @ (np.arange(height) + 0.5)) / height
     columns = (changed.sum(axis=1) @ (np.arange(width) + 0.5)) / width
@@ -148,10 +150,9 @@ def image_centroids(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
         return np.stack([rows / count, columns / count], axis=1)
 
 
-def patch_counts(images: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(M,)`` int64 numbers of 8-connected patches the changed pixels of ``images (M, H, W, 3)`` form against
-    ``reference``, and ``(M,)`` the share of the image they cover."""
-    changed = changed_pixels(images, reference)
+def patch_counts(changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(M,)`` int64 numbers of 8-connected patches the ``changed (M, H, W)`` bool pixels of M images form, and
+    ``(M,)`` the share of the image they cover."""
     counts = [ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))[1] for mask in changed]
     return np.array(counts, dtype=np.int64), changed.mean(axis=(1, 2))
 
