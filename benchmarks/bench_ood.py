@@ -4,7 +4,8 @@ For the NFMP runs of finished benchmarks (``nfmp benchmark generalisation --out 
 own benchmark folders), each run is copied and calibrated as training does today (:func:`nfmp.calibration.calibrate_run`),
 then predicts, and every prediction of a simulated scene is replayed in simulation:
 
-- in-range scenes, which should pass: the unseen sets of the benchmark (task D: with depth noise too), in-range
+- in-range scenes, which should pass: the unseen sets of the benchmark (task D: with depth noise too, and its
+  unseen poses with the depth of ``--perturb realistic``: 3 mm noise, 5 % dropout at depth edges), in-range
   scenes with distractors (tasks A, B: two cubes, :func:`nfmp.sim.probes.distractor_scenes`, images only; task C:
   the benchmark's distractor set and a set with 5 distractors);
 - scenes that should be flagged: for every task parameter, each side of its range, scenes with that parameter at
@@ -37,6 +38,7 @@ from nfmp.eval.statistics import machine
 from nfmp.methods import load_method
 from nfmp.sim.execute import execute_trajectories
 from nfmp.sim.generate import generate_dataset
+from nfmp.sim.perturb import Perturbations
 from nfmp.sim.probes import beyond_range, distractor_scenes
 from nfmp.sim.tasks import get_task
 
@@ -73,6 +75,9 @@ def scene_sets(bench: Path, task_name: str, beyond: list[float], probes: int) ->
         sets["in range + 2 distractor cubes (images)"] = (distractor_scenes(task_name, 20, seed=0, image_size=size)[0], False)
     if task_name == "pick-place-wall":
         sets["in range + 5 distractors"] = (generate_dataset(task_name, grid=None, random=12, seed=5, distractors=5, image_size=size), False)
+    if task.scene_modality == "sdf":
+        realistic = Perturbations.parse("realistic", "sdf")
+        sets["unseen test, depth as --perturb realistic"] = (generate_dataset(task_name, grid=None, named="test", perturbations=realistic), False)
     for parameter in task.parameters:
         for side in ("+", "-"):
             for fraction in beyond:
@@ -121,7 +126,7 @@ def print_tables(measured: dict, margins: list[float], judged: dict[str, float] 
     """The tables of ``measured``; the passed scenes are those each run's calibration passed, or with ``judged``
     (``{scene modality: margin}``) those within that margin of the largest leave-one-out error (and the novelty limit)."""
     print("| task | scenes | should flag | error / largest leave-one-out, median (max) | " + " | ".join(f"flagged, margin {m:g}" for m in margins)
-          + " | flagged | novelty, % median (max) | novelty flags | success of passed | success of flagged |")
+          + " | flagged | novelty, median (max) | novelty flags | success of passed | success of flagged |")
     print("|---|---|---|---|" + "---|" * (len(margins) + 5))
     for task, entry in measured.items():
         for name, result in entry["sets"].items():
@@ -142,7 +147,8 @@ def print_tables(measured: dict, margins: list[float], judged: dict[str, float] 
                 of_flagged = f"{100 * success[~passed].mean():.0f} % of {(~passed).sum()}" if (~passed).any() else "none flagged"
             else:
                 of_passed = of_flagged = "(images only)"
-            novelty_cell = f"{100 * np.median(novelty):.2f} ({100 * novelty.max():.2f})" if seeds[0]["novelty"] is not None else "(none)"
+            scale, unit = (100, " %") if modality == "rgb" else (1, "")  # images: a share of the image; surfaces: shares of the moments' ranges
+            novelty_cell = f"{scale * np.median(novelty):.2f}{unit} ({scale * novelty.max():.2f}{unit})" if seeds[0]["novelty"] is not None else "(none)"
             nov_flags = f"{100 * (novelty > limit).mean():.0f} %" if seeds[0]["novelty"] is not None else "-"
             print(f"| {task} | {name} ({len(seeds[0]['ratio'])} x {len(seeds)} seeds) | {'yes' if result['should_flag'] else 'no'} | "
                   f"{np.median(ratio):.2f} ({ratio.max():.2f}) | {cells} | {novelty_cell} | {nov_flags} | {of_passed} | {of_flagged} |")

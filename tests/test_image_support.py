@@ -8,7 +8,7 @@ import pytest
 from nfmp.errors import CheckpointError, ConfigError
 from nfmp.ood import SUPPORT_PREFIX
 from nfmp.scenes import scene_modality
-from nfmp.scenes.image_support import ImageSupport
+from nfmp.scenes.image_support import SURPLUS_WEIGHT, ImageSupport
 
 SIZE, SIDE = 64, 12
 
@@ -84,6 +84,36 @@ def test_a_change_of_colour_within_the_tolerance_is_no_change():
     assert support.novelty(darker[None])[0] > 0.5  # the table changed: far beyond any limit
 
 
+WALL = (60, 90, 160)
+"""The blue of the wall blocks of :func:`_wall` (its chromaticity far from the grey table's)."""
+
+
+def _wall(blocks: int, col: int, light: float = 1.0) -> np.ndarray:
+    """The table of :func:`_scene` with its red square at (40, ``col``) and a wall of ``blocks`` blocks (12 px wide,
+    2 px high) downwards from row 10 at column ``col``, under a light ``light`` times as bright."""
+    image = _scene(40, col)
+    image[10 : 10 + 2 * blocks, col : col + SIDE] = WALL
+    return (image * light).clip(0, 255).astype(np.uint8)
+
+
+def test_more_of_a_demonstrated_colour_than_any_demonstration_showed_is_novel():
+    """Walls of 1, 3 and 5 blocks at three places: a wall of 2 or 4 blocks between them is in range; one of 6 blocks
+    shows a block more of the wall's colour than any demonstration did (the surplus, counting SURPLUS_WEIGHT times),
+    while its end, a thin strip inside the demonstrated region, is no new patch; a distractor of a colour of its own
+    adds no surplus, nor does a scene under a brighter light once aligned."""
+    support = ImageSupport.fit(np.stack([_wall(blocks, col) for blocks in (1, 3, 5) for col in (20, 32, 44)]))
+    block = 2 * SIDE / SIZE**2
+    dotted = _wall(3, 32)
+    dotted[2:6, 4:8] = (240, 240, 40)
+    scenes = np.stack([_wall(2, 26), _wall(4, 38), _wall(6, 32), dotted])
+    surplus = support.surplus(scenes)
+    assert surplus.tolist()[:2] == [0.0, 0.0] and surplus[2] == pytest.approx(block) and surplus[3] == 0.0
+    novelty = support.novelty(scenes)
+    assert novelty[2] == pytest.approx(SURPLUS_WEIGHT * block) and (novelty > support.limit).tolist() == [False, False, True, False]
+    aligned = np.stack(support.align([_wall(4, 38, light=1.2)])[0])
+    assert support.surplus(aligned).tolist() == [0.0]
+
+
 def test_identical_training_images_have_no_support_and_a_line_of_change_still_works():
     assert ImageSupport.fit(np.stack([_scene(20, 20)] * 3)) is None
     # two training images that differ in one column only: a degenerate hull (a line)
@@ -99,9 +129,16 @@ def test_the_support_round_trips_through_its_state_and_refuses_damaged_or_earlie
     support = rgb.fit_support(list(TRAINING))
     tensors, meta = support.to_state(SUPPORT_PREFIX)
     back = rgb.restore_support(tensors, meta, SUPPORT_PREFIX, "run/model.safetensors")
-    for name in ("low", "high", "reference", "region"):
+    for name in ("low", "high", "reference", "region", "palette", "moved", "ceiling"):
         assert (getattr(back, name) == getattr(support, name)).all()
     assert (back.least, back.limit) == (support.least, support.limit)
+    with pytest.raises(CheckpointError, match="surplus_weight"):
+        rgb.restore_support(tensors, meta | {"surplus_weight": 3.0}, SUPPORT_PREFIX, "here")
+    with pytest.raises(ConfigError, match="ceiling"):
+        ImageSupport(support.low, support.high, support.reference, support.region, support.least, support.palette, support.moved, support.ceiling * 2)
+    # a support stored before nfmp had a ceiling: no surplus
+    older = rgb.restore_support({k: v for k, v in tensors.items() if not k.endswith("ceiling")}, meta, SUPPORT_PREFIX, "here")
+    assert older.ceiling is None and older.surplus(TRAINING[:2]).tolist() == [0.0, 0.0]
     with pytest.raises(CheckpointError, match="model.safetensors.*scene support is malformed"):
         rgb.restore_support({}, meta, SUPPORT_PREFIX, "run/model.safetensors")
     with pytest.raises(CheckpointError, match="tolerance"):
@@ -115,8 +152,8 @@ def test_the_support_round_trips_through_its_state_and_refuses_damaged_or_earlie
     with pytest.raises(CheckpointError, match="earlier version.*nfmp calibrate"):
         rgb.restore_support(tensors, {"unit": 0.1, "least": 0.1, "limit": 0.25, "tolerance": 0.1}, SUPPORT_PREFIX, "here")
     with pytest.raises(ConfigError, match="limit"):
-        ImageSupport(support.low, support.high, support.reference, support.region, support.least, support.palette, support.moved, limit=-1.0)
+        ImageSupport(support.low, support.high, support.reference, support.region, support.least, support.palette, support.moved, support.ceiling, limit=-1.0)
     with pytest.raises(ConfigError, match="least change"):
-        ImageSupport(support.low, support.high, support.reference, support.region, 1.5, support.palette, support.moved)
+        ImageSupport(support.low, support.high, support.reference, support.region, 1.5, support.palette, support.moved, support.ceiling)
     with pytest.raises(ConfigError, match="least value above"):
-        ImageSupport(support.high, support.low, support.reference, support.region, support.least, support.palette, support.moved)
+        ImageSupport(support.high, support.low, support.reference, support.region, support.least, support.palette, support.moved, support.ceiling)

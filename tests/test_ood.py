@@ -149,7 +149,8 @@ def test_an_object_of_a_colour_of_its_own_leaves_the_error_and_a_known_colour_do
     """A small patch of a colour no training image showed (a distractor) is foreign: the judged reconstruction error
     leaves its pixels and their neighbours out, so the scene is judged about like the scene without it. The same
     patch in the box's red is no foreign object: it stays in the error, and as a colour the demonstrations moved its
-    new pixels count twice in the novelty, which flags it."""
+    new pixels count twice in the novelty and it adds more of the box's colour than any training image showed (the
+    surplus), which flags it."""
     support = trained_run.calibration.support
     plain = render_scene(0.3, 0.6)
     foreign, known = plain.copy(), plain.copy()
@@ -163,7 +164,9 @@ def test_an_object_of_a_colour_of_its_own_leaves_the_error_and_a_known_colour_do
     # over seeds 0-2 and 1-2 threads (benchmarks/bench_test_spread.py --cases ood-foreign): judged 0.91-1.04 times
     # the plain scene's judged error, full 1.34-2.00 times it
     assert judged[1] < 1.2 * judged[0] < full[1]
-    assert novelty[2] == pytest.approx(2 * novelty[1]) and novelty[1] < support.limit < novelty[2]
+    assert novelty[2] >= 2 * novelty[1] and novelty[1] < support.limit < novelty[2]
+    surplus = support.surplus(np.stack([plain, foreign, known]))
+    assert surplus[0] == surplus[1] == 0 < surplus[2] <= 9 / 32**2
     assert result.in_distribution.tolist() == [True, True, False]
 
 

@@ -16,7 +16,8 @@ explains badly (a blank or noisy image, objects where no training scene had them
    shows what no training scene showed there, or how much less it changed than any training scene did (for images:
    :mod:`nfmp.scenes.image_support`). It catches what the error cannot when the training scenes are sparse: an
    object just outside the demonstrated range is explained as badly as an unseen in-range one, but it puts colours
-   where the training images never had them.
+   where the training images never had them. For surfaces (:mod:`nfmp.scenes.surface_support`): how far the
+   surface's shape moments (where it is, how it extends and turns) lie past the training surfaces' range.
 
 A scene is ``in_distribution`` when it passes both (:class:`Verdict`). The run stores the :class:`Calibration`
 (``scene_error_bound`` and ``scene_support`` in its metadata, the support's arrays as ``ood.support.*`` tensors);
@@ -161,15 +162,14 @@ class Calibration:
         """``(M, P)`` bool: the samples of M ``scenes`` that show what no training scene showed anywhere
         (:meth:`nfmp.scenes.SceneSupport.foreign`), which the judged reconstruction error leaves out; ``None``
         without a support or where the modality tells none apart."""
-        return None if self.support is None else self.support.foreign(scenes.stacked)
+        return None if self.support is None else self.support.foreign(scenes.observations)
 
     def judge(self, scenes: SceneBatch, errors: np.ndarray) -> Verdict:
         """The verdict on M ``scenes`` (valid observations of the run's scene modality) with TTO reconstruction
-        ``errors (M,)`` (without their :meth:`foreign` samples: :func:`nfmp.predict.judged_errors`); the novelty is
-        measured on the batch's stacked observations (:attr:`SceneBatch.stacked`)."""
+        ``errors (M,)`` (without their :meth:`foreign` samples: :func:`nfmp.predict.judged_errors`)."""
         if self.support is None:
             return Verdict(np.asarray(errors), self.error.bound)
-        return Verdict(np.asarray(errors), self.error.bound, self.support.novelty(scenes.stacked), self.support.limit)
+        return Verdict(np.asarray(errors), self.error.bound, self.support.novelty(scenes.observations), self.support.limit)
 
     def to_state(self) -> tuple[dict, dict]:
         """Tensors and metadata entries (``scene_error_bound``, ``scene_support``) to store in the run."""

@@ -11,6 +11,9 @@ from nfmp.cli import commands as handlers
 from nfmp.codecs.fusion import FusionConfig
 from nfmp.errors import OUT_OF_DISTRIBUTION_EXIT
 from nfmp.replan import ReplanConfig
+from nfmp.scenes.image_support import DEFAULT_NOVELTY_LIMIT, IMAGE_ERROR_MARGIN
+from nfmp.scenes.sdf import SURFACE_ERROR_MARGIN
+from nfmp.scenes.surface_support import DEFAULT_SURFACE_NOVELTY_LIMIT
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change an inference option, e.g. tto.steps=150 (repeatable; nfmp: tto.*)")
     predict.add_argument("--device", default="cpu", help="cpu or cuda (default cpu; nfmp only)")
     predict.add_argument("--force", action="store_true", help="write trajectories that leave the training dataset's joint_limits / max_joint_step, or whose tool path inverse kinematics cannot reach within 1 mm and 0.5 deg (with a warning), instead of refusing")
-    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or its novelty above the limit: a patch showing what no demonstration showed there, or less than any did (nfmp only)")
+    predict.add_argument("--strict", action="store_true", help=f"write nothing (exit {OUT_OF_DISTRIBUTION_EXIT}) if any scene is out of distribution: its reconstruction error above the run's calibrated bound, or its novelty above the limit: a patch showing what no demonstration showed there, less than any did or more of a demonstrated colour; for surfaces, a surface lying or turned past the training ones (nfmp only)")
     predict.set_defaults(func=handlers.predict)
 
     evaluate = commands.add_parser("evaluate", help="evaluate a run on a test dataset", description="Predict every test scene with the method of RUN_DIR; joint error (per-step L2 over joints, averaged; against the nearest demonstrated trajectory where a scene has several) and per-joint MAE.")
@@ -98,15 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Fit every training scene by test-time optimisation on the hull of the other training embeddings (leave one out) "
             "and store margin x the largest error in the run as the bound above which predict and evaluate flag a scene as "
-            "out of distribution; store what the training scenes show where (for images: each pixel's colour range), so that a "
-            "patch of new content larger than the novelty limit (for images: a share of the image) flags a scene too. Training does this already; use it for "
+            "out of distribution; store what the training scenes show where (for images: each pixel's colour range and how much "
+            "of each colour they showed; for surfaces: the range of their shape moments), so that new content beyond the novelty "
+            "limit (for images: a share of the image) flags a scene too. Training does this already; use it for "
             "runs from before, or to change the margin or the limit."
         ),
     )
     calibrate.add_argument("run", type=Path, metavar="RUN_DIR", help="an nfmp run folder")
     calibrate.add_argument("--data", type=Path, required=True, metavar="TRAIN_DIR", help="the dataset the run was trained on")
-    calibrate.add_argument("--margin", type=float, help="bound = margin x the largest leave-one-out error (default: the scene modality's, 2.5 for images, 1.25 for surfaces)")
-    calibrate.add_argument("--novelty-limit", type=float, help="the largest novelty in distribution (default: the scene modality's, 0.01 of the image for rgb)")
+    calibrate.add_argument("--margin", type=float, help=f"bound = margin x the largest leave-one-out error (default: the scene modality's, {IMAGE_ERROR_MARGIN:g} for images, {SURFACE_ERROR_MARGIN:g} for surfaces)")
+    calibrate.add_argument("--novelty-limit", type=float, help=f"the largest novelty in distribution (default: the scene modality's, {DEFAULT_NOVELTY_LIMIT:g} of the image for rgb, {DEFAULT_SURFACE_NOVELTY_LIMIT:g} for sdf)")
     calibrate.set_defaults(func=handlers.calibrate)
 
     reconstruct = commands.add_parser(

@@ -72,7 +72,7 @@ class SceneBatch:
 
     @cached_property
     def stacked(self) -> np.ndarray:
-        """The observations as one array ``(M, ...)`` (:meth:`SceneModality.stack`), for the novelty check."""
+        """The observations as one array ``(M, ...)`` (:meth:`SceneModality.stack`), for the centroid reading."""
         return self.modality.stack(self.observations)
 
     def blend_targets(self, blur: float, features: str = "colour") -> list[np.ndarray]:

@@ -18,7 +18,12 @@ unseen in-range scene when the training scenes are sparse: both are explained eq
   the reconstruction error of :mod:`nfmp.ood` leaves their pixels out (:meth:`ImageSupport.foreign`), since no
   training scene can explain them and the motion does not depend on them;
 - the **moved colours**, the palette of the changed pixels alone: what the demonstrations moved (and what moving
-  it uncovered).
+  it uncovered);
+- the **ceiling** of every moved chromaticity (the colour without its brightness, in :data:`CHROMA_BINS` bins per
+  axis, counted with its neighbours up to :data:`CHROMA_REACH` + 1 bins away): the largest share of the image any
+  training image showed of it. A light from another direction shades a face brighter or darker but leaves its
+  chromaticity, so the count of an object's colour stays where the demonstrations had it; more of it than any
+  demonstration showed is more of a task's object (a wall longer than any demonstrated).
 
 A pixel of a new image is **new** when one of its colours lies outside that pixel's range by more than
 :data:`TOLERANCE` of the full scale. Inside the demonstrated region only solid patches of new pixels count (those
@@ -32,7 +37,12 @@ larger of
   its size, about 0.005 for a 3-5 cm cube, 0.007 at most) does not. The peg box a quarter of its range past the
   bounds scores 0.015 or more, wall 2's gap 0.027 or more, an in-range scene 0;
 - how much less it differs from the reference than the least-changing training image: an object that left the
-  image (or the scene) scores the share it covered.
+  image (or the scene) scores the share it covered;
+- the **surplus**: how much more of one moved chromaticity (with its neighbours up to :data:`CHROMA_REACH` bins
+  away) it shows than the ceiling, foreign pixels left out, counting :data:`SURPLUS_WEIGHT` times. One block of
+  pick-place-wall's wall is 0.22 % of the image: a wall of 6 blocks (the demonstrations had 1 to 5) scores 0.013,
+  in-range scenes (with distractors, and under the realistic perturbations of ``nfmp generate --perturb``,
+  aligned) 0.0022 at most (BENCHMARKS.md, "Out-of-distribution flag on every task").
 
 The training images are first aligned to their median (:mod:`nfmp.scenes.alignment`: a per-channel light gain and
 a camera shift), so demonstrations under a changing light, from a camera that was bumped, give the support of one
@@ -73,6 +83,18 @@ leave-one-out fit imitates the unseen walls of 2 and 4 blocks of pick-place-wall
 largest leave-one-out error (3.4 with 5 distractors), while its container a quarter of its range past the bounds
 reaches 4.9 times it and more (BENCHMARKS.md, "Out-of-distribution flag"). On peg-in-hole and wall-avoidance
 unseen scenes stay below 1.3 times it and objects past the range are flagged by their novelty."""
+CHROMA_BINS = 32
+"""Chromaticity bins per axis (red and green shares of the colour's sum) of the surplus."""
+CHROMA_REACH = 1
+"""A new image's chromaticity is counted with its neighbours this many bins away (a 3 x 3 window), the ceiling
+with those one bin further (5 x 5): a face turned to another light, a texture re-sampled by a camera shift, moves
+its chromaticity by a bin, which is not more of it (BENCHMARKS.md, "Out-of-distribution flag on every task")."""
+DARK = 0.1
+"""A pixel darker than this share of white (the sum of its channels) has no chromaticity the surplus counts."""
+SURPLUS_WEIGHT = 6.0
+"""The surplus counts this many times in the novelty: one wall block of pick-place-wall (0.22 % of the image)
+scores 0.013, above the limit; in-range scenes score 0.0022 at most (BENCHMARKS.md, "Out-of-distribution flag on
+every task")."""
 DEFAULT_NOVELTY_LIMIT = 0.01
 """A scene whose novelty exceeds this share of the image is out of distribution; measured in BENCHMARKS.md,
 "Out-of-distribution flag" (two 3-5 cm distractor cubes stay below 0.007, an object outside its range is above 0.013)."""
@@ -94,6 +116,9 @@ class ImageSupport(SceneSupport):
             (widened by one bin); ``None`` for a support calibrated before nfmp had one (no pixel is then foreign).
         moved: the same bins for the colours of the changed pixels alone; ``None`` likewise (every new pixel then
             counts once).
+        ceiling: ``(C, C)`` float32, C = :data:`CHROMA_BINS`: the largest share of the image any training image
+            showed of each chromaticity (with its neighbours up to :data:`CHROMA_REACH` + 1 bins away) where the
+            changed pixels had it, 1 elsewhere; ``None`` for a support calibrated before nfmp had one (no surplus).
         limit: the largest novelty still in distribution.
     """
 
@@ -106,6 +131,7 @@ class ImageSupport(SceneSupport):
         least: float,
         palette: np.ndarray | None,
         moved: np.ndarray | None,
+        ceiling: np.ndarray | None,
         limit: float = DEFAULT_NOVELTY_LIMIT,
     ) -> None:
         if not (math.isfinite(least) and 0 <= least <= 1):
@@ -119,6 +145,9 @@ class ImageSupport(SceneSupport):
         for name, bins in (("palette", palette), ("moved colours", moved)):
             if bins is not None and bins.shape != (_BINS,) * 3:
                 raise ConfigError(f"the {name} must be ({_BINS}, {_BINS}, {_BINS}) colour bins, got {bins.shape}")
+        if ceiling is not None and (ceiling.shape != (CHROMA_BINS, CHROMA_BINS) or not np.isfinite(ceiling).all() or (ceiling < 0).any() or (ceiling > 1).any()):
+            raise ConfigError(f"the chromaticity ceiling must be ({CHROMA_BINS}, {CHROMA_BINS}) shares of the image in [0, 1], got shape {ceiling.shape}")
+        self.ceiling = None if ceiling is None else ceiling.astype(np.float32)
         self.palette = None if palette is None else palette.astype(bool)
         self.moved = None if moved is None else moved.astype(bool)
         self.low, self.high, self.reference = low.astype(np.uint8), high.astype(np.uint8), reference.astype(np.uint8)
@@ -138,7 +167,8 @@ class ImageSupport(SceneSupport):
             return None
         region = _filled_hull(changed.any(axis=0))
         palette, moved = _palette(images.reshape(-1, 3)), _palette(images[changed])
-        return cls(images.min(axis=0), images.max(axis=0), reference, region, float(changed.mean(axis=(1, 2)).min()), palette, moved, limit)
+        least = float(changed.mean(axis=(1, 2)).min())
+        return cls(images.min(axis=0), images.max(axis=0), reference, region, least, palette, moved, _ceiling(images, changed), limit)
 
     def foreign(self, observations: Any) -> np.ndarray | None:
         """``(M, H * W)`` bool for M images ``(M, H, W, 3)`` uint8: pixels of a colour outside the palette and their
@@ -151,9 +181,10 @@ class ImageSupport(SceneSupport):
         return grown.reshape(len(images), -1)
 
     def novelty(self, observations: Any) -> np.ndarray:
-        """``(M,)`` for M images ``(M, H, W, 3)`` uint8, shares of the image: the larger of the largest 8-connected
+        """``(M,)`` for M images ``(M, H, W, 3)`` uint8, shares of the image: the largest of the largest 8-connected
         patch of new pixels (solid ones only inside the region; a pixel of a moved colour counting
-        :data:`MOVED_WEIGHT` times) and the shortfall of changed pixels below :attr:`least`."""
+        :data:`MOVED_WEIGHT` times), the shortfall of changed pixels below :attr:`least` and the surplus of a moved
+        chromaticity over :attr:`ceiling` (:data:`SURPLUS_WEIGHT` times)."""
         colours = np.asarray(observations)
         weights = np.ones(colours.shape[:3]) if self.moved is None else np.where(_in(self.moved, colours), MOVED_WEIGHT, 1.0)
         images = colours.astype(np.int16)
@@ -167,7 +198,18 @@ class ImageSupport(SceneSupport):
         for mask, weight in zip(new, weights):
             labels, count = ndimage.label(mask, structure=_EIGHT_NEIGHBOURS)
             patches.append(np.bincount(labels.ravel(), weights=weight.ravel())[1:].max() / mask.size if count else 0.0)
-        return np.maximum(np.array(patches), shortfall)
+        return np.maximum.reduce([np.array(patches), shortfall, SURPLUS_WEIGHT * self.surplus(colours)])
+
+    def surplus(self, observations: Any) -> np.ndarray:
+        """``(M,)`` for M images ``(M, H, W, 3)`` uint8: the most by which the share of the image of one moved
+        chromaticity (with its neighbours) exceeds :attr:`ceiling`, foreign pixels (:meth:`foreign`) left out; 0
+        without a ceiling."""
+        images = np.asarray(observations)
+        if self.ceiling is None:
+            return np.zeros(len(images))
+        foreign = self.foreign(images)
+        keep = None if foreign is None else ~foreign.reshape(images.shape[:3])
+        return np.maximum(_chromaticity_shares(images, CHROMA_REACH, keep) - self.ceiling, 0.0).max(axis=(1, 2))
 
     def align(self, observations: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """M images ``(H, W, 3)`` uint8 aligned to :attr:`reference` on the pixels outside :attr:`region`
@@ -189,28 +231,33 @@ class ImageSupport(SceneSupport):
             arrays["palette"] = self.palette.astype(np.uint8)
         if self.moved is not None:
             arrays["moved"] = self.moved.astype(np.uint8)
+        if self.ceiling is not None:
+            arrays["ceiling"] = self.ceiling
         tensors = {f"{prefix}{name}": torch.from_numpy(array.copy()) for name, array in arrays.items()}
-        return tensors, {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID, "palette_step": PALETTE_STEP, "moved_weight": MOVED_WEIGHT}
+        meta = {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID, "palette_step": PALETTE_STEP, "moved_weight": MOVED_WEIGHT}
+        return tensors, meta | {"chroma_bins": CHROMA_BINS, "chroma_reach": CHROMA_REACH, "dark": DARK, "surplus_weight": SURPLUS_WEIGHT}
 
     @classmethod
     def from_state(cls, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
         if "unit" in meta:
             raise CheckpointError(where, "its scene support is from an earlier version of nfmp; refit it with: nfmp calibrate RUN_DIR --data TRAIN_DIR")
         try:
-            optional = [name for name in ("palette", "moved") if f"{prefix}{name}" in tensors]  # none before nfmp had them
+            optional = [name for name in ("palette", "moved", "ceiling") if f"{prefix}{name}" in tensors]  # none before nfmp had them
             arrays = {name: tensors[f"{prefix}{name}"] for name in ("low", "high", "reference", "region", *optional)}
-            wrong = {name: str(t.dtype) for name, t in arrays.items() if t.dtype != torch.uint8}
+            wrong = {name: str(t.dtype) for name, t in arrays.items() if t.dtype != (torch.float32 if name == "ceiling" else torch.uint8)}
             if wrong:
-                raise TypeError(f"its arrays must be uint8, got {wrong}")
+                raise TypeError(f"its arrays must be uint8 (the ceiling float32), got {wrong}")
             checked = [("tolerance", TOLERANCE), ("solid", SOLID)]
             checked += [("palette_step", PALETTE_STEP)] if "palette" in arrays else []
             checked += [("moved_weight", MOVED_WEIGHT)] if "moved" in arrays else []
+            checked += [("chroma_bins", CHROMA_BINS), ("chroma_reach", CHROMA_REACH), ("dark", DARK), ("surplus_weight", SURPLUS_WEIGHT)] if "ceiling" in arrays else []
             for name, value in checked:
                 if float(meta[name]) != value:
                     raise ValueError(f"it was measured with {name} {meta[name]}, this version uses {value}")
             low, high, reference, region = (arrays[name].numpy() for name in ("low", "high", "reference", "region"))
             palette, moved = (arrays[name].numpy().astype(bool) if name in arrays else None for name in ("palette", "moved"))
-            return cls(low, high, reference, region.astype(bool), float(meta["least"]), palette, moved, float(meta["limit"]))
+            ceiling = arrays["ceiling"].numpy() if "ceiling" in arrays else None
+            return cls(low, high, reference, region.astype(bool), float(meta["least"]), palette, moved, ceiling, float(meta["limit"]))
         except (KeyError, TypeError, ValueError, ConfigError) as err:
             raise CheckpointError(where, f"its scene support is malformed ({err})") from None
 
@@ -225,6 +272,39 @@ def _palette(colours: np.ndarray) -> np.ndarray:
 def _in(bins: np.ndarray, images: np.ndarray) -> np.ndarray:
     """``(...)`` bool: whether each colour of ``images (..., 3)`` uint8 falls in a bin of ``bins``."""
     return bins[tuple(np.moveaxis(np.asarray(images).astype(np.intp) // PALETTE_STEP, -1, 0))]
+
+
+def _chromaticity_bins(images: np.ndarray) -> np.ndarray:
+    """``(...)`` int: the chromaticity bin (red share x :data:`CHROMA_BINS` + green share) of each colour of ``images
+    (..., 3)`` uint8, -1 for a colour darker than :data:`DARK`."""
+    colours = np.asarray(images, dtype=np.float64)
+    total = colours.sum(axis=-1)
+    shares = colours[..., :2] / np.maximum(total, 1.0)[..., None]
+    bins = np.minimum((shares * CHROMA_BINS).astype(np.intp), CHROMA_BINS - 1)
+    return np.where(total < DARK * 3 * 255, -1, bins[..., 0] * CHROMA_BINS + bins[..., 1])
+
+
+def _chromaticity_shares(images: np.ndarray, reach: int, keep: np.ndarray | None = None) -> np.ndarray:
+    """``(M, C, C)``: for M images ``(M, H, W, 3)`` uint8, the share of each image's pixels (those of ``keep (M, H,
+    W)`` where given) in each chromaticity bin or up to ``reach`` bins from it."""
+    bins = _chromaticity_bins(images).reshape(len(images), -1)
+    weights = np.ones(bins.shape) if keep is None else keep.reshape(len(images), -1).astype(np.float64)
+    weights = np.where(bins >= 0, weights, 0.0)
+    counts = np.stack([np.bincount(np.maximum(b, 0), weights=w, minlength=CHROMA_BINS**2) for b, w in zip(bins, weights)])
+    window = 2 * reach + 1
+    summed = ndimage.uniform_filter(counts.reshape(-1, CHROMA_BINS, CHROMA_BINS), size=(1, window, window), mode="constant") * window**2
+    return summed / bins.shape[1]
+
+
+def _ceiling(images: np.ndarray, changed: np.ndarray) -> np.ndarray:
+    """``(C, C)`` float32: the largest share of the image any of the training ``images (N, H, W, 3)`` showed of each
+    chromaticity (:func:`_chromaticity_shares`) in the bins their ``changed (N, H, W)`` pixels showed (widened by
+    one), 1 in every other bin."""
+    moved = np.zeros(CHROMA_BINS**2, dtype=bool)
+    bins = _chromaticity_bins(images[changed])
+    moved[bins[bins >= 0]] = True
+    moved = ndimage.binary_dilation(moved.reshape(CHROMA_BINS, CHROMA_BINS), structure=np.ones((3, 3), dtype=bool))
+    return np.where(moved, _chromaticity_shares(images, CHROMA_REACH + 1).max(axis=0), 1.0).astype(np.float32)
 
 
 def changed_pixels(images: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -21,15 +21,16 @@ from nfmp.codecs.mesh import SurfaceMesh, marching_cubes, write_mesh
 from nfmp.codecs.surface import DEFAULT_TRUNCATION
 from nfmp.config import SceneOptions
 from nfmp.scenes.base import FieldEvaluator, PointBank, SceneModality
+from nfmp.scenes.surface_support import DEFAULT_SURFACE_NOVELTY_LIMIT, SurfaceSupport
 
 SURFACE_LOSSES = ("squared", "clamped-l1")
 SURFACE_ERROR_MARGIN = 0.5
 """The surface modality's out-of-distribution bound: this x the largest leave-one-out reconstruction error. On a
 grid of training poses a left-out pose lies a whole grid step from the others, twice as far as any unseen pose in
-range, and surfaces have no novelty check to catch what lies just past the range: on tilted-box unseen poses (with
-and without depth noise) stay below 0.46 of the largest leave-one-out error, boxes turned or tilted a quarter of
-the range past it reach 0.49 and more, and every one whose motion fails 0.64 and more (BENCHMARKS.md,
-"Out-of-distribution flag")."""
+range: on tilted-box unseen poses (with and without depth noise) stay below 0.46 of the largest leave-one-out
+error, boxes turned a quarter of the range past it reach 0.49 and more, and every one whose motion fails 0.64 and
+more (BENCHMARKS.md, "Out-of-distribution flag"). A stand set past its range is explained about as well as an
+unseen pose; the novelty (:mod:`nfmp.scenes.surface_support`) flags it."""
 _CHUNK = 65536
 
 
@@ -97,6 +98,13 @@ class SignedDistanceModality(SurfaceCodec, SceneModality):
         frame = BoxFrame.of(observations[0].bounds)
         values = [torch.from_numpy(self.scaled(np.asarray(s.distances, dtype=np.float32))).unsqueeze(1) for s in observations]
         return PointBank([frame.to_field(s.points) for s in observations], values)
+
+    def fit_support(self, observations: Sequence[SurfaceSamples], limit: float | None = None) -> SurfaceSupport:
+        """The range of the training surfaces' shape moments (:class:`nfmp.scenes.surface_support.SurfaceSupport`)."""
+        return SurfaceSupport.fit(observations, DEFAULT_SURFACE_NOVELTY_LIMIT if limit is None else limit)
+
+    def restore_support(self, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> SurfaceSupport:
+        return SurfaceSupport.from_state(tensors, meta, prefix, where)
 
     def loss(self, predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Per scene: the mean squared error of the scaled distances, or with ``clamped-l1`` the mean absolute
