@@ -16,7 +16,7 @@ A turn or tilt past the demonstrated ones moves the covariance past the training
 between two training poses every moment stays between theirs. Measured on tilted-box (3 x 3 grid of turns and
 tilts): unseen poses score 0.04 at most, 0.09 with 2 mm depth noise, 0.34 with 3 mm noise and 5 % edge dropout
 (``--perturb realistic``); the stand one setting higher or lower than any demonstration (a quarter of its range)
-0.58 and more; a box turned a quarter of the range past (0.21-0.42) is left to the reconstruction error, which
+0.54 and more; a box turned a quarter of the range past (0-0.42) is left to the reconstruction error, which
 flags it (BENCHMARKS.md, "Out-of-distribution flag on every task").
 """
 
@@ -46,7 +46,7 @@ LEAST_SAMPLES = 10
 DEFAULT_SURFACE_NOVELTY_LIMIT = 0.45
 """A surface scene whose moments lie more than this past the training surfaces' (their shares of their ranges,
 added) is out of distribution: between tilted-box's realistic depth noise (0.34) and its stand one setting past
-the range (0.58)."""
+the range (0.54)."""
 MOMENTS = 9
 
 
