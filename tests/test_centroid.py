@@ -100,6 +100,13 @@ def test_a_scene_whose_change_is_not_one_patch_of_a_known_size_is_left_to_the_bl
     small = square_scene(16.0, 16.0, side=2)
     centroids = reading.scene_centroids(np.stack([square_scene(16.0, 16.0), beside, lit, big, small]))
     assert np.isfinite(centroids[0]).all() and np.isnan(centroids[1:]).all()
+    # specks beside the square (together under a quarter of a training square: 9 px) are left out; a 4 x 4 px
+    # object is not a speck
+    specks, blob = square_scene(16.0, 16.0), square_scene(16.0, 16.0)
+    specks[40:42, 40:42], specks[2, 44] = (20, 20, 220), (20, 20, 220)
+    blob[38:42, 38:42] = (20, 20, 220)
+    centroids = reading.scene_centroids(np.stack([specks, blob])) * 48
+    assert centroids[0] == pytest.approx(centroid_px(16.0, 16.0)) and np.isnan(centroids[1]).all()
 
 
 def test_the_reading_round_trips_and_a_malformed_one_is_refused():

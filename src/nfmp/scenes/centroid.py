@@ -13,7 +13,9 @@ outside every such combination is first moved to the nearest point the training 
 
 A scene that matches the reference everywhere has no centroid, nor one whose changed pixels are not one patch of a
 size the training scenes' patches had (within :data:`AREA_SLACK` times: a distractor beside the box, a camera that
-moved, light that changed the whole image); :mod:`nfmp.tto` reads those by the blend instead.
+moved, light that changed the whole image); :mod:`nfmp.tto` reads those by the blend instead. Specks beside the
+patch (together under :data:`SPECKS` of the smallest training patch: what an aligned image of a clutter object or
+of sensor noise leaves) are left out of the centroid and do not count as patches.
 Nor does the centroid tell the arrangement of several objects that moved (two moving apart, a wall growing while
 another moves): ``tto.objective=auto`` takes it only where every training image changed in one patch
 (:attr:`CentroidReading.one_object`, :func:`nfmp.auto.with_data_objective`).
@@ -35,6 +37,10 @@ point (non-negative least squares on centroids in [0, 1]): the weights then sum 
 AREA_SLACK = 2.0
 """A scene's changed patch may be up to this many times smaller or larger than the training scenes' smallest and
 largest ones (the peg box's grows by 1.4 times from the far to the near end of its range)."""
+SPECKS = 0.25
+"""Changed pixels outside a scene's largest patch are specks, left out of its centroid, while together they cover
+less than this share of the smallest training patch (peg-in-hole under ``--perturb realistic``, aligned: 0.04-0.23
+% of the image beside a 2.5-4.3 % box; BENCHMARKS.md, "Scenes as a real camera sees them")."""
 PREFIX = "reading."
 """Key prefix of the reading's arrays in a run's checkpoint."""
 
@@ -80,18 +86,29 @@ class CentroidReading:
         return cls(reference, centroids, *patch_counts(changed))
 
     def scene_centroids(self, images: np.ndarray) -> np.ndarray:
-        """``(M, 2)`` centroids of ``images (M, H, W, 3)`` uint8 of the training images' size; ``NaN`` rows for
-        images whose changed pixels are not one patch of a size within :data:`AREA_SLACK` of the training ones'
-        (none at all included)."""
+        """``(M, 2)`` centroids of ``images (M, H, W, 3)`` uint8 of the training images' size, specks left out
+        (:data:`SPECKS`); ``NaN`` rows for images whose changed pixels are not one patch of a size within
+        :data:`AREA_SLACK` of the training ones' (none at all included)."""
         images = np.asarray(images)
         if images.shape[1:] != self.reference.shape:
             raise ConfigError(f"the scenes are {images.shape[1:]} images but the reading was fitted on {self.reference.shape}")
-        changed = changed_pixels(images, self.reference)
+        changed = np.stack([self._without_specks(mask) for mask in changed_pixels(images, self.reference)])
         centroids = changed_centroids(changed)
         patches, areas = patch_counts(changed)
         readable = (patches == 1) & (areas >= self.areas.min() / AREA_SLACK) & (areas <= self.areas.max() * AREA_SLACK)
         centroids[~readable] = np.nan
         return centroids
+
+    def _without_specks(self, changed: np.ndarray) -> np.ndarray:
+        """``changed (H, W)`` bool with only its largest 8-connected patch where the rest covers less than
+        :data:`SPECKS` of the smallest training patch; as it is otherwise."""
+        labels, count = ndimage.label(changed, structure=np.ones((3, 3), dtype=bool))
+        if count < 2:
+            return changed
+        sizes = np.bincount(labels.ravel())[1:]
+        if (sizes.sum() - sizes.max()) / changed.size >= SPECKS * self.areas.min():
+            return changed
+        return labels == 1 + int(sizes.argmax())
 
     def weights(self, centroid: np.ndarray, allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Convex weights ``(N,)`` of the training scenes, only the ``allowed (N,)`` ones taking weight (default
