@@ -112,7 +112,7 @@ class Verdict:
         if not self.novelty_ok[index]:
             reasons.append(
                 f"novelty {self.novelty[index]:.3g} above the limit {self.novelty_limit:.3g} (it shows what no demonstration "
-                "showed there, or less than any demonstration did)"
+                "showed, or less or more of what they showed)"
             )
         return "; ".join(reasons)
 
