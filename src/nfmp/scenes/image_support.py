@@ -89,7 +89,7 @@ CHROMA_REACH = 1
 """A new image's chromaticity is counted with its neighbours this many bins away (a 3 x 3 window), the ceiling
 with those one bin further (5 x 5): a face turned to another light, a texture re-sampled by a camera shift, moves
 its chromaticity by a bin, which is not more of it (BENCHMARKS.md, "Out-of-distribution flag on every task")."""
-DARK = 0.1
+CHROMA_DARK = 0.1
 """A pixel darker than this share of white (the sum of its channels) has no chromaticity the surplus counts."""
 SURPLUS_WEIGHT = 6.0
 """The surplus counts this many times in the novelty: one wall block of pick-place-wall (0.22 % of the image)
@@ -235,7 +235,7 @@ class ImageSupport(SceneSupport):
             arrays["ceiling"] = self.ceiling
         tensors = {f"{prefix}{name}": torch.from_numpy(array.copy()) for name, array in arrays.items()}
         meta = {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID, "palette_step": PALETTE_STEP, "moved_weight": MOVED_WEIGHT}
-        return tensors, meta | {"chroma_bins": CHROMA_BINS, "chroma_reach": CHROMA_REACH, "dark": DARK, "surplus_weight": SURPLUS_WEIGHT}
+        return tensors, meta | {"chroma_bins": CHROMA_BINS, "chroma_reach": CHROMA_REACH, "chroma_dark": CHROMA_DARK, "surplus_weight": SURPLUS_WEIGHT}
 
     @classmethod
     def from_state(cls, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
@@ -250,7 +250,7 @@ class ImageSupport(SceneSupport):
             checked = [("tolerance", TOLERANCE), ("solid", SOLID)]
             checked += [("palette_step", PALETTE_STEP)] if "palette" in arrays else []
             checked += [("moved_weight", MOVED_WEIGHT)] if "moved" in arrays else []
-            checked += [("chroma_bins", CHROMA_BINS), ("chroma_reach", CHROMA_REACH), ("dark", DARK), ("surplus_weight", SURPLUS_WEIGHT)] if "ceiling" in arrays else []
+            checked += [("chroma_bins", CHROMA_BINS), ("chroma_reach", CHROMA_REACH), ("chroma_dark", CHROMA_DARK), ("surplus_weight", SURPLUS_WEIGHT)] if "ceiling" in arrays else []
             for name, value in checked:
                 if float(meta[name]) != value:
                     raise ValueError(f"it was measured with {name} {meta[name]}, this version uses {value}")
@@ -276,12 +276,12 @@ def _in(bins: np.ndarray, images: np.ndarray) -> np.ndarray:
 
 def _chromaticity_bins(images: np.ndarray) -> np.ndarray:
     """``(...)`` int: the chromaticity bin (red share x :data:`CHROMA_BINS` + green share) of each colour of ``images
-    (..., 3)`` uint8, -1 for a colour darker than :data:`DARK`."""
+    (..., 3)`` uint8, -1 for a colour darker than :data:`CHROMA_DARK`."""
     colours = np.asarray(images, dtype=np.float64)
     total = colours.sum(axis=-1)
     shares = colours[..., :2] / np.maximum(total, 1.0)[..., None]
     bins = np.minimum((shares * CHROMA_BINS).astype(np.intp), CHROMA_BINS - 1)
-    return np.where(total < DARK * 3 * 255, -1, bins[..., 0] * CHROMA_BINS + bins[..., 1])
+    return np.where(total < CHROMA_DARK * 3 * 255, -1, bins[..., 0] * CHROMA_BINS + bins[..., 1])
 
 
 def _chromaticity_shares(images: np.ndarray, reach: int, keep: np.ndarray | None = None) -> np.ndarray:
