@@ -46,6 +46,15 @@ def test_robustness_benchmark_scores_every_set_and_continues(tmp_path):
         run_robustness(tmp_path, RobustnessConfig(**{**TINY.__dict__, "test_scenes": 3}), progress=False)
 
 
+def test_the_multi_valued_task_is_run_with_the_implicit_motion_field_and_its_error_in_metres(tmp_path):
+    config = RobustnessConfig(**{**TINY.__dict__, "tasks": ("pick-place-wall",), "perturbations": ("noise",), "trainings": ("clean",)})
+    assert config.task_method("pick-place-wall", "nfmp").config.model.motion.name == "implicit"
+    assert config.task_method("peg-in-hole", "nfmp").config == config.method("nfmp").config
+    report = run_robustness(tmp_path, config, progress=False)
+    assert report["units"] == {"pick-place-wall": "m"}
+    assert "simulated success (%) and error (m) to the nearer demonstration on 2 unseen scenes" in (tmp_path / "table.md").read_text()
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

@@ -3,7 +3,9 @@
 For every task: generate (or reuse) the training grid clean and under the realistic perturbations
 (:data:`nfmp.sim.perturb.REALISTIC`), and the unseen test scenes clean, under each perturbation alone at a few
 multiples of its realistic level, under all realistic ones together and under twice them; fit every method with
-every seed on each training set, predict every test set and replay the predictions in simulation. The test sets
+every seed on each training set, predict every test set and replay the predictions in simulation (pick-place-wall,
+whose scenes have two right motions: NFMP with the implicit motion field, as the multi-valued benchmark trains it,
+scored by its best mode against the nearer demonstration, in the dataset's units). The test sets
 are the same scenes throughout (one seed draws the scenes, the perturbations draw from a stream of their own), so
 each one differs from the clean set only in what the camera sees. The output folder::
 
@@ -31,6 +33,8 @@ from pathlib import Path
 
 from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
+from nfmp.eval.multi_valued import TASK as MULTI_VALUED_TASK
+from nfmp.eval.multi_valued import variant_method
 from nfmp.eval.robustness_report import format_table, success_figure
 from nfmp.eval.runner import build_method, claim_folder, fit_or_reuse, generated_dataset, score_sets, simulator_world
 from nfmp.eval.statistics import machine, seed_statistics
@@ -115,6 +119,12 @@ class RobustnessConfig:
         overrides = list(self.nfmp_overrides) if family == "nfmp" else ([f"steps={self.cnmp_steps}"] if family == "cnmp" and self.cnmp_steps else [])
         return build_method(name, self.method_preset, overrides)
 
+    def task_method(self, task: str, name: str):
+        """:meth:`method` ``name`` as ``task`` trains it: NFMP with the implicit motion field on pick-place-wall, whose
+        scenes have two right motions (the explicit field averages them into one that hits the wall)."""
+        fresh = self.method(name)
+        return variant_method("nfmp-implicit", fresh) if task == MULTI_VALUED_TASK and METHODS[name].family == "nfmp" else fresh
+
     def test_sets(self, task: str) -> dict:
         """Set name -> :class:`nfmp.sim.perturb.Perturbations` (None: clean) of ``task``'s test sets."""
         from nfmp.sim.perturb import Perturbations
@@ -156,6 +166,7 @@ def run_robustness(out: str | os.PathLike, config: RobustnessConfig, device: str
     claim_folder(out, SETTINGS_FILE, config.settings(), "robustness benchmark")
     results: dict = {}
     sets: dict = {}
+    units: dict = {}
     for task in config.tasks:
         data = out / "data" / task
         grid = {"grid": config.train_grid}
@@ -166,11 +177,13 @@ def run_robustness(out: str | os.PathLike, config: RobustnessConfig, device: str
         try:
             for training, perturbations in config.train_sets(task).items():
                 train_set = _dataset(data / f"train_{training}", task, grid, perturbations, config, progress)
+                units[task] = train_set.units
                 results[task][training] = {}
                 for name in config.methods:
+                    fresh = config.task_method(task, name)
                     for seed in range(1 if METHODS[name].deterministic else config.seeds):
                         run_dir = out / "runs" / task / training / name / f"seed_{seed}"
-                        method = fit_or_reuse(config.method(name), train_set, run_dir, seed, device, progress)
+                        method = fit_or_reuse(fresh, train_set, run_dir, seed, device, progress)
                         scores = score_sets(method, tests, task, world, run_dir)
                         for set_name, score in scores.items():
                             results[task][training].setdefault(name, {}).setdefault(set_name, {})[f"seed_{seed}"] = score
@@ -184,6 +197,7 @@ def run_robustness(out: str | os.PathLike, config: RobustnessConfig, device: str
         "machine": machine(device),
         "wall_seconds": time.perf_counter() - started,
         "sets": sets,
+        "units": units,
         "results": results,
         "summary": {task: {training: seed_statistics(methods, METRICS) for training, methods in by_training.items()} for task, by_training in results.items()},
     }

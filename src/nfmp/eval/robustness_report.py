@@ -18,14 +18,21 @@ def set_label(name: str, perturbations: dict) -> str:
     return f"{levels} (×{name.rsplit('_x', 1)[-1]})"
 
 
+def error_words(units: str) -> str:
+    """What the bracketed error of a task whose trajectories are in ``units`` is: joint error in degrees for joint
+    angles, else the error in the trajectories' own units (pick-place-wall: tool positions in m)."""
+    return "joint error (deg)" if units in ("rad", "deg") else f"error ({units}) to the nearer demonstration"
+
+
 def format_table(report: dict) -> str:
-    """Per task, success rate (%, mean ± std over seeds) and joint error (deg) of every method and training on
-    every test set; and the change of the realistic set from the clean one."""
+    """Per task, success rate (%, mean ± std over seeds) and error (joint angles: deg) of every method and training
+    on every test set; and the change of the realistic set from the clean one."""
     blocks = []
     for task, by_training in report["summary"].items():
         columns = [(training, name) for training, methods in by_training.items() for name in methods]
         header = "| test set | " + " | ".join(f"{METHODS[name].label}, {training} demos" for training, name in columns) + " |"
-        lines = [f"**{task}: simulated success (%) and joint error (deg) on {next(iter(report['sets'][task].values()))['scenes']} unseen scenes**", "", header, "|---" * (len(columns) + 1) + "|"]
+        words = error_words(report.get("units", {}).get(task, "rad"))  # reports from before units were recorded held joint angles
+        lines = [f"**{task}: simulated success (%) and {words} on {next(iter(report['sets'][task].values()))['scenes']} unseen scenes**", "", header, "|---" * (len(columns) + 1) + "|"]
         for set_name, info in report["sets"][task].items():
             cells = []
             for training, name in columns:
@@ -42,7 +49,7 @@ def format_table(report: dict) -> str:
     config = report["config"]
     seeds = config["seeds"]
     caption = (
-        f"Mean{' ± std over ' + str(seeds) + ' seeds' if seeds > 1 else ' of 1 seed'}; joint error in brackets. Every test set holds the same "
+        f"Mean{' ± std over ' + str(seeds) + ' seeds' if seeds > 1 else ' of 1 seed'}; error in brackets. Every test set holds the same "
         f"scenes (drawn with seed {config['test_seed']}), perturbed as its row says (×: multiple of the realistic level; jpeg: of its loss). "
         f"Trained on the {config['train_grid']}-grid, clean or under the realistic levels. Machine: {report['machine']}."
     )
