@@ -30,7 +30,7 @@ A pixel of a new image is **new** when one of its colours lies outside that pixe
 left by a morphological opening with a square :data:`SOLID` of the image side wide): an object at a position
 between two training positions paints thin strips of a colour its edges showed elsewhere (the top face of a wall of
 intermediate height), which is interpolation, not novelty. A new image's **novelty**, a share of the image, is the
-larger of
+largest of
 
 - its largest 8-connected patch of new pixels, where pixels of a moved colour count :data:`MOVED_WEIGHT` times: an
   object of the task past where any demonstration had it shows the task's own colours, a distractor (scored by
