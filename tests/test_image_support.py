@@ -77,10 +77,16 @@ def test_a_scene_missing_what_every_demonstration_had_is_novel():
 
 
 def test_a_change_of_colour_within_the_tolerance_is_no_change():
+    """Within 10 % of the full scale, or that and 15 % of a colour's own value (LIGHT_SLACK: a face shaded by a light
+    from another direction), a colour is no change; a table 60 levels darker is new everywhere."""
     support = ImageSupport.fit(TRAINING)
     brighter = (_scene(26, 26).astype(int) + 25).clip(0, 255).astype(np.uint8)  # < 10 % of 255 everywhere
-    darker = (_scene(26, 26).astype(int) - 40).clip(0, 255).astype(np.uint8)  # a global light change
-    assert support.novelty(brighter[None]).tolist() == [0.0]
+    # the grey table (110-125, the same in every training image) 40 levels darker: past 10 % of 255 (25.5), within
+    # that and 15 % of its value (42-44)
+    shaded = _scene(26, 26)
+    shaded[(shaded != (200, 40, 30)).any(axis=-1)] -= 40
+    darker = (_scene(26, 26).astype(int) - 60).clip(0, 255).astype(np.uint8)  # a global light change
+    assert support.novelty(np.stack([brighter, shaded])).tolist() == [0.0, 0.0]
     assert support.novelty(darker[None])[0] > 0.5  # the table changed: far beyond any limit
 
 
@@ -98,11 +104,11 @@ def _wall(blocks: int, col: int, light: float = 1.0) -> np.ndarray:
 
 def test_more_of_a_demonstrated_colour_than_any_demonstration_showed_is_novel():
     """Walls of 1, 3 and 5 blocks at three places: a wall of 2 or 4 blocks between them is in range; one of 6 blocks
-    shows a block more of the wall's colour than any demonstration did (the surplus, counting SURPLUS_WEIGHT times),
-    while its end, a thin strip inside the demonstrated region, is no new patch; a distractor of a colour of its own
+    shows a block more of the wall's colour than any demonstration did (the surplus, counting SURPLUS_WEIGHT times:
+    the block's flat pixels, the wall's one-pixel rim at its sides left out as an edge), while its end, a thin strip inside the demonstrated region, is no new patch; a distractor of a colour of its own
     adds no surplus, nor does a scene under a brighter light once aligned."""
     support = ImageSupport.fit(np.stack([_wall(blocks, col) for blocks in (1, 3, 5) for col in (20, 32, 44)]))
-    block = 2 * SIDE / SIZE**2
+    block = 2 * (SIDE - 2) / SIZE**2
     dotted = _wall(3, 32)
     dotted[2:6, 4:8] = (240, 240, 40)
     scenes = np.stack([_wall(2, 26), _wall(4, 38), _wall(6, 32), dotted])
@@ -136,6 +142,10 @@ def test_the_support_round_trips_through_its_state_and_refuses_damaged_or_earlie
         rgb.restore_support(tensors, meta | {"surplus_weight": 3.0}, SUPPORT_PREFIX, "here")
     with pytest.raises(ConfigError, match="ceiling"):
         ImageSupport(support.low, support.high, support.reference, support.region, support.least, support.palette, support.moved, support.ceiling * 2)
+    # a ceiling counted before the surplus left edges out: refit
+    earlier = {k: v for k, v in meta.items() if k != "flat"}
+    with pytest.raises(CheckpointError, match="ceiling is from an earlier version.*nfmp calibrate"):
+        rgb.restore_support(tensors, earlier, SUPPORT_PREFIX, "here")
     # a support stored before nfmp had a ceiling: no surplus
     older = rgb.restore_support({k: v for k, v in tensors.items() if not k.endswith("ceiling")}, meta, SUPPORT_PREFIX, "here")
     assert older.ceiling is None and older.surplus(TRAINING[:2]).tolist() == [0.0, 0.0]

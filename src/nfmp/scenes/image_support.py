@@ -67,6 +67,12 @@ from nfmp.scenes.base import SceneSupport
 
 TOLERANCE = 0.1
 """A colour channel off a pixel's training range (or the reference) by more than this fraction of 255 is new."""
+LIGHT_SLACK = 0.15
+"""A pixel's training range is first widened by this share of its bounds (the least value times 0.85, the largest
+times 1.15) before :data:`TOLERANCE` is added: a light from another direction (``--perturb light=0.3`` turns it by
+up to 20 deg) shades each face by its own factor, which no global gain undoes, and a face turned towards it is up
+to about 15 % brighter. Wall-avoidance under ``--perturb realistic``, aligned: 15 % of in-range scenes flagged
+without it (wall 1's front face), 0 with it; BENCHMARKS.md, "Scenes as a real camera sees them"."""
 SOLID = 7 / 128
 """Inside the demonstrated region, new pixels count only where a square of this fraction of the image's shorter side
 (7 px at 128 px) fits in their patch; measured in BENCHMARKS.md, "Out-of-distribution flag"."""
@@ -91,6 +97,12 @@ with those one bin further (5 x 5): a face turned to another light, a texture re
 its chromaticity by a bin, which is not more of it (BENCHMARKS.md, "Out-of-distribution flag on every task")."""
 CHROMA_DARK = 0.1
 """A pixel darker than this share of white (the sum of its channels) has no chromaticity the surplus counts."""
+FLAT = 24 / 255
+"""The surplus counts a pixel only where no colour channel of its 3 x 3 neighbourhood spans more than this (of the
+full scale): an edge pixel averages the colours of both sides (a camera's pixel integrates the light that falls on
+it, :data:`nfmp.sim.camera.DEFAULT_SUPERSAMPLING`), and JPEG and noise widen that seam, so a blend of a red box and
+a brown table would otherwise count as more of a colour the box's edges showed. Image noise of 3 grey levels spans
+about 15 in a neighbourhood."""
 SURPLUS_WEIGHT = 6.0
 """The surplus counts this many times in the novelty: one wall block of pick-place-wall (0.22 % of the image)
 scores 0.013, above the limit; in-range scenes score 0.0022 at most (BENCHMARKS.md, "Out-of-distribution flag on
@@ -189,7 +201,9 @@ class ImageSupport(SceneSupport):
         weights = np.ones(colours.shape[:3]) if self.moved is None else np.where(_in(self.moved, colours), MOVED_WEIGHT, 1.0)
         images = colours.astype(np.int16)
         margin = TOLERANCE * 255
-        new = ((images < self.low.astype(np.int16) - margin) | (images > self.high.astype(np.int16) + margin)).any(axis=-1)
+        low = self.low.astype(np.float64) * (1 - LIGHT_SLACK) - margin
+        high = self.high.astype(np.float64) * (1 + LIGHT_SLACK) + margin
+        new = ((images < low) | (images > high)).any(axis=-1)
         side = max(1, round(SOLID * min(self.region.shape)))
         solid = ndimage.binary_opening(new & self.region, structure=np.ones((1, side, side), dtype=bool))
         new = solid | (new & ~self.region)
@@ -202,13 +216,13 @@ class ImageSupport(SceneSupport):
 
     def surplus(self, observations: Any) -> np.ndarray:
         """``(M,)`` for M images ``(M, H, W, 3)`` uint8: the most by which the share of the image of one moved
-        chromaticity (with its neighbours) exceeds :attr:`ceiling`, foreign pixels (:meth:`foreign`) left out; 0
-        without a ceiling."""
+        chromaticity (with its neighbours) exceeds :attr:`ceiling`, counted on the flat pixels (:data:`FLAT`),
+        foreign ones (:meth:`foreign`) left out; 0 without a ceiling."""
         images = np.asarray(observations)
         if self.ceiling is None:
             return np.zeros(len(images))
         foreign = self.foreign(images)
-        keep = None if foreign is None else ~foreign.reshape(images.shape[:3])
+        keep = flat_pixels(images) if foreign is None else flat_pixels(images) & ~foreign.reshape(images.shape[:3])
         return np.maximum(_chromaticity_shares(images, CHROMA_REACH, keep) - self.ceiling, 0.0).max(axis=(1, 2))
 
     def align(self, observations: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -234,13 +248,16 @@ class ImageSupport(SceneSupport):
         if self.ceiling is not None:
             arrays["ceiling"] = self.ceiling
         tensors = {f"{prefix}{name}": torch.from_numpy(array.copy()) for name, array in arrays.items()}
-        meta = {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID, "palette_step": PALETTE_STEP, "moved_weight": MOVED_WEIGHT}
-        return tensors, meta | {"chroma_bins": CHROMA_BINS, "chroma_reach": CHROMA_REACH, "chroma_dark": CHROMA_DARK, "surplus_weight": SURPLUS_WEIGHT}
+        meta = {"least": self.least, "limit": self.limit, "tolerance": TOLERANCE, "solid": SOLID, "palette_step": PALETTE_STEP}
+        meta |= {"moved_weight": MOVED_WEIGHT, "chroma_bins": CHROMA_BINS, "chroma_reach": CHROMA_REACH, "chroma_dark": CHROMA_DARK, "surplus_weight": SURPLUS_WEIGHT, "flat": FLAT}
+        return tensors, meta
 
     @classmethod
     def from_state(cls, tensors: dict[str, torch.Tensor], meta: dict, prefix: str, where: str) -> ImageSupport:
         if "unit" in meta:
             raise CheckpointError(where, "its scene support is from an earlier version of nfmp; refit it with: nfmp calibrate RUN_DIR --data TRAIN_DIR")
+        if f"{prefix}ceiling" in tensors and meta.get("flat") != FLAT:  # a ceiling counted on every pixel, edges included
+            raise CheckpointError(where, "its scene support's ceiling is from an earlier version of nfmp; refit it with: nfmp calibrate RUN_DIR --data TRAIN_DIR")
         try:
             optional = [name for name in ("palette", "moved", "ceiling") if f"{prefix}{name}" in tensors]  # none before nfmp had them
             arrays = {name: tensors[f"{prefix}{name}"] for name in ("low", "high", "reference", "region", *optional)}
@@ -292,19 +309,30 @@ def _chromaticity_shares(images: np.ndarray, reach: int, keep: np.ndarray | None
     weights = np.where(bins >= 0, weights, 0.0)
     counts = np.stack([np.bincount(np.maximum(b, 0), weights=w, minlength=CHROMA_BINS**2) for b, w in zip(bins, weights)])
     window = 2 * reach + 1
-    summed = ndimage.uniform_filter(counts.reshape(-1, CHROMA_BINS, CHROMA_BINS), size=(1, window, window), mode="constant") * window**2
+    # a sum of whole counts (exact), not a mean times the window's size (which leaves round-off above a ceiling)
+    summed = ndimage.correlate(counts.reshape(-1, CHROMA_BINS, CHROMA_BINS), np.ones((1, window, window)), mode="constant")
     return summed / bins.shape[1]
 
 
 def _ceiling(images: np.ndarray, changed: np.ndarray) -> np.ndarray:
     """``(C, C)`` float32: the largest share of the image any of the training ``images (N, H, W, 3)`` showed of each
-    chromaticity (:func:`_chromaticity_shares`) in the bins their ``changed (N, H, W)`` pixels showed (widened by
-    one), 1 in every other bin."""
+    chromaticity (:func:`_chromaticity_shares`, flat pixels alone) in the bins the flat ones of their ``changed (N,
+    H, W)`` pixels showed (widened by one), 1 in every other bin."""
+    flat = flat_pixels(images)
     moved = np.zeros(CHROMA_BINS**2, dtype=bool)
-    bins = _chromaticity_bins(images[changed])
+    bins = _chromaticity_bins(images[changed & flat])
     moved[bins[bins >= 0]] = True
     moved = ndimage.binary_dilation(moved.reshape(CHROMA_BINS, CHROMA_BINS), structure=np.ones((3, 3), dtype=bool))
-    return np.where(moved, _chromaticity_shares(images, CHROMA_REACH + 1).max(axis=0), 1.0).astype(np.float32)
+    return np.where(moved, _chromaticity_shares(images, CHROMA_REACH + 1, flat).max(axis=0), 1.0).astype(np.float32)
+
+
+def flat_pixels(images: np.ndarray) -> np.ndarray:
+    """``(M, H, W)`` bool: the pixels of ``images (M, H, W, 3)`` uint8 whose 3 x 3 neighbourhood spans at most
+    :data:`FLAT` in every colour channel (no edge runs through them)."""
+    colours = np.asarray(images, dtype=np.int16)
+    size = (1, 3, 3, 1)
+    span = ndimage.maximum_filter(colours, size=size, mode="nearest") - ndimage.minimum_filter(colours, size=size, mode="nearest")
+    return span.max(axis=-1) <= FLAT * 255
 
 
 def changed_pixels(images: np.ndarray, reference: np.ndarray) -> np.ndarray:

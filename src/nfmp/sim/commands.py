@@ -36,6 +36,7 @@ def register(subparsers, predict_run: PredictRun | None = None) -> None:
 
     Each parser's ``func`` default takes the parsed arguments and returns an exit code.
     """
+    from nfmp.sim.camera import DEFAULT_SUPERSAMPLING
     from nfmp.sim.perturb import PERTURBATIONS
 
     generate = subparsers.add_parser(
@@ -64,6 +65,13 @@ def register(subparsers, predict_run: PredictRun | None = None) -> None:
     generate.add_argument("--seed", type=int, default=0, help="seed of the random scenes (default 0)")
     generate.add_argument("--overwrite", action="store_true", help="replace --out if it already holds something (it is replaced whole, once the new dataset is complete)")
     generate.add_argument("--image-size", type=int, default=128, help="scene image side in pixels (default 128)")
+    generate.add_argument(
+        "--supersampling",
+        type=int,
+        default=DEFAULT_SUPERSAMPLING,
+        metavar="N",
+        help=f"rays per pixel side of the scene camera, averaged into the pixel as a real camera integrates light (default {DEFAULT_SUPERSAMPLING}; 1: one ray per pixel, aliased edges, as datasets generated before 2026-12-24)",
+    )
     generate.add_argument("--depth-noise", type=float, default=0.0, metavar="MM", help="Gaussian noise (standard deviation, mm) on every depth pixel (tilted-box; default 0)")
     generate.add_argument("--depth-dropout", type=float, default=0.0, metavar="SHARE", help="share of depth pixels left without a measurement (tilted-box; default 0)")
     generate.add_argument(
@@ -135,6 +143,7 @@ def _run_generate(args: argparse.Namespace) -> int:
             distractors=args.distractors,
             seed=args.seed,
             image_size=args.image_size,
+            supersampling=args.supersampling,
             depth_noise_mm=args.depth_noise,
             depth_dropout=args.depth_dropout,
             perturbations=perturbations,

@@ -26,7 +26,7 @@ from nfmp.errors import ConfigError
 from nfmp.kinematics import RobotDescription
 from nfmp.safety import STEP_ROWS
 from nfmp.sim import assets
-from nfmp.sim.camera import DEFAULT_IMAGE_SIZE
+from nfmp.sim.camera import DEFAULT_IMAGE_SIZE, DEFAULT_SUPERSAMPLING, check_supersampling
 from nfmp.sim.execute import EXECUTION_TIME, judged_replay, thresholds
 from nfmp.sim.experts import TRAJECTORY_STEPS, ExpertError, home_joints, plan_expert
 from nfmp.sim.perturb import CLUTTER_STREAM, Perturbations, finish_image, perturbed_camera, perturbed_pose, place_clutter, pose_jitter, recolour
@@ -80,6 +80,7 @@ def generate_dataset(
     seed: int = 0,
     image_size: int = DEFAULT_IMAGE_SIZE,
     *,
+    supersampling: int = DEFAULT_SUPERSAMPLING,
     named: str | None = None,
     sequence: int | None = None,
     step_mm: float | None = None,
@@ -101,6 +102,8 @@ def generate_dataset(
         random: instead of a grid, this many scenes drawn uniformly inside the bounds (pass ``grid=None``).
         seed: seed of the random draws and of the distractors (recorded in the metadata).
         image_size: side of the square RGB scene images in pixels (``rgb`` tasks).
+        supersampling: rays per pixel side of the scene camera, averaged (:data:`nfmp.sim.camera.DEFAULT_SUPERSAMPLING`;
+            1: one per pixel, as datasets generated before 2026-12-24); recorded in ``metadata["camera"]``.
         named: instead of a grid, a scene set the task names (``test`` of ``pick-place-wall``; pass ``grid=None``).
         sequence: instead of a grid, this many consecutive frames (demos in frame order) of a scene whose task
             parameters walk ``step_mm`` per frame inside the bounds, drawn from ``seed`` (pass ``grid=None``).
@@ -132,12 +135,13 @@ def generate_dataset(
         demo's task parameters and the bounds.
 
     Raises:
-        ConfigError: unknown task, bad grid size, bad image size, a perturbation the task cannot apply.
+        ConfigError: unknown task, bad grid size, bad image size or supersampling, a perturbation the task cannot apply.
         ExpertError: the expert failed in some scene (IK out of reach, or its replay did not succeed).
     """
     task = get_task(task_name)
     if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= MAX_IMAGE_SIZE:
         raise ConfigError(f"image size must be an integer from 16 to {MAX_IMAGE_SIZE} pixels, got {image_size!r}")
+    supersampling = check_supersampling(supersampling, image_size)
     if isinstance(distractors, bool) or not isinstance(distractors, (int, np.integer)) or distractors < 0:
         raise ConfigError(f"the number of distractors must be a whole number >= 0, got {distractors!r}")
     if not (np.isfinite(depth_noise_mm) and depth_noise_mm >= 0 and 0 <= depth_dropout < 1):
@@ -150,7 +154,7 @@ def generate_dataset(
     scenes = [task.validate(p, outside_range) for p in scene_parameters(task, grid, random, seed, named, sequence, step_mm, scenes)]
     rng = np.random.default_rng(seed)
     extras = [task.distractors(p, distractors, rng) if distractors else [] for p in scenes]
-    camera = task.camera(int(image_size))
+    camera = dataclasses.replace(task.camera(int(image_size)), supersampling=supersampling)
     own_world = world is None
     world = world or World(task.robot_config(), camera)
     world.camera = camera
