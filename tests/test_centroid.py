@@ -80,6 +80,21 @@ def test_a_centroid_outside_the_training_hull_takes_the_hulls_nearest_point():
     assert reading.weights(outside, allowed)[0][4] == 0.0
 
 
+def test_a_centroid_just_outside_a_nearly_straight_hull_edge_is_read_from_its_nearest_training_scenes():
+    """The right column of training centroids with its middle one 0.05 px inside the chord of the other two (as
+    perspective and rendering leave peg-in-hole's rows): a centroid 0.02 px outside that edge, between the top and
+    the middle one, is read from those two (HULL_SLACK), not from the chord's ends, 24 px apart."""
+    side = 48
+    centroids = np.array([centroid_px(*p) for p in grid_positions()])
+    centroids[5, 1] -= 0.05
+    reading = CentroidReading(np.zeros((side, side, 3), np.uint8), centroids / side, np.ones(9, np.int64), np.full(9, 0.02))
+    scene = np.array([19.0, 37.02]) / side
+    weights, loss = reading.weights(scene)
+    assert set(np.flatnonzero(weights > 1e-6)) == {2, 5}
+    assert weights[2] == pytest.approx(0.5, abs=0.01)
+    assert np.sqrt(loss) * side < 0.2  # px between the centroid and the weights' average (0.02 + the slack)
+
+
 def test_scenes_without_changed_pixels_have_no_centroid():
     images = np.stack([square_scene(10.0, 10.0), square_scene(10.0, 22.0), square_scene(10.0, 34.0)])
     reading = CentroidReading.fit(images)

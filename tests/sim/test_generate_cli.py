@@ -33,6 +33,7 @@ def peg_dir(tmp_path_factory):
 
 def test_generated_dataset_round_trips(peg_dir):
     dataset = load_dataset(peg_dir)
+    assert dataset.metadata["camera"]["supersampling"] == 4
     assert dataset.task == "peg-in-hole" and len(dataset) == 4
     assert dataset.scenes().shape == (4, 32, 32, 3)
     assert dataset.trajectories(100).shape == (4, 100, 6)
@@ -98,6 +99,9 @@ def test_bad_inputs_are_refused_with_clear_messages(peg, peg_dir, capsys):
         execute_trajectories("wall-avoidance", load_dataset(peg_dir))
     assert _cli("generate", "peg-in-hole", "--grid", 0, "--out", peg_dir / "never") == 2
     assert "grid size must be an integer" in capsys.readouterr().err
+    assert _cli("generate", "peg-in-hole", "--grid", 2, "--supersampling", 0, "--out", peg_dir / "never") == 2
+    assert "supersampling must be a whole number of rays per pixel side from 1, got 0" in capsys.readouterr().err
+    assert not (peg_dir / "never").exists()
     with pytest.raises(SystemExit):
         _cli("generate", "juggling", "--out", peg_dir / "never")
 

@@ -41,6 +41,14 @@ SPECKS = 0.25
 """Changed pixels outside a scene's largest patch are specks, left out of its centroid, while together they cover
 less than this share of the smallest training patch (peg-in-hole under ``--perturb realistic``, aligned: 0.04-0.23
 % of the image beside a 2.5-4.3 % box; BENCHMARKS.md, "Scenes as a real camera sees them")."""
+HULL_SLACK = 0.1
+"""Pixels by which the weights of a centroid outside the training centroids' hull may miss the hull's nearest point
+(per axis). That point exactly is wrong where three training centroids lie on a nearly straight hull
+edge (peg-in-hole's rows of training positions image to nearly straight lines): when the middle one lies a hair
+inside the chord of the other two, a point on that chord is reached only from the chord's ends, 30 cm apart on the
+table, whose average misses the box's depth by up to 12 mm (perspective is not linear along the chord). Allowed
+to miss by 0.1 px more, the nearest combination takes the middle one (largest error on peg-in-hole's unseen grids
+3.8 mm; BENCHMARKS.md, "Scenes as a real camera sees them")."""
 PREFIX = "reading."
 """Key prefix of the reading's arrays in a run's checkpoint."""
 
@@ -112,14 +120,20 @@ class CentroidReading:
 
     def weights(self, centroid: np.ndarray, allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Convex weights ``(N,)`` of the training scenes, only the ``allowed (N,)`` ones taking weight (default
-        all), whose centroids average to ``centroid (2,)`` (or to the nearest point their hull holds) and lie the
-        nearest to it; and the squared distance (shares of the image) between that average and ``centroid``."""
+        all), whose centroids average to ``centroid (2,)`` (or, outside their hull, to within :data:`HULL_SLACK` px
+        of the hull's nearest point) and lie the nearest to it; and the squared distance (shares of the image)
+        between that average and ``centroid``."""
         allowed = np.ones(len(self.centroids), bool) if allowed is None else np.asarray(allowed, bool)
         points = self.centroids[allowed]
         target = nearest_in_hull(points, centroid)
         cost = ((points - target) ** 2).sum(axis=1)
-        equalities = np.vstack([points.T, np.ones(len(points))])
-        solution = linprog(cost, A_eq=equalities, b_eq=np.append(target, 1.0), bounds=(0, None), method="highs")
+        if np.array_equal(target, centroid):
+            equalities = np.vstack([points.T, np.ones(len(points))])
+            solution = linprog(cost, A_eq=equalities, b_eq=np.append(target, 1.0), bounds=(0, None), method="highs")
+        else:  # outside the hull: within HULL_SLACK of the hull's nearest point
+            reach = HULL_SLACK / np.array(self.reference.shape[:2], dtype=np.float64)
+            box = np.vstack([points.T, -points.T]), np.concatenate([target + reach, reach - target])
+            solution = linprog(cost, A_ub=box[0], b_ub=box[1], A_eq=np.ones((1, len(points))), b_eq=[1.0], bounds=(0, None), method="highs")
         local = solution.x if solution.status == 0 else nnls_weights(points, target)  # the hull's point, within round-off of it
         weights = np.zeros(len(self.centroids))
         weights[allowed] = np.clip(local, 0.0, None) / np.clip(local, 0.0, None).sum()

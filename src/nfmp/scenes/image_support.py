@@ -21,12 +21,13 @@ unseen in-range scene when the training scenes are sparse: both are explained eq
   it uncovered);
 - the **ceiling** of every moved chromaticity (the colour without its brightness, in :data:`CHROMA_BINS` bins per
   axis, counted with its neighbours up to :data:`CHROMA_REACH` + 1 bins away): the largest share of the image any
-  training image showed of it. A light from another direction shades a face brighter or darker but leaves its
+  training image showed of it (both on flat pixels). A light from another direction shades a face brighter or darker but leaves its
   chromaticity, so the count of an object's colour stays where the demonstrations had it; more of it than any
   demonstration showed is more of a task's object (a wall longer than any demonstrated).
 
-A pixel of a new image is **new** when one of its colours lies outside that pixel's range by more than
-:data:`TOLERANCE` of the full scale. Inside the demonstrated region only solid patches of new pixels count (those
+A pixel of a new image is **new** when one of its colours lies outside that pixel's range, widened by
+:data:`LIGHT_SLACK` of its bounds (a face shaded by a light from another direction), by more than :data:`TOLERANCE`
+of the full scale. Inside the demonstrated region only solid patches of new pixels count (those
 left by a morphological opening with a square :data:`SOLID` of the image side wide): an object at a position
 between two training positions paints thin strips of a colour its edges showed elsewhere (the top face of a wall of
 intermediate height), which is interpolation, not novelty. A new image's **novelty**, a share of the image, is the
@@ -39,7 +40,8 @@ largest of
 - how much less it differs from the reference than the least-changing training image: an object that left the
   image (or the scene) scores the share it covered;
 - the **surplus**: how much more of one moved chromaticity (with its neighbours up to :data:`CHROMA_REACH` bins
-  away) it shows than the ceiling, foreign pixels left out, counting :data:`SURPLUS_WEIGHT` times. One block of
+  away) it shows than the ceiling, foreign pixels and edges (:func:`flat_pixels`: an edge pixel blends the colours
+  of both sides) left out, counting :data:`SURPLUS_WEIGHT` times. One block of
   pick-place-wall's wall is 0.22 % of the image: a wall of 6 blocks (the demonstrations had 1 to 5) scores 0.013,
   in-range scenes (with distractors, and under the realistic perturbations of ``nfmp generate --perturb``,
   aligned) 0.0022 at most (BENCHMARKS.md, "Out-of-distribution flag on every task").
