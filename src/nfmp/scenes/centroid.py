@@ -48,7 +48,7 @@ edge (peg-in-hole's rows of training positions image to nearly straight lines): 
 inside the chord of the other two, a point on that chord is reached only from the chord's ends, 30 cm apart on the
 table, whose average misses the box's depth by up to 12 mm (perspective is not linear along the chord). Allowed
 to miss by 0.1 px more, the nearest combination takes the middle one (largest error on peg-in-hole's unseen grids
-3.8 mm; BENCHMARKS.md, "Scenes as a real camera sees them")."""
+3.8 mm; BENCHMARKS.md, "A camera's pixel integrates the light")."""
 PREFIX = "reading."
 """Key prefix of the reading's arrays in a run's checkpoint."""
 

@@ -74,7 +74,7 @@ LIGHT_SLACK = 0.15
 times 1.15) before :data:`TOLERANCE` is added: a light from another direction (``--perturb light=0.3`` turns it by
 up to 20 deg) shades each face by its own factor, which no global gain undoes, and a face turned towards it is up
 to about 15 % brighter. Wall-avoidance under ``--perturb realistic``, aligned: 15 % of in-range scenes flagged
-without it (wall 1's front face), 0 with it; BENCHMARKS.md, "Scenes as a real camera sees them"."""
+without it (wall 1's front face), 0 with it; BENCHMARKS.md, "A camera's pixel integrates the light"."""
 SOLID = 7 / 128
 """Inside the demonstrated region, new pixels count only where a square of this fraction of the image's shorter side
 (7 px at 128 px) fits in their patch; measured in BENCHMARKS.md, "Out-of-distribution flag"."""

@@ -14,8 +14,9 @@ DEFAULT_SUPERSAMPLING = 4
 samples one point of it. With one ray an edge moves in whole pixels (aliasing): a box or a camera that moves by
 0.3 px does not change the image, then changes a whole row of it, and no alignment or centroid can read where it
 is to better than about half a pixel, 5 mm at peg-in-hole's 7 mm per pixel against its 7.5 mm clearance
-(BENCHMARKS.md, "Scenes as a real camera sees them"). Rendering at 4 times the side and averaging costs about 5 %
-of a peg-in-hole scene's generation."""
+(BENCHMARKS.md, "A camera's pixel integrates the light"). Rendering 4 times the side and averaging makes generating
+a training grid about 1.5 times as long (``benchmarks/bench_perturb_cost.py``: peg-in-hole's 9 scenes 4.0 s against
+2.8 s with one ray)."""
 MAX_RENDERED_SIDE = 4096
 """The largest side (pixels) TinyRenderer is asked to render: ``image_size`` × ``supersampling``."""
 
