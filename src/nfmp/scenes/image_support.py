@@ -42,9 +42,9 @@ largest of
 - the **surplus**: how much more of one moved chromaticity (with its neighbours up to :data:`CHROMA_REACH` bins
   away) it shows than the ceiling, foreign pixels and edges (:func:`flat_pixels`: an edge pixel blends the colours
   of both sides) left out, counting :data:`SURPLUS_WEIGHT` times. One block of
-  pick-place-wall's wall is 0.22 % of the image: a wall of 6 blocks (the demonstrations had 1 to 5) scores 0.013,
-  in-range scenes (with distractors, and under the realistic perturbations of ``nfmp generate --perturb``,
-  aligned) 0.0022 at most (BENCHMARKS.md, "Out-of-distribution flag on every task").
+  pick-place-wall's wall is 0.22 % of the image: a wall of 6 blocks (the demonstrations had 1 to 5) scores 0.0117,
+  in-range scenes' novelty is 0.0029 at most (with 5 distractors), 0.0071 under the realistic perturbations of
+  ``nfmp generate --perturb``, aligned (BENCHMARKS.md, "A camera's pixel integrates the light").
 
 The training images are first aligned to their median (:mod:`nfmp.scenes.alignment`: a per-channel light gain and
 a camera shift), so demonstrations under a changing light, from a camera that was bumped, give the support of one
@@ -106,9 +106,9 @@ it, :data:`nfmp.sim.camera.DEFAULT_SUPERSAMPLING`), and JPEG and noise widen tha
 a brown table would otherwise count as more of a colour the box's edges showed. Image noise of 3 grey levels spans
 about 15 in a neighbourhood."""
 SURPLUS_WEIGHT = 6.0
-"""The surplus counts this many times in the novelty: one wall block of pick-place-wall (0.22 % of the image)
-scores 0.013, above the limit; in-range scenes score 0.0022 at most (BENCHMARKS.md, "Out-of-distribution flag on
-every task")."""
+"""The surplus counts this many times in the novelty: one wall block of pick-place-wall more than any demonstration
+showed (0.22 % of the image, its flat pixels less) scores 0.0117, above the limit; in-range scenes score 0.0029 at
+most (BENCHMARKS.md, "A camera's pixel integrates the light")."""
 DEFAULT_NOVELTY_LIMIT = 0.01
 """A scene whose novelty exceeds this share of the image is out of distribution; measured in BENCHMARKS.md,
 "Out-of-distribution flag" (two 3-5 cm distractor cubes stay below 0.007, an object outside its range is above 0.013)."""
