@@ -62,7 +62,7 @@ def test_training_images_under_varying_light_give_the_support_of_one_light():
     assert np.array_equal(self_aligned(np.stack([reference, reference])), np.stack([reference, reference]))  # one light: untouched
     support = ImageSupport.fit(np.stack(training))
     assert support.region.sum() < 0.25 * support.region.size  # without the alignment every pixel changed
-    _, test, _ = _scene((0.7, 1.1), (1.15, 1.1, 1.2))
+    _, test, _ = _scene((0.7, 1.1), (0.6, 0.65, 0.55))  # dimmer than the light slack of the colour ranges allows
     test[30:34, 28:36] = (0, 0, 255)
     test[2:6, 2:6] = (250, 20, 200)  # clutter where nothing moves
     aligned, seen = support.align([test])
