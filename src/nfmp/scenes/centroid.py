@@ -47,8 +47,8 @@ HULL_SLACK = 0.1
 edge (peg-in-hole's rows of training positions image to nearly straight lines): when the middle one lies a hair
 inside the chord of the other two, a point on that chord is reached only from the chord's ends, 30 cm apart on the
 table, whose average misses the box's depth by up to 12 mm (perspective is not linear along the chord). Allowed
-to miss by 0.1 px more, the nearest combination takes the middle one (largest error on peg-in-hole's unseen grids
-3.8 mm; BENCHMARKS.md, "A camera's pixel integrates the light")."""
+to miss by 0.1 px, the nearest combination takes the middle one (largest error on peg-in-hole's unseen grids
+5.9 mm, none past its 7.5 mm clearance; BENCHMARKS.md, "A camera's pixel integrates the light")."""
 PREFIX = "reading."
 """Key prefix of the reading's arrays in a run's checkpoint."""
 

@@ -223,8 +223,9 @@ class ImageSupport(SceneSupport):
         images = np.asarray(observations)
         if self.ceiling is None:
             return np.zeros(len(images))
-        foreign = self.foreign(images)
-        keep = flat_pixels(images) if foreign is None else flat_pixels(images) & ~foreign.reshape(images.shape[:3])
+        keep, foreign = flat_pixels(images), self.foreign(images)
+        if foreign is not None:
+            keep &= ~foreign.reshape(images.shape[:3])
         return np.maximum(_chromaticity_shares(images, CHROMA_REACH, keep) - self.ceiling, 0.0).max(axis=(1, 2))
 
     def align(self, observations: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
