@@ -5,14 +5,15 @@ and diffusion presets and the curves in docs/baselines.md come from this script.
     # a task's datasets as `nfmp benchmark` writes them (DATA/train_3, DATA/test_4, ...)
     .venv/bin/python benchmarks/bench_cnmp_curves.py run --data BENCH/data/peg-in-hole --method tp-cnmp \\
         --preset demo [--set lr_decay=none --set steps=30000] [--seeds 3] [--threads 1] [--test test_4] \\
-        [--every 1000] --out curves/peg-tp.json
+        [--every 1000] [--keep RUNS] --out curves/peg-tp.json
     # one figure from several runs (one panel per file, three per row, train dashed, test solid, mean and range over seeds)
     .venv/bin/python benchmarks/bench_cnmp_curves.py plot curves/*.json --out docs/baselines_curves.png
 
 ``run`` prints the mean and the worst seed at every check and writes everything to ``--out`` (JSON). With the
 preset's cosine decay only the last row is what that budget gives (the learning rate is still high earlier); for a
 CNMP curve of the error against the budget, run with ``--set lr_decay=none``. A diffusion baseline's checks use its
-EMA weights (what a run of that many steps would keep, but for the learning rate's decay).
+EMA weights (what a run of that many steps would keep, but for the learning rate's decay). ``--keep RUNS`` keeps each
+seed's final run in ``RUNS/seed_S`` (to score it further, e.g. ``nfmp evaluate RUNS/seed_0 --data ... --execute``).
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ import torch
 
 from nfmp.config import with_overrides
 from nfmp.data import load_dataset
-from nfmp.metrics import joint_error, unit_factor
 from nfmp.eval.statistics import machine
 from nfmp.methods import METHODS
+from nfmp.metrics import joint_error, unit_factor
 
 
 def run(args: argparse.Namespace) -> None:
@@ -53,10 +54,12 @@ def run(args: argparse.Namespace) -> None:
             for name, dataset in sets.items():
                 predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), steps).trajectories
                 curve[name].append(float(joint_error(predicted, expected[name]).mean() * factor))
+            print(f"seed {seed} step {step}: train {curve['train'][-1]:.2f} deg, {args.test} {curve['test'][-1]:.2f} deg", flush=True)
 
         started = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
-            method_cls(config).fit(train_set, Path(folder) / "run", seed=seed, show_progress=False, monitor=monitor)
+            run_dir = args.keep / f"seed_{seed}" if args.keep else Path(folder) / "run"
+            method_cls(config).fit(train_set, run_dir, seed=seed, show_progress=False, monitor=monitor)
         seeds[str(seed)] = {**curve, "seconds": time.perf_counter() - started}
         print(f"seed {seed}: train {curve['train'][-1]:.2f} deg, {args.test} {curve['test'][-1]:.2f} deg, {seeds[str(seed)]['seconds']:.0f} s", flush=True)
     report = {
@@ -128,6 +131,7 @@ def main() -> None:
     runner.add_argument("--train", default="train_3")
     runner.add_argument("--test", default="test_4")
     runner.add_argument("--every", type=int, help="check every N steps (default: the config's validate_every)")
+    runner.add_argument("--keep", type=Path, metavar="RUNS", help="keep each seed's run in RUNS/seed_S (default: thrown away)")
     runner.add_argument("--label")
     runner.add_argument("--out", type=Path, required=True)
     runner.set_defaults(handler=run)

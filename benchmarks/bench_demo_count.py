@@ -2,17 +2,22 @@
 issue 33: the diffusion baseline beside NFMP).
 
     .venv/bin/python benchmarks/bench_demo_count.py --bench BENCH --out DIR [--task wall-avoidance] \\
-        [--method nfmp] [--counts 9,27,60,125] [--passes 1500] [--steps S] [--seed 0] [--jobs 2]
+        [--method nfmp] [--counts grid,9,27,60,125] [--passes 1500] [--steps S] [--seed 0] [--jobs 2]
+    # one figure of every record in DIR/scores.json (and other DIRs): success and joint error against the count
+    .venv/bin/python benchmarks/bench_demo_count.py plot DIR [DIR ...] --out docs/benchmark/demo_count.png
 
 For every count N: N random scenes of the task (drawn with seed 11, not the test sets' seed) are generated into
-``DIR/data/random_N`` (shared by every method) and the ``--method`` is trained on them with its ``demo`` preset,
-then scored on the benchmark's unseen sets of ``BENCH/data/TASK`` (test grids and random scenes: joint error and
-simulated success, :func:`nfmp.eval.runner.score`). NFMP's budget is ``--passes`` (``train.steps``, its default
+``DIR/data/TASK/random_N`` (shared by every method); ``grid`` is the benchmark's own training grid
+(``BENCH/data/TASK/train_3``: 9 demos on peg-in-hole, 27 on wall-avoidance). The ``--method`` is trained on
+each with its ``demo`` preset, then scored on the benchmark's unseen sets of ``BENCH/data/TASK`` (test grids and
+random scenes: joint error and simulated success, :func:`nfmp.eval.runner.score`). NFMP's budget is ``--passes`` (``train.steps``, its default
 ``train.demos_per_step``, so N > 9 demos take ``passes * N / 9`` optimiser steps and every demo is trained on as
-often as in a 9-demo run; runs in ``DIR/runs/passes_P/random_N``); another method's is ``--steps`` optimiser steps
-whatever N (default: its preset's; runs in ``DIR/runs/METHOD/steps_S/random_N``). Each count is one unit, run in
-``--jobs`` processes of one torch thread (largest count first); finished units are reused from ``DIR/scores.json``.
-Writes ``DIR/table_passes_P.md`` (NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it.
+often as in a 9-demo run; runs in ``DIR/runs/TASK/passes_P/random_N/seed_S``); another method's is ``--steps`` optimiser steps
+whatever N (default: its preset's; runs in ``DIR/runs/TASK/METHOD/steps_S/random_N/seed_S``). Each count is one unit, run in
+``--jobs`` processes of one torch thread (largest count first); finished units (method, budget, draw, count and
+seed) are reused from ``DIR/scores.json``. Writes ``DIR/table_passes_P.md`` (NFMP) or
+``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders' records
+(mean and range over seeds, the mean over the unseen sets).
 """
 
 from __future__ import annotations
@@ -20,11 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
+import numpy as np
 import torch
 
 TRAIN_SEED = 11
@@ -36,8 +43,17 @@ def budget_of(method: str, passes: int, steps: int | None) -> tuple[str, int | N
     return (f"passes_{passes}", passes) if method == "nfmp" else (f"{method}/steps_{steps or 'preset'}", steps)
 
 
-def run_count(bench: Path, out: Path, task: str, method_name: str, count: int, passes: int, steps: int | None, seed: int) -> dict:
-    """Generate, train and score one training-set size; returns its record."""
+def training_grid(bench: Path, task: str) -> Path:
+    """The benchmark's training grid of ``task`` (its one ``train_G`` folder)."""
+    grids = sorted((bench / "data" / task).glob("train_*"))
+    if len(grids) != 1:
+        raise SystemExit(f"{bench / 'data' / task}: expected one train_G folder (an nfmp benchmark's data), found {len(grids)}")
+    return grids[0]
+
+
+def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, passes: int, steps: int | None, seed: int) -> dict:
+    """Generate (``unit`` a count: that many random scenes) or take (``grid``: the benchmark's training grid) one
+    training set, train on it and score; returns its record."""
     torch.set_num_threads(1)
     from nfmp.data import load_dataset
     from nfmp.eval.runner import build_method, score
@@ -48,10 +64,16 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, count: int, p
     from nfmp.sim.world import World
 
     folder, budget = budget_of(method_name, passes, steps)
-    data_dir, run_dir = out / "data" / f"random_{count}", out / "runs" / folder / f"random_{count}" / f"seed_{seed}"
     started = time.perf_counter()
-    train_set = load_dataset(data_dir) if (data_dir / "manifest.json").exists() else generate(task, data_dir, grid=None, random=count, seed=TRAIN_SEED)
+    if unit == "grid":
+        data_dir = training_grid(bench, task)
+        train_set = load_dataset(data_dir)
+        name = data_dir.name.replace("train_", "grid_")
+    else:
+        data_dir, name = out / "data" / task / f"random_{unit}", f"random_{unit}"
+        train_set = load_dataset(data_dir) if (data_dir / "manifest.json").exists() else generate(task, data_dir, grid=None, random=int(unit), seed=TRAIN_SEED)
     generate_s = time.perf_counter() - started
+    run_dir = out / "runs" / task / folder / name / f"seed_{seed}"
     if (run_dir / "model.safetensors").exists():
         method = load_method(run_dir)
     else:
@@ -62,7 +84,9 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, count: int, p
     step_s = [json.loads(line)["step_s"] for line in log.read_text().splitlines()] if log.exists() else [method.training["seconds"] / method.training["steps"]]
     record = {
         "method": method_name,
-        "count": count,
+        "task": task,
+        "draw": "grid" if unit == "grid" else "random",
+        "count": len(train_set),
         "passes": passes if method_name == "nfmp" else None,
         "steps": steps,
         "seed": seed,
@@ -71,59 +95,126 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, count: int, p
         "median_step_ms": 1000 * statistics.median(step_s),
         "generate_s": generate_s,
         "machine": machine("cpu"),
+        "date": time.strftime("%Y-%m-%d"),
         "sets": {},
     }
     world = World(get_task(task).robot_config())
     try:
-        for name in TEST_SETS:
-            record["sets"][name] = score(method, load_dataset(bench / "data" / task / name), task, world)
+        for test in TEST_SETS:
+            record["sets"][test] = score(method, load_dataset(bench / "data" / task / test), task, world)
     finally:
         world.close()
     return record
 
 
 def key(record: dict) -> tuple:
-    """A record's unit: method, budget and count (records from before methods were named are NFMP's)."""
+    """A record's unit: method, budget, draw, count and seed (records from before methods were named are NFMP's,
+    from before grids random draws)."""
     method = record.get("method", "nfmp")
-    return (method, record["passes"] if method == "nfmp" else record.get("steps"), record["count"])
+    return (method, record["passes"] if method == "nfmp" else record.get("steps"), record.get("draw", "random"), record["count"], record["seed"])
 
 
 def table(records: list[dict]) -> str:
-    header = "| method | training demos | optimiser steps | train s | ms / step | " + " | ".join(f"{s} error (deg) / success" for s in TEST_SETS) + " |"
-    rows = [header, "|---|---|---|---|---|" + "---|" * len(TEST_SETS)]
-    for r in sorted(records, key=lambda r: r["count"]):
+    header = "| method | training demos | seed | optimiser steps | train s | ms / step | " + " | ".join(f"{s} error (deg) / success" for s in TEST_SETS) + " |"
+    rows = [header, "|---|---|---|---|---|---|" + "---|" * len(TEST_SETS)]
+    for r in sorted(records, key=lambda r: (r["count"], r.get("draw", "random"), r["seed"])):
         cells = [f"{r['sets'][s]['joint_error_deg']:.2f} / {100 * r['sets'][s]['success_rate']:.0f} %" for s in TEST_SETS]
-        rows.append(f"| {r.get('method', 'nfmp')} | {r['count']} | {r['optimiser_steps']} | {r['train_s']:.0f} | {r['median_step_ms']:.0f} | " + " | ".join(cells) + " |")
+        demos = f"{r['count']} ({r.get('draw', 'random')})"
+        rows.append(f"| {r.get('method', 'nfmp')} | {demos} | {r['seed']} | {r['optimiser_steps']} | {r['train_s']:.0f} | {r['median_step_ms']:.0f} | " + " | ".join(cells) + " |")
     first = records[0]
     budget = f"{first['passes']} passes over the demos" if first.get("method", "nfmp") == "nfmp" else f"{first['optimiser_steps']} steps whatever the count"
-    return "\n".join(rows) + f"\n\n{budget}, seed {first['seed']}; machine: {first['machine']}."
+    return "\n".join(rows) + f"\n\n{budget}; machine: {first['machine']}."
+
+
+def plot(folders: list[Path], out: Path) -> None:
+    """Success and joint error (mean over :data:`TEST_SETS`) against the number of training demos, one line per
+    method, budget and draw (random: line, grid: marker), mean and range over seeds; one row per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    records = [r for folder in folders for r in json.loads((folder / "scores.json").read_text())]
+    tasks = sorted({r.get("task", "wall-avoidance") for r in records})
+    figure, axes = plt.subplots(len(tasks), 2, figsize=(9, 3.3 * len(tasks)), squeeze=False)
+    colours: dict[str, str] = {}
+    for row, task in zip(axes, tasks):
+        groups: dict[tuple, dict[int, list[tuple[float, float]]]] = {}
+        for r in records:
+            if r.get("task", "wall-avoidance") == task:
+                method, budget, draw, count, _ = key(r)
+                values = (np.mean([100 * r["sets"][s]["success_rate"] for s in TEST_SETS]), np.mean([r["sets"][s]["joint_error_deg"] for s in TEST_SETS]))
+                groups.setdefault((method, budget, draw), {}).setdefault(count, []).append(values)
+        for (method, budget, draw), by_count in sorted(groups.items(), key=lambda item: tuple(map(str, item[0]))):
+            colour = colours.setdefault(f"{method} {budget}", f"C{len(colours)}")
+            counts = sorted(by_count)
+            label = f"{method} ({'passes' if method == 'nfmp' else 'steps'} {budget or 'preset'}), {draw}"
+            for axis, column in zip(row, (0, 1)):
+                values = [np.array([v[column] for v in by_count[c]]) for c in counts]
+                mean = [v.mean() for v in values]
+                style = dict(marker="s", linestyle="none", markersize=8) if draw == "grid" else dict(marker="o")
+                axis.plot(counts, mean, color=colour, label=label, **style)
+                axis.vlines(counts, [v.min() for v in values], [v.max() for v in values], color=colour, alpha=0.5)
+        row[0].set_ylabel(f"{task}\nsuccess on unseen sets (%)")
+        row[0].set_ylim(-3, 103)
+        row[1].set_ylabel("joint error (deg)")
+        row[1].set_yscale("log")
+        for axis in row:
+            axis.set_xscale("log")
+            axis.set_xlim(7, 160)
+            axis.set_xticks([9, 27, 60, 125], ["9", "27", "60", "125"])
+            axis.grid(alpha=0.3, which="both")
+    for axis in axes[-1]:
+        axis.set_xlabel("training demos")
+    axes[0][0].legend(fontsize=7)
+    figure.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=110)
+    print(f"wrote {out}")
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["plot"]:
+        plotter = argparse.ArgumentParser(prog="bench_demo_count.py plot", description="one figure of the records of DIR/scores.json")
+        plotter.add_argument("folders", nargs="+", type=Path, help="output folders of runs of this script")
+        plotter.add_argument("--out", type=Path, required=True)
+        arguments = plotter.parse_args(sys.argv[2:])
+        plot(arguments.folders, arguments.out)
+        return
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bench", type=Path, required=True, help="an nfmp benchmark folder with data/TASK/{test_4,test_5,random_20}")
+    parser.add_argument("--bench", type=Path, required=True, help="an nfmp benchmark folder with data/TASK/{train_3,test_4,test_5,random_20}")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--task", default="wall-avoidance")
     parser.add_argument("--method", default="nfmp", help="nfmp (default) or a trained baseline, e.g. diffusion-policy")
-    parser.add_argument("--counts", default="9,27,60,125")
+    parser.add_argument("--counts", default="9,27,60,125", help="comma-separated numbers of random demos, and grid for the benchmark's training grid")
     parser.add_argument("--passes", type=int, default=1500, help="nfmp's train.steps: how often each demo is trained on (default: the demo preset's 1500)")
     parser.add_argument("--steps", type=int, help="another method's optimiser steps, whatever the count (default: its demo preset's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=1)
     args = parser.parse_args()
+    units = [unit.strip() for unit in args.counts.split(",")]
+    if any(unit != "grid" and not (unit.isdigit() and int(unit) >= 1) for unit in units):
+        parser.error(f"--counts: expected positive numbers and grid, got {args.counts!r}")
     args.out.mkdir(parents=True, exist_ok=True)
     scores_path = args.out / "scores.json"
     done = {key(r): r for r in json.loads(scores_path.read_text())} if scores_path.exists() else {}
     budget = args.passes if args.method == "nfmp" else args.steps
-    todo = sorted((c for c in map(int, args.counts.split(",")) if (args.method, budget, c) not in done), reverse=True)
+
+    def unit_key(unit: str) -> tuple:
+        from nfmp.data import load_dataset
+
+        draw, count = ("grid", len(load_dataset(training_grid(args.bench, args.task)))) if unit == "grid" else ("random", int(unit))
+        return (args.method, budget, draw, count, args.seed)
+
+    todo = sorted((unit for unit in units if unit_key(unit) not in done), key=lambda unit: unit_key(unit)[3], reverse=True)
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_count, args.bench, args.out, args.task, args.method, count, args.passes, args.steps, args.seed) for count in todo]
+        futures = [pool.submit(run_count, args.bench, args.out, args.task, args.method, unit, args.passes, args.steps, args.seed) for unit in todo]
         for future in as_completed(futures):
             record = future.result()
             done[key(record)] = record
             scores_path.write_text(json.dumps(sorted(done.values(), key=lambda r: tuple(map(str, key(r)))), indent=2) + "\n")
-            print(f"{args.method} {record['count']} demos: {record['train_s']:.0f} s", flush=True)
-    text = table([r for k, r in done.items() if k[:2] == (args.method, budget)])
+            print(f"{args.method} {record['count']} demos ({record['draw']}, seed {record['seed']}): {record['train_s']:.0f} s", flush=True)
+    text = table([r for k, r in done.items() if k[:2] == (args.method, budget) and r.get("task", args.task) == args.task])
     name = f"table_passes_{args.passes}.md" if args.method == "nfmp" else f"table_{args.method}_steps_{args.steps or 'preset'}.md"
     (args.out / name).write_text(text + "\n")
     print(text)

@@ -104,6 +104,9 @@ def _tiny_benchmark(**changes) -> BenchmarkConfig:
         ({"method_preset": "official"}, "choose one of demo, paper"),
         ({"nfmp_overrides": ("train.nope=1",)}, "unknown option"),
         ({"seeds": 0}, "seeds must be >= 1"),
+        ({"methods": ("nearest",)}, r"--set .*: no nfmp method is in --methods \(nearest\), so nothing would use it"),
+        ({"cnmp_overrides": ("motion_space=recorded",), "methods": ("nfmp",)}, "--cnmp-set motion_space=recorded: no cnmp method"),
+        ({"diffusion_overrides": ("steps=9",)}, "--diffusion-set steps=9: no diffusion method"),
     ],
 )
 def test_benchmark_config_refuses_unknown_names(changes, message):
@@ -116,6 +119,9 @@ def test_benchmark_command_reports_config_errors(tmp_path, capsys):
     assert "unknown or no task(s) ['juggling']" in capsys.readouterr().err
     assert main(["benchmark", "generalisation", "--out", str(tmp_path), "--set", "train.colour=red"]) == 2
     assert "unknown option 'train.colour'" in capsys.readouterr().err
+    assert main(["benchmark", "generalisation", "--out", str(tmp_path), "--methods", "nearest,diffusion-policy", "--diffusion-set", "steps=0"]) == 2
+    assert "steps and batch_size must be >= 1" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
 
 
 def test_a_precision_the_machine_lacks_is_refused_before_anything_is_generated(tmp_path, monkeypatch, capsys):

@@ -208,6 +208,10 @@ def test_the_benchmark_budgets_them_and_runs_each_where_it_reads_the_scenes():
     quick = dataclasses.replace(BENCHMARK_PRESETS["quick"], methods=("nearest", "diffusion-policy", "diffusion-policy-3d"))
     assert quick.method("diffusion-policy").config.steps == 2000
     assert BenchmarkConfig(methods=("diffusion-policy",)).method("diffusion-policy").config.steps == DIFFUSION_PRESETS["demo"].steps
+    longer = dataclasses.replace(quick, diffusion_overrides=("steps=7", "batch_size=4"))
+    assert (longer.method("diffusion-policy").config.steps, longer.method("diffusion-policy-3d").config.batch_size) == (7, 4)
+    with pytest.raises(ConfigError, match="steps and batch_size must be >= 1"):
+        dataclasses.replace(quick, diffusion_overrides=("steps=0",)).validate()
     assert methods_for(quick, {"train": grid_dataset(2)}) == ["nearest", "diffusion-policy"]
     assert methods_for(quick, {"train": surface_dataset([(0.5, 0.5)])}) == ["nearest", "diffusion-policy-3d"]
 

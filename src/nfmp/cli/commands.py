@@ -373,6 +373,8 @@ def benchmark(args: argparse.Namespace) -> int:
         changes["nfmp_overrides"] = tuple(args.set)
     if args.cnmp_set:
         changes["cnmp_overrides"] = tuple(args.cnmp_set)
+    if args.diffusion_set:
+        changes["diffusion_overrides"] = tuple(args.diffusion_set)
     config = dataclasses.replace(BENCHMARK_PRESETS["quick" if args.quick else "default"], **changes)
     report = run_benchmark(args.out, config, device=args.device, progress=not args.quiet, backend=_backend(args))
     print((args.out / "table.md").read_text())
@@ -384,8 +386,8 @@ def _robustness(args: argparse.Namespace, changes: dict) -> int:
     """``nfmp benchmark robustness``: :func:`nfmp.eval.robustness.run_robustness` in this process."""
     from nfmp.eval.robustness import ROBUSTNESS_PRESETS, run_robustness
 
-    if args.cnmp_set or args.backend != "local" or args.jobs not in (None, 1) or args.address:
-        raise NfmpError("--cnmp-set, --backend, --jobs and --address are options of the generalisation benchmark; the robustness benchmark runs in this process")
+    if args.cnmp_set or args.diffusion_set or args.backend != "local" or args.jobs not in (None, 1) or args.address:
+        raise NfmpError("--cnmp-set, --diffusion-set, --backend, --jobs and --address are options of the generalisation benchmark; the robustness benchmark runs in this process")
     if args.set:
         changes["nfmp_overrides"] = tuple(args.set)
     if args.perturbations is not None:

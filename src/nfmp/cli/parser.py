@@ -178,6 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmark.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     benchmark.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an nfmp config option for every NFMP run, e.g. train.precision=bf16 (repeatable; a benchmark folder keeps the options it was made with)")
     benchmark.add_argument("--cnmp-set", action="append", default=[], metavar="KEY=VALUE", help="a config option for every CNMP baseline run, e.g. motion_space=recorded to learn joint angles instead of tool poses (repeatable)")
+    benchmark.add_argument("--diffusion-set", action="append", default=[], metavar="KEY=VALUE", help="a config option for every diffusion baseline run (generalisation), e.g. steps=20000 (repeatable)")
     add_backend_options(benchmark)
     benchmark.add_argument("--quiet", action="store_true", help="no progress output")
     benchmark.set_defaults(func=handlers.benchmark)

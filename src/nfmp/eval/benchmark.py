@@ -78,6 +78,8 @@ class BenchmarkConfig:
             ``motion_space=recorded``: the joint angles instead of tool poses).
         diffusion_steps: training steps of the diffusion baselines (``diffusion-policy``,
             ``diffusion-policy-3d``; ``None``: their preset's).
+        diffusion_overrides: ``option=value`` assignments applied to every diffusion baseline's preset (e.g.
+            ``steps=20000``; after :attr:`diffusion_steps`).
         train_grid: G of the training grid (G values per task parameter, ``G**m`` demos).
         test_grids: the test grids.
         random_scenes: off-grid test scenes drawn uniformly inside the bounds with ``random_seed`` (0: none).
@@ -93,6 +95,7 @@ class BenchmarkConfig:
     cnmp_steps: int | None = None
     cnmp_overrides: tuple[str, ...] = ()
     diffusion_steps: int | None = None
+    diffusion_overrides: tuple[str, ...] = ()
     train_grid: int = 3
     test_grids: tuple[int, ...] = (4, 5)
     random_scenes: int = 20
@@ -112,12 +115,19 @@ class BenchmarkConfig:
         for option in ("cnmp_steps", "diffusion_steps"):
             if getattr(self, option) is not None and getattr(self, option) < 1:
                 raise ConfigError(f"{option} must be >= 1, got {getattr(self, option)}")
+        families = {METHODS[name].family for name in self.methods}
+        for family, option, overrides in (("nfmp", "--set", self.nfmp_overrides), ("cnmp", "--cnmp-set", self.cnmp_overrides), ("diffusion", "--diffusion-set", self.diffusion_overrides)):
+            if overrides and family not in families:
+                raise ConfigError(f"{option} {' '.join(overrides)}: no {family} method is in --methods ({', '.join(self.methods)}), so nothing would use it")
         for name in self.methods:
             self.method(name)
 
     def settings(self) -> dict:
         """The options that decide the datasets and the runs (everything but which tasks, methods and seeds)."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k not in ("preset", "tasks", "methods", "seeds")}
+        settings = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("preset", "tasks", "methods", "seeds")}
+        if not settings["diffusion_overrides"]:
+            del settings["diffusion_overrides"]  # benchmark folders made before the option stay reusable
+        return settings
 
     def datasets(self) -> dict[str, dict]:
         """Set name -> options of :func:`nfmp.sim.generate.generate`; the first is the training grid."""
@@ -130,14 +140,14 @@ class BenchmarkConfig:
     def overrides(self, family: str) -> list[str]:
         """The ``option=value`` assignments this benchmark makes to the preset of a method of ``family``
         (:attr:`nfmp.methods.Method.family`): :attr:`nfmp_overrides` to NFMP's, ``steps`` = :attr:`cnmp_steps`
-        and :attr:`cnmp_overrides` to a CNMP baseline's, ``steps`` = :attr:`diffusion_steps` to a diffusion
-        baseline's, none to a reference method's."""
+        and :attr:`cnmp_overrides` to a CNMP baseline's, ``steps`` = :attr:`diffusion_steps` and
+        :attr:`diffusion_overrides` to a diffusion baseline's, none to a reference method's."""
         if family == "nfmp":
             return list(self.nfmp_overrides)
         if family == "cnmp":
             return ([f"steps={self.cnmp_steps}"] if self.cnmp_steps is not None else []) + list(self.cnmp_overrides)
-        if family == "diffusion" and self.diffusion_steps is not None:
-            return [f"steps={self.diffusion_steps}"]
+        if family == "diffusion":
+            return ([f"steps={self.diffusion_steps}"] if self.diffusion_steps is not None else []) + list(self.diffusion_overrides)
         return []
 
     def method(self, name: str) -> Method:

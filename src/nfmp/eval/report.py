@@ -85,8 +85,9 @@ def _caption(report: dict, seeds: int) -> str:
             overrides = f", overrides {', '.join(config['cnmp_overrides'])}" if config.get("cnmp_overrides") else ""
             budgets.append(f"{label} `{budget['preset']}` preset{overrides}: " + _cnmp_budget_words(report, name, budget))
         elif family == "diffusion":
+            overrides = f", overrides {', '.join(config['diffusion_overrides'])}" if config.get("diffusion_overrides") else ""
             budgets.append(
-                f"{label} `{budget['preset']}` preset: {budget['steps']} steps of {budget['batch_size']} at lr {budget['lr']:g} "
+                f"{label} `{budget['preset']}` preset{overrides}: {budget['steps']} steps of {budget['batch_size']} at lr {budget['lr']:g} "
                 f"(warm-up {budget['warmup_steps']}, cosine decay), EMA weights, DDIM {budget['sampling_steps']} steps, "
                 f"U-Net width {budget['unet_width']}, ResNet-18 width {budget['resnet_width']}, {budget['image_size']} px cropped to {budget['crop_size']}"
             )
