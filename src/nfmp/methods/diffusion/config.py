@@ -104,11 +104,12 @@ class DiffusionPolicyConfig:
 
 
 PRESETS = {
-    "demo": DiffusionPolicyConfig(preset="demo", resnet_width=32, unet_width=32, batch_size=32, steps=4000),
+    "demo": DiffusionPolicyConfig(preset="demo", resnet_width=32, unet_width=32, batch_size=32, steps=20_000, validate_every=2000),
     "paper": DiffusionPolicyConfig(preset="paper"),
 }
 """``paper``: Diffusion Policy's CNN sizes (U-Net 256-512-1024, ResNet-18 of width 64, 96 px images cropped to 84)
-and a budget of 50k steps of 64 (not measured here: hours on one CPU core). ``demo``: what two CPU cores afford
+and a budget of 50k steps of 64 (not measured here: hours on one CPU core). ``demo``: the sizes two CPU cores afford
 (BENCHMARKS.md, "Diffusion Policy baseline"): the ResNet-18 at half its width, the U-Net at an eighth (32-64-128),
-batches of 32 and 4000 steps, where its learning curve on peg-in-hole's 9 demos is still falling slowly."""
-
+batches of 32, and the budget its learning curves ask for: 20k steps, where the unseen-scene error has stopped
+falling on peg-in-hole (flat from 8k) and falls by 2 % over the last 4k on wall-avoidance, while the training
+demos' error still falls (it fits them ever closer, it does not generalise better)."""
