@@ -104,9 +104,9 @@ def _tiny_benchmark(**changes) -> BenchmarkConfig:
         ({"method_preset": "official"}, "choose one of demo, paper"),
         ({"nfmp_overrides": ("train.nope=1",)}, "unknown option"),
         ({"seeds": 0}, "seeds must be >= 1"),
-        ({"methods": ("nearest",)}, r"--set .*: no nfmp method is in --methods \(nearest\), so nothing would use it"),
-        ({"cnmp_overrides": ("motion_space=recorded",), "methods": ("nfmp",)}, "--cnmp-set motion_space=recorded: no cnmp method"),
-        ({"diffusion_overrides": ("steps=9",)}, "--diffusion-set steps=9: no diffusion method"),
+        ({"methods": ("nearest",), "nfmp_overrides": ("diffusion_steps=20000",)}, "unknown option 'diffusion_steps'"),
+        ({"methods": ("nfmp",), "cnmp_overrides": ("motion_spaces=recorded",)}, "unknown option 'motion_spaces'"),
+        ({"methods": ("nfmp",), "diffusion_overrides": ("stepz=9",)}, "unknown option 'stepz'"),
     ],
 )
 def test_benchmark_config_refuses_unknown_names(changes, message):

@@ -65,7 +65,7 @@ def test_the_multi_valued_task_is_run_with_the_implicit_motion_field_and_its_err
         (["--tasks", "tilted-box"], "c-cnmp cannot read the sdf scenes of tilted-box"),
         (["--jobs", "2"], "the robustness benchmark runs in this process"),
         (["--diffusion-set", "steps=10"], "--diffusion-set, --backend, --jobs and --address are options of the generalisation benchmark"),
-        (["--methods", "nearest", "--set", "tto.steps=3"], "--set tto.steps=3: nfmp is not in --methods (nearest), so nothing would use it"),
+        (["--methods", "nearest", "--set", "diffusion_steps=3"], "unknown option 'diffusion_steps'"),
     ],
 )
 def test_robustness_command_refuses_bad_options(tmp_path, capsys, argv, message):

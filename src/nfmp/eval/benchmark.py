@@ -115,10 +115,10 @@ class BenchmarkConfig:
         for option in ("cnmp_steps", "diffusion_steps"):
             if getattr(self, option) is not None and getattr(self, option) < 1:
                 raise ConfigError(f"{option} must be >= 1, got {getattr(self, option)}")
-        families = {METHODS[name].family for name in self.methods}
-        for family, option, overrides in (("nfmp", "--set", self.nfmp_overrides), ("cnmp", "--cnmp-set", self.cnmp_overrides), ("diffusion", "--diffusion-set", self.diffusion_overrides)):
-            if overrides and family not in families:
-                raise ConfigError(f"{option} {' '.join(overrides)}: no {family} method is in --methods ({', '.join(self.methods)}), so nothing would use it")
+        # a family's options are checked even when none of its methods runs now: a folder keeps them for later runs
+        for family, overrides in (("nfmp", self.nfmp_overrides), ("tp-cnmp", self.cnmp_overrides), ("diffusion-policy", self.diffusion_overrides)):
+            if overrides:
+                self.method(family)
         for name in self.methods:
             self.method(name)
 

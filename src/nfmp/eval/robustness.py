@@ -106,9 +106,7 @@ class RobustnessConfig:
             raise ConfigError(f"seeds and test scenes must be >= 1, got {self.seeds} and {self.test_scenes}")
         if not self.factors or any(not 0 < f <= 10 for f in self.factors):
             raise ConfigError(f"the factors of the realistic levels must be in (0, 10], got {list(self.factors)}")
-        if self.nfmp_overrides and not any(METHODS[name].family == "nfmp" for name in self.methods):
-            raise ConfigError(f"--set {' '.join(self.nfmp_overrides)}: nfmp is not in --methods ({', '.join(self.methods)}), so nothing would use it")
-        for name in self.methods:
+        for name in (("nfmp",) if self.nfmp_overrides else ()) + tuple(self.methods):
             self.method(name)
 
     def settings(self) -> dict:
