@@ -206,7 +206,8 @@ def main() -> None:
         draw, count = ("grid", len(load_dataset(training_grid(args.bench, args.task)))) if unit == "grid" else ("random", int(unit))
         return (args.method, budget, draw, count, args.seed)
 
-    todo = sorted((unit for unit in units if unit_key(unit) not in done), key=lambda unit: unit_key(unit)[3], reverse=True)
+    keys = {unit: unit_key(unit) for unit in units}
+    todo = sorted((unit for unit in units if keys[unit] not in done), key=lambda unit: keys[unit][3], reverse=True)
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
         futures = [pool.submit(run_count, args.bench, args.out, args.task, args.method, unit, args.passes, args.steps, args.seed) for unit in todo]
         for future in as_completed(futures):

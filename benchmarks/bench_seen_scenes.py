@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from bench_demo_count import training_grid
 
 SHARED_TOLERANCE = 1e-6
 """Task parameters closer than this (per parameter, in the task's units) name the same scene."""
@@ -43,10 +44,7 @@ def score_runs(bench: Path, task: str, methods: list[str], sets: list[str]) -> l
     from nfmp.sim.world import World
 
     data = bench / "data" / task
-    grids = sorted(data.glob("train_*"))
-    if len(grids) != 1:
-        raise SystemExit(f"{data}: expected one train_G folder (an nfmp benchmark's data), found {len(grids)}")
-    train_parameters = load_dataset(grids[0]).task_parameter_matrix()
+    train_parameters = load_dataset(training_grid(bench, task)).task_parameter_matrix()
     records = []
     world = World(get_task(task).robot_config())
     try:
