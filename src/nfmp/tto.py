@@ -19,7 +19,6 @@ The scenes come as a :class:`nfmp.scenes.batch.SceneBatch` (or a plain sequence,
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +36,7 @@ from nfmp.model import NFMP
 from nfmp.scenes import SceneBank
 from nfmp.scenes.batch import SceneBatch
 from nfmp.scenes.centroid import CentroidReading
+from nfmp.seeding import content_generator
 
 WARM_START_FLOOR = 1e-6
 """Smallest weight a warm start (:func:`test_time_optimise` ``start_weights``) keeps: its logit is log(1e-6) =
@@ -187,13 +187,13 @@ def _optimise_batch(
     model.requires_grad_(False)
     try:
         if start_logits is None:
-            scene_index, logits = _initial_logits(model, bank, scenes, config, [_generator(config.seed, "rank", d) for d in digests], hull)
+            scene_index, logits = _initial_logits(model, bank, scenes, config, [content_generator(config.seed, "rank", d) for d in digests], hull)
         else:
             scene_index, logits = scenes, start_logits.to(device)
             warm = np.ones(count, bool)
             if recheck:
-                warm = _recheck(model, bank, scenes, config, [_generator(config.seed, "rank", d) for d in digests], hull, logits)
-        generators = [_generator(config.seed, f"start {s}", d) for s in range(config.starts) for d in digests]
+                warm = _recheck(model, bank, scenes, config, [content_generator(config.seed, "rank", d) for d in digests], hull, logits)
+        generators = [content_generator(config.seed, f"start {s}", d) for s in range(config.starts) for d in digests]
         optimised = [row.clone().requires_grad_(True) for row in logits.split(1)]  # one optimised tensor per start
         hull_rows = hull.repeat(config.starts, 1).split(1)
         optimizer = torch.optim.Adam(optimised, lr=config.lr)
@@ -300,7 +300,7 @@ def _final_errors(
         if not error_samples:
             return scene_reconstruction_error(model, bank, embeddings, scene_index)
         starts = len(scene_index) // len(digests)
-        generators = [_generator(config.seed, f"error {s}", d) for s in range(starts) for d in digests]
+        generators = [content_generator(config.seed, f"error {s}", d) for s in range(starts) for d in digests]
         coords, targets = bank.sample_each(scene_index, error_samples, generators)
         return _scene_losses(model, coords, targets, embeddings, ALL_BANDS).cpu().numpy()
 
@@ -319,12 +319,6 @@ def _scene_losses(model: NFMP, coords: torch.Tensor, targets: torch.Tensor, embe
     TTO, so a batched row would depend on its neighbours."""
     loss = model.scene_modality.loss
     return torch.cat([loss(model.scene(coords[i : i + 1], embeddings[i : i + 1], mask)[0], targets[i : i + 1]) for i in range(len(embeddings))])
-
-
-def _generator(seed: int, purpose: str, digest: bytes) -> torch.Generator:
-    """A generator for one scene's samples, seeded from the TTO seed, what it is for and the scene's content."""
-    key = hashlib.sha256(f"{seed} {purpose} ".encode() + digest).digest()
-    return torch.Generator().manual_seed(int.from_bytes(key[:8], "little") >> 1)
 
 
 def _initial_logits(

@@ -4,6 +4,7 @@ differ in the scene encoder (``diffusion-policy``: images, ``diffusion-policy-3d
 
 from __future__ import annotations
 
+import hashlib
 import time
 from abc import abstractmethod
 from collections.abc import Sequence
@@ -28,12 +29,11 @@ from nfmp.methods.diffusion.training import TrainingData, train
 from nfmp.methods.prediction import MethodPrediction
 from nfmp.metrics import joint_error
 from nfmp.motions import MotionSolutions
+from nfmp.seeding import content_generator
 
 MIN_RANGE = 1e-3
 """A column whose training range is below this is predicted as its constant: min-max normalisation would blow its
 rounding noise up to the full [-1, 1] range (peg-in-hole's tool poses have six constant rotation columns)."""
-PREDICT_BATCH = 256
-"""Trajectories denoised at once at prediction."""
 
 
 class DiffusionMethod(Method):
@@ -169,21 +169,27 @@ class DiffusionMethod(Method):
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
         """``config.samples`` trajectories per scene sampled from the scene and the mean start configuration
-        (task parameters are not used), grouped into modes when there are several (the most populated first, cost
-        ``1 - share of the samples``), resampled from the trained horizon to ``steps``."""
+        (task parameters are not used), from noise seeded by ``sampling_seed`` and the scene's content (a scene
+        gets the same samples alone or among others, anywhere in ``scenes``), grouped into modes when there are
+        several (the most populated first, cost ``1 - share of the samples``), resampled from the trained horizon
+        to ``steps``."""
         if self.network is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
         if steps < 2:
             raise ConfigError(f"steps must be >= 2, got {steps}")
         config, network = self.config, self.network
         device = next(network.parameters()).device
-        inputs = self._augment(self._scene_inputs(self._check_scenes(scenes)), None).to(device)
-        starts = self._normalised(self.start.numpy()).to(device).expand(len(inputs), -1)
-        cond = network.condition(inputs, starts).repeat_interleave(config.samples, dim=0)
-        generator = torch.Generator().manual_seed(config.sampling_seed)
+        inputs = self._augment(self._scene_inputs(self._check_scenes(scenes)), None)
+        start = self._normalised(self.start.numpy()).to(device).unsqueeze(0)
         dims, horizon = int(self.varying.sum()), config.trajectory_steps
-        drawn = torch.cat([sample(network, part, horizon, dims, config, generator) for part in cond.split(PREDICT_BATCH)])
-        drawn = drawn.cpu().view(len(inputs), config.samples, horizon, dims).numpy()
+        drawn = []
+        for scene in inputs:
+            # one scene at a time, its noise seeded from its content: its samples do not depend on the scenes
+            # predicted with it (neither through the noise nor through how a batch rounds)
+            digest = hashlib.sha256(scene.numpy().tobytes()).digest()
+            cond = network.condition(scene.unsqueeze(0).to(device), start).expand(config.samples, -1)
+            generator = content_generator(config.sampling_seed, "sampling", digest)
+            drawn.append(sample(network, cond, horizon, dims, config, generator).cpu().numpy())
         grid = np.linspace(0.0, 1.0, horizon)
         solutions = []
         for scene in drawn:
