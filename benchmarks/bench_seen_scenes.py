@@ -8,10 +8,13 @@ simulated replay as the benchmark) and splits every set into the scenes whose ta
 scene's and the others:
 
     .venv/bin/python benchmarks/bench_seen_scenes.py --bench BENCH --task peg-in-hole [--methods diffusion-policy,nfmp] \\
-        [--sets test_4,test_5,random_20] [--json FILE]
+        [--sets test_4,test_5,random_20] [--sampling-seeds 0,1,2,3] [--json FILE]
 
 Prints one row per method and set: success on the shared scenes, on the others, and over the set (mean over the
-seeds found in ``BENCH/runs/TASK/METHOD/seed_*``, with each seed's count of successes).
+seeds found in ``BENCH/runs/TASK/METHOD/seed_*``, with each seed's count of successes). ``--sampling-seeds`` scores
+a sampling method (the diffusion baselines) once per sampling seed (its inference option ``sampling_seed``) and
+adds the whole set's success under each (mean over the training seeds): how much of a success rate is the noise
+drawn rather than the model.
 """
 
 from __future__ import annotations
@@ -35,10 +38,13 @@ def shared_with_training(test_parameters: np.ndarray, train_parameters: np.ndarr
     return gaps.min(axis=1) < SHARED_TOLERANCE
 
 
-def score_runs(bench: Path, task: str, methods: list[str], sets: list[str]) -> list[dict]:
-    """One record per method, set and seed: ``successes`` on the shared and the other scenes and their counts."""
+def score_runs(bench: Path, task: str, methods: list[str], sets: list[str], sampling_seeds: list[int | None]) -> list[dict]:
+    """One record per method, set, seed and sampling seed (``None``: the run's own): ``successes`` on the shared
+    and the other scenes, their counts and the set's joint error (degrees)."""
     from nfmp.data import load_dataset
+    from nfmp.errors import ConfigError
     from nfmp.methods import load_method
+    from nfmp.metrics import joint_error, nearest_trajectories, unit_factor
     from nfmp.sim.execute import execute_trajectories
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
@@ -52,17 +58,25 @@ def score_runs(bench: Path, task: str, methods: list[str], sets: list[str]) -> l
             runs = sorted((bench / "runs" / task / method_name).glob("seed_*/model.safetensors"))
             if not runs:
                 raise SystemExit(f"{bench / 'runs' / task / method_name}: no finished run (seed_*/model.safetensors)")
-            for model in runs:
+            for model, sampling_seed in ((model, s) for model in runs for s in sampling_seeds):
                 method = load_method(model.parent)
+                if sampling_seed is not None:
+                    try:
+                        method.configure_inference([f"sampling_seed={sampling_seed}"])
+                    except ConfigError as err:
+                        raise SystemExit(f"--sampling-seeds: {err}") from None
+                steps = method.dataset.trajectory_steps
                 for set_name in sets:
                     dataset = load_dataset(data / set_name)
-                    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), method.dataset.trajectory_steps).trajectories
+                    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps).trajectories
                     success = np.array([scene.success for scene in execute_trajectories(task, dataset, predicted, world=world).scenes])
                     shared = shared_with_training(dataset.task_parameter_matrix(), train_parameters)
+                    error = joint_error(predicted, nearest_trajectories(predicted, dataset.trajectory_groups(steps))).mean() * unit_factor(dataset.units)[0]
                     records.append({
-                        "method": method_name, "set": set_name, "seed": model.parent.name,
+                        "method": method_name, "set": set_name, "seed": model.parent.name, "sampling_seed": sampling_seed,
                         "shared": int(shared.sum()), "shared_successes": int(success[shared].sum()),
                         "others": int((~shared).sum()), "other_successes": int(success[~shared].sum()),
+                        "joint_error_deg": float(error),
                     })  # fmt: skip
                     print(f"{method_name} {model.parent.name} {set_name}: {records[-1]}", flush=True)
     finally:
@@ -71,7 +85,13 @@ def score_runs(bench: Path, task: str, methods: list[str], sets: list[str]) -> l
 
 
 def table(records: list[dict]) -> str:
-    rows = ["| method | set | shared with the training grid | the others (unseen) | whole set | successes per seed (shared; others) |", "|---|---|---|---|---|---|"]
+    """Markdown: per method and set, success on the shared scenes, the others and the whole set and the joint
+    error (means over seeds and sampling seeds), each seed's successes, and the whole set's success under each
+    sampling seed."""
+    rows = [
+        "| method | set | shared with the training grid | the others (unseen) | whole set | joint error (deg) | successes per seed (shared; others) | whole set by sampling seed |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for method in dict.fromkeys(r["method"] for r in records):
         for set_name in dict.fromkeys(r["set"] for r in records):
             group = [r for r in records if r["method"] == method and r["set"] == set_name]
@@ -82,9 +102,15 @@ def table(records: list[dict]) -> str:
                 total = sum(r[count] for r in group)
                 return f"{100 * sum(r[successes] for r in group) / total:.0f} % of {group[0][count]}" if total else "none"
 
-            whole = sum(r["shared_successes"] + r["other_successes"] for r in group) / sum(r["shared"] + r["others"] for r in group)
+            def whole(part: list[dict]) -> float:
+                return 100 * sum(r["shared_successes"] + r["other_successes"] for r in part) / sum(r["shared"] + r["others"] for r in part)
+
             seeds = ", ".join(f"{r['shared_successes']}; {r['other_successes']}" for r in group)
-            rows.append(f"| {method} | {set_name} | {rate('shared_successes', 'shared')} | {rate('other_successes', 'others')} | {100 * whole:.0f} % | {seeds} |")
+            by_sampling = " / ".join(f"{whole([r for r in group if r['sampling_seed'] == s]):.0f}" for s in dict.fromkeys(r["sampling_seed"] for r in group))
+            error = np.mean([r["joint_error_deg"] for r in group])
+            rows.append(
+                f"| {method} | {set_name} | {rate('shared_successes', 'shared')} | {rate('other_successes', 'others')} | {whole(group):.0f} % | {error:.2f} | {seeds} | {by_sampling} % |"
+            )
     return "\n".join(rows)
 
 
@@ -94,10 +120,15 @@ def main() -> None:
     parser.add_argument("--task", default="peg-in-hole")
     parser.add_argument("--methods", default="diffusion-policy", help="comma-separated methods with runs in the folder")
     parser.add_argument("--sets", default="test_4,test_5,random_20")
+    parser.add_argument("--sampling-seeds", default="", help="comma-separated sampling seeds to score a sampling method under (default: the run's own)")
     parser.add_argument("--json", type=Path, help="also write the records here")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    records = score_runs(args.bench, args.task, args.methods.split(","), args.sets.split(","))
+    try:
+        sampling_seeds = [int(s) for s in args.sampling_seeds.split(",")] if args.sampling_seeds else [None]
+    except ValueError:
+        parser.error(f"--sampling-seeds takes comma-separated integers, got {args.sampling_seeds!r}")
+    records = score_runs(args.bench, args.task, args.methods.split(","), args.sets.split(","), sampling_seeds)
     if args.json:
         args.json.write_text(json.dumps(records, indent=1) + "\n")
     print(table(records))

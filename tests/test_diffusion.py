@@ -151,12 +151,16 @@ def test_samples_give_modes_with_costs_and_any_resolution(fitted):
 
 @pytest.mark.parametrize("name", ["diffusion-policy", "diffusion-policy-3d"])
 def test_a_scene_gets_the_same_samples_alone_or_anywhere_among_others(fitted, name):
-    method, _, data = fitted[name]
+    method, run_dir, data = fitted[name]
     scenes = data.scene_list()
     together = method.predict(scenes, None, 50).trajectories
     for index in (0, len(scenes) - 1):
         np.testing.assert_array_equal(method.predict([scenes[index]], None, 50).trajectories[0], together[index])
     np.testing.assert_array_equal(method.predict(scenes[::-1], None, 50).trajectories[::-1], together)
+    # the run's seed is part of the noise's seed: a benchmark's seeds do not all draw the same noise
+    reseeded = load_method(run_dir)
+    reseeded.training["seed"] += 1
+    assert not np.array_equal(reseeded.predict(scenes, None, 50).trajectories, together)
 
 
 def test_a_constant_column_is_predicted_as_its_constant(tmp_path):

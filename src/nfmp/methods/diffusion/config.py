@@ -34,8 +34,9 @@ class DiffusionPolicyConfig:
     constant).
 
     Diffusion: DDPM with ``train_timesteps`` steps and the squared-cosine noise schedule for training, DDIM with
-    ``sampling_steps`` steps for prediction, from noise seeded by ``sampling_seed`` and the scene's content (a
-    scene's samples do not depend on the scenes predicted with it). ``samples`` trajectories are drawn per scene;
+    ``sampling_steps`` steps for prediction, from noise seeded by ``sampling_seed``, the run's training seed and
+    the scene's content (a scene's samples do not depend on the scenes predicted with it; two training seeds draw
+    different noise). ``samples`` trajectories are drawn per scene;
     with more than one they are grouped into modes (each sample joins the first mode whose mean is within
     ``mode_distance``, a mean per-step distance in normalised units, else starts a new one), returned as
     the modes' means, the most populated first.

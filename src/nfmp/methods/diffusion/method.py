@@ -133,6 +133,7 @@ class DiffusionMethod(Method):
         inputs = self._scene_inputs(scenes)
         data = TrainingData(normalised.to(target), normalised[:, 0].to(target), inputs.to(target), self._augment)
         history: list[list[float]] = []
+        self.training = {"seed": seed}  # the checks' predictions draw their noise for this run's seed
 
         def on_check(step: int, average: DiffusionPolicyNetwork) -> None:
             self.network = average
@@ -169,8 +170,9 @@ class DiffusionMethod(Method):
         self, scenes: Sequence[Any] | None, task_parameters: np.ndarray | None, steps: int, *, show_progress: bool = False
     ) -> MethodPrediction:
         """``config.samples`` trajectories per scene sampled from the scene and the mean start configuration
-        (task parameters are not used), from noise seeded by ``sampling_seed`` and the scene's content (a scene
-        gets the same samples alone or among others, anywhere in ``scenes``), grouped into modes when there are
+        (task parameters are not used), from noise seeded by ``sampling_seed``, the run's training seed and the
+        scene's content (a scene gets the same samples alone or among others, anywhere in ``scenes``; two seeds
+        of a benchmark draw different noise, so their spread includes the sampler's), grouped into modes when there are
         several (the most populated first, cost ``1 - share of the samples``), resampled from the trained horizon
         to ``steps``."""
         if self.network is None:
@@ -182,13 +184,14 @@ class DiffusionMethod(Method):
         inputs = self._augment(self._scene_inputs(self._check_scenes(scenes)), None)
         start = self._normalised(self.start.numpy()).to(device).unsqueeze(0)
         dims, horizon = int(self.varying.sum()), config.trajectory_steps
+        purpose = f"sampling, run seed {int(self.training.get('seed', 0))}"
         drawn = []
         for scene in inputs:
             # one scene at a time, its noise seeded from its content: its samples do not depend on the scenes
             # predicted with it (neither through the noise nor through how a batch rounds)
             digest = hashlib.sha256(scene.numpy().tobytes()).digest()
             cond = network.condition(scene.unsqueeze(0).to(device), start).expand(config.samples, -1)
-            generator = content_generator(config.sampling_seed, "sampling", digest)
+            generator = content_generator(config.sampling_seed, purpose, digest)
             drawn.append(sample(network, cond, horizon, dims, config, generator).cpu().numpy())
         grid = np.linspace(0.0, 1.0, horizon)
         solutions = []
