@@ -36,10 +36,9 @@ class DiffusionPolicyConfig:
     Diffusion: DDPM with ``train_timesteps`` steps and the squared-cosine noise schedule for training, DDIM with
     ``sampling_steps`` steps for prediction, from noise seeded by ``sampling_seed``, the run's training seed and
     the scene's content (a scene's samples do not depend on the scenes predicted with it; two training seeds draw
-    different noise). ``samples`` trajectories are drawn per scene;
-    with more than one they are grouped into modes (each sample joins the first mode whose mean is within
-    ``mode_distance``, a mean per-step distance in normalised units, else starts a new one), returned as
-    the modes' means, the most populated first.
+    different noise). ``samples`` trajectories are drawn per scene; with more than one they are grouped into modes
+    (each sample joins the first mode whose mean is within ``mode_distance``, a mean per-step distance in
+    normalised units, else starts a new one), returned as the modes' means, the most populated first.
 
     Training, as Diffusion Policy's authors: AdamW (``lr``, betas 0.95 / 0.999, ``weight_decay``), a linear
     warm-up over ``warmup_steps`` then a cosine decay to zero at ``steps``, batches of ``batch_size`` trajectories

@@ -172,9 +172,9 @@ class DiffusionMethod(Method):
         """``config.samples`` trajectories per scene sampled from the scene and the mean start configuration
         (task parameters are not used), from noise seeded by ``sampling_seed``, the run's training seed and the
         scene's content (a scene gets the same samples alone or among others, anywhere in ``scenes``; two seeds
-        of a benchmark draw different noise, so their spread includes the sampler's), grouped into modes when there are
-        several (the most populated first, cost ``1 - share of the samples``), resampled from the trained horizon
-        to ``steps``."""
+        of a benchmark draw different noise, so their spread includes the sampler's), grouped into modes when
+        there are several (the most populated first, cost ``1 - share of the samples``), resampled from the
+        trained horizon to ``steps``."""
         if self.network is None:
             raise RuntimeError(f"{self.name}: fit or load the method first")
         if steps < 2:
