@@ -15,7 +15,7 @@ random scenes: joint error and simulated success, :func:`nfmp.eval.runner.score`
 often as in a 9-demo run; runs in ``DIR/runs/TASK/passes_P/random_N/seed_S``); another method's is ``--steps`` optimiser steps
 whatever N (default: its preset's; runs in ``DIR/runs/TASK/METHOD/steps_S/random_N/seed_S``). Each count is one unit, run in
 ``--jobs`` processes of one torch thread (largest count first); finished units (method, budget, draw, count and
-seed) are reused from ``DIR/scores.json``. Writes ``DIR/table_passes_P.md`` (NFMP) or
+seed) are reused from ``DIR/scores.json`` (which invocations running at once on one ``DIR`` share). Writes ``DIR/table_passes_P.md`` (NFMP) or
 ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders' records
 (mean and range over seeds, the mean over the unseen sets).
 """
@@ -197,7 +197,11 @@ def main() -> None:
         parser.error(f"--counts: expected positive numbers and grid, got {args.counts!r}")
     args.out.mkdir(parents=True, exist_ok=True)
     scores_path = args.out / "scores.json"
-    done = {key(r): r for r in json.loads(scores_path.read_text())} if scores_path.exists() else {}
+
+    def stored() -> dict[tuple, dict]:
+        return {key(r): r for r in json.loads(scores_path.read_text())} if scores_path.exists() else {}
+
+    done = stored()
     budget = args.passes if args.method == "nfmp" else args.steps
 
     def unit_key(unit: str) -> tuple:
@@ -212,7 +216,8 @@ def main() -> None:
         futures = [pool.submit(run_count, args.bench, args.out, args.task, args.method, unit, args.passes, args.steps, args.seed) for unit in todo]
         for future in as_completed(futures):
             record = future.result()
-            done[key(record)] = record
+            # read again before writing: another invocation on the same --out may have added records since
+            done = {**stored(), **done, key(record): record}
             scores_path.write_text(json.dumps(sorted(done.values(), key=lambda r: tuple(map(str, key(r)))), indent=2) + "\n")
             print(f"{args.method} {record['count']} demos ({record['draw']}, seed {record['seed']}): {record['train_s']:.0f} s", flush=True)
     text = table([r for k, r in done.items() if k[:2] == (args.method, budget) and r.get("task", args.task) == args.task])
