@@ -2,22 +2,27 @@
 issue 33: the diffusion baseline beside NFMP).
 
     .venv/bin/python benchmarks/bench_demo_count.py --bench BENCH --out DIR [--task wall-avoidance] \\
-        [--method nfmp] [--counts grid,9,27,60,125] [--passes 1500] [--steps S] [--seed 0] [--jobs 2]
+        [--method nfmp] [--counts grid,grid_5,9,27,60,125] [--passes 1500] [--steps S] [--seed 0] [--jobs 2]
     # one figure of every record in DIR/scores.json (and other DIRs): success and joint error against the count
     .venv/bin/python benchmarks/bench_demo_count.py plot DIR [DIR ...] --out docs/benchmark/demo_count.png
 
 For every count N: N random scenes of the task (drawn with seed 11, not the test sets' seed) are generated into
 ``DIR/data/TASK/random_N`` (shared by every method); ``grid`` is the benchmark's own training grid
-(``BENCH/data/TASK/train_3``: 9 demos on peg-in-hole, 27 on wall-avoidance). The ``--method`` is trained on
-each with its ``demo`` preset, then scored on the benchmark's unseen sets of ``BENCH/data/TASK`` (test grids and
-random scenes: joint error and simulated success, :func:`nfmp.eval.runner.score`). NFMP's budget is ``--passes`` (``train.steps``, its default
-``train.demos_per_step``, so N > 9 demos take ``passes * N / 9`` optimiser steps and every demo is trained on as
-often as in a 9-demo run; runs in ``DIR/runs/TASK/passes_P/random_N/seed_S``); another method's is ``--steps`` optimiser steps
-whatever N (default: its preset's; runs in ``DIR/runs/TASK/METHOD/steps_S/random_N/seed_S``). Each count is one unit, run in
-``--jobs`` processes of one torch thread (largest count first); finished units (method, budget, draw, count and
-seed) are reused from ``DIR/scores.json`` (which invocations running at once on one ``DIR`` share). Writes ``DIR/table_passes_P.md`` (NFMP) or
-``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders' records
-(mean and range over seeds, the mean over the unseen sets).
+(``BENCH/data/TASK/train_3``: 9 demos on peg-in-hole, 27 on wall-avoidance), ``grid_G`` a grid of G values per
+task parameter (``G ** m`` demos, in ``DIR/data/TASK/grid_G``). The ``--method`` is trained on each with its
+``demo`` preset, then scored on the benchmark's unseen sets of ``BENCH/data/TASK`` (test grids and random scenes:
+joint error and simulated success, :func:`nfmp.eval.runner.score`), per scene too, with whether the scene's task
+parameters lie inside the convex hull of the training scenes' (:func:`nfmp.metrics.inside_convex_hull`; inside, a
+method interpolates; outside, it must extrapolate, which NFMP's test-time optimisation on the hull of its training
+embeddings cannot); a record from before the per-scene scores is scored again. NFMP's budget is ``--passes``
+(``train.steps``, its default ``train.demos_per_step``, so N > 9 demos take ``passes * N / 9`` optimiser steps and
+every demo is trained on as often as in a 9-demo run; runs in ``DIR/runs/TASK/passes_P/NAME/seed_S``); another
+method's is ``--steps`` optimiser steps whatever N (default: its preset's; runs in
+``DIR/runs/TASK/METHOD/steps_S/NAME/seed_S``). Each count is one unit, run in ``--jobs`` processes of one torch
+thread (largest count first); finished units (method, budget, draw, count and seed) are reused from
+``DIR/scores.json`` (which invocations running at once on one ``DIR`` share). Writes ``DIR/table_passes_P.md``
+(NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders'
+records (mean and range over seeds, the mean over the unseen sets; dotted, the success inside the hull).
 """
 
 from __future__ import annotations
@@ -51,6 +56,23 @@ def training_grid(bench: Path, task: str) -> Path:
     return grids[0]
 
 
+def training_set(bench: Path, out: Path, task: str, unit: str):
+    """The name and the demos of one unit's training set: ``grid`` the benchmark's training grid, ``grid_G`` G
+    evenly spaced values per task parameter (the benchmark's own grid when G is its), a number that many random
+    scenes (drawn with :data:`TRAIN_SEED`); generated into ``out/data/TASK/NAME`` once, shared by every method."""
+    from nfmp.data import load_dataset
+    from nfmp.sim.generate import generate
+
+    own = training_grid(bench, task)
+    if unit == "grid" or unit == own.name.replace("train_", "grid_"):
+        return own.name.replace("train_", "grid_"), load_dataset(own)
+    data_dir = out / "data" / task / (unit if unit.startswith("grid_") else f"random_{unit}")
+    if (data_dir / "manifest.json").exists():
+        return data_dir.name, load_dataset(data_dir)
+    options = {"grid": int(unit.removeprefix("grid_"))} if unit.startswith("grid_") else {"grid": None, "random": int(unit)}
+    return data_dir.name, generate(task, data_dir, seed=TRAIN_SEED, **options)
+
+
 def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, passes: int, steps: int | None, seed: int) -> dict:
     """Generate (``unit`` a count: that many random scenes) or take (``grid``: the benchmark's training grid) one
     training set, train on it and score; returns its record."""
@@ -59,19 +81,13 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
     from nfmp.eval.runner import build_method, score
     from nfmp.eval.statistics import machine
     from nfmp.methods import load_method
-    from nfmp.sim.generate import generate
+    from nfmp.metrics import inside_convex_hull
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
 
     folder, budget = budget_of(method_name, passes, steps)
     started = time.perf_counter()
-    if unit == "grid":
-        data_dir = training_grid(bench, task)
-        train_set = load_dataset(data_dir)
-        name = data_dir.name.replace("train_", "grid_")
-    else:
-        data_dir, name = out / "data" / task / f"random_{unit}", f"random_{unit}"
-        train_set = load_dataset(data_dir) if (data_dir / "manifest.json").exists() else generate(task, data_dir, grid=None, random=int(unit), seed=TRAIN_SEED)
+    name, train_set = training_set(bench, out, task, unit)
     generate_s = time.perf_counter() - started
     run_dir = out / "runs" / task / folder / name / f"seed_{seed}"
     if (run_dir / "model.safetensors").exists():
@@ -85,7 +101,7 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
     record = {
         "method": method_name,
         "task": task,
-        "draw": "grid" if unit == "grid" else "random",
+        "draw": "grid" if unit.startswith("grid") else "random",
         "count": len(train_set),
         "passes": passes if method_name == "nfmp" else None,
         "steps": steps,
@@ -96,12 +112,17 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
         "generate_s": generate_s,
         "machine": machine("cpu"),
         "date": time.strftime("%Y-%m-%d"),
+        "scored": time.strftime("%Y-%m-%d"),
         "sets": {},
     }
     world = World(get_task(task).robot_config())
     try:
         for test in TEST_SETS:
-            record["sets"][test] = score(method, load_dataset(bench / "data" / task / test), task, world)
+            dataset = load_dataset(bench / "data" / task / test)
+            record["sets"][test] = score(method, dataset, task, world, per_scene=True)
+            inside = inside_convex_hull(dataset.task_parameter_matrix(), train_set.task_parameter_matrix())
+            for scene, interpolated in zip(record["sets"][test]["scenes"], inside):
+                scene["inside_hull"] = bool(interpolated)
     finally:
         world.close()
     return record
@@ -114,11 +135,26 @@ def key(record: dict) -> tuple:
     return (method, record["passes"] if method == "nfmp" else record.get("steps"), record.get("draw", "random"), record["count"], record["seed"])
 
 
+def has_scenes(record: dict) -> bool:
+    """Whether ``record`` holds per-scene scores (records from before 2026-12-24 do not)."""
+    return all("scenes" in record["sets"][s] for s in TEST_SETS)
+
+
+def hull_success(record: dict, inside: bool) -> tuple[int, float | None]:
+    """The scenes of every unseen set inside (or outside) the convex hull of the training scenes' task parameters,
+    and the fraction of them the run solves (``None`` for none)."""
+    solved = [scene["success"] for s in TEST_SETS for scene in record["sets"][s]["scenes"] if scene["inside_hull"] == inside]
+    return len(solved), (float(np.mean(solved)) if solved else None)
+
+
 def table(records: list[dict]) -> str:
-    header = "| method | training demos | seed | optimiser steps | train s | ms / step | " + " | ".join(f"{s} error (deg) / success" for s in TEST_SETS) + " |"
-    rows = [header, "|---|---|---|---|---|---|" + "---|" * len(TEST_SETS)]
+    header = "| method | training demos | seed | optimiser steps | train s | ms / step | " + " | ".join(f"{s} error (deg) / success" for s in TEST_SETS)
+    rows = [header + " | inside the training hull: success (scenes) | outside |", "|---|---|---|---|---|---|" + "---|" * (len(TEST_SETS) + 2)]
     for r in sorted(records, key=lambda r: (r["count"], r.get("draw", "random"), r["seed"])):
         cells = [f"{r['sets'][s]['joint_error_deg']:.2f} / {100 * r['sets'][s]['success_rate']:.0f} %" for s in TEST_SETS]
+        for inside in (True, False):
+            count, rate = hull_success(r, inside) if has_scenes(r) else (0, None)
+            cells.append(f"{100 * rate:.0f} % ({count})" if rate is not None else f"- ({count})")
         demos = f"{r['count']} ({r.get('draw', 'random')})"
         rows.append(f"| {r.get('method', 'nfmp')} | {demos} | {r['seed']} | {r['optimiser_steps']} | {r['train_s']:.0f} | {r['median_step_ms']:.0f} | " + " | ".join(cells) + " |")
     first = records[0]
@@ -128,7 +164,8 @@ def table(records: list[dict]) -> str:
 
 def plot(folders: list[Path], out: Path) -> None:
     """Success and joint error (mean over :data:`TEST_SETS`) against the number of training demos, one line per
-    method, budget and draw (random: line, grid: marker), mean and range over seeds; one row per task."""
+    method, budget and draw (random: line, grid: marker), mean and range over seeds, and dotted the success on the
+    unseen scenes inside the convex hull of the training scenes' task parameters; one row per task."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -143,7 +180,12 @@ def plot(folders: list[Path], out: Path) -> None:
         for r in records:
             if r.get("task", "wall-avoidance") == task:
                 method, budget, draw, count, _ = key(r)
-                values = (np.mean([100 * r["sets"][s]["success_rate"] for s in TEST_SETS]), np.mean([r["sets"][s]["joint_error_deg"] for s in TEST_SETS]))
+                inside = hull_success(r, True)[1] if has_scenes(r) else None
+                values = (
+                    np.mean([100 * r["sets"][s]["success_rate"] for s in TEST_SETS]),
+                    np.mean([r["sets"][s]["joint_error_deg"] for s in TEST_SETS]),
+                    np.nan if inside is None else 100 * inside,
+                )
                 groups.setdefault((method, budget, draw), {}).setdefault(count, []).append(values)
         for (method, budget, draw), by_count in sorted(groups.items(), key=lambda item: tuple(map(str, item[0]))):
             colour = colours.setdefault(f"{method} {budget}", f"C{len(colours)}")
@@ -155,6 +197,9 @@ def plot(folders: list[Path], out: Path) -> None:
                 style = dict(marker="s", linestyle="none", markersize=8) if draw == "grid" else dict(marker="o")
                 axis.plot(counts, mean, color=colour, label=label, **style)
                 axis.vlines(counts, [v.min() for v in values], [v.max() for v in values], color=colour, alpha=0.5)
+            inside = [np.nanmean([v[2] for v in by_count[c]]) if any(np.isfinite(v[2]) for v in by_count[c]) else np.nan for c in counts]
+            if np.isfinite(inside).any():
+                row[0].plot(counts, inside, color=colour, linestyle=":", marker="x" if draw == "grid" else ".", label=f"{label}: scenes inside the training hull")
         row[0].set_ylabel(f"{task}\nsuccess on unseen sets (%)")
         row[0].set_ylim(-3, 103)
         row[1].set_ylabel("joint error (deg)")
@@ -193,8 +238,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     args = parser.parse_args()
     units = [unit.strip() for unit in args.counts.split(",")]
-    if any(unit != "grid" and not (unit.isdigit() and int(unit) >= 1) for unit in units):
-        parser.error(f"--counts: expected positive numbers and grid, got {args.counts!r}")
+    if not all(unit == "grid" or (unit.isdigit() and int(unit) >= 1) or (unit.startswith("grid_") and unit[5:].isdigit() and int(unit[5:]) >= 2) for unit in units):
+        parser.error(f"--counts: expected positive numbers, grid and grid_G (G >= 2), got {args.counts!r}")
     args.out.mkdir(parents=True, exist_ok=True)
     scores_path = args.out / "scores.json"
 
@@ -207,15 +252,25 @@ def main() -> None:
     def unit_key(unit: str) -> tuple:
         from nfmp.data import load_dataset
 
-        draw, count = ("grid", len(load_dataset(training_grid(args.bench, args.task)))) if unit == "grid" else ("random", int(unit))
+        own = load_dataset(training_grid(args.bench, args.task))
+        if unit == "grid":
+            draw, count = "grid", len(own)
+        elif unit.startswith("grid_"):
+            draw, count = "grid", int(unit[5:]) ** len(own.task_parameter_names)
+        else:
+            draw, count = "random", int(unit)
         return (args.method, budget, draw, count, args.seed)
 
     keys = {unit: unit_key(unit) for unit in units}
-    todo = sorted((unit for unit in units if keys[unit] not in done), key=lambda unit: keys[unit][3], reverse=True)
+    # a record from before the per-scene scores is scored again (its fitted run is reused)
+    todo = sorted((unit for unit in units if keys[unit] not in done or not has_scenes(done[keys[unit]])), key=lambda unit: keys[unit][3], reverse=True)
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
         futures = [pool.submit(run_count, args.bench, args.out, args.task, args.method, unit, args.passes, args.steps, args.seed) for unit in todo]
         for future in as_completed(futures):
             record = future.result()
+            earlier = done.get(key(record))
+            if earlier is not None:  # re-scored: the training measurements stay those of the fit
+                record |= {name: earlier[name] for name in ("generate_s", "date") if name in earlier}
             # read again before writing: another invocation on the same --out may have added records since
             done = {**stored(), **done, key(record): record}
             scores_path.write_text(json.dumps(sorted(done.values(), key=lambda r: tuple(map(str, key(r)))), indent=2) + "\n")

@@ -185,3 +185,49 @@ def test_benchmark_runs_end_to_end_and_continues(tmp_path, monkeypatch):
         run_benchmark(tmp_path, dataclasses.replace(config, methods=("tp-cnmp",)), progress=False)
     with pytest.raises(ConfigError, match="other settings \\(image_size\\)"):
         run_benchmark(tmp_path, dataclasses.replace(config, image_size=48), progress=False)
+
+
+def test_the_fits_of_the_multi_valued_and_surface_tasks_run_on_the_backend_costliest_first(tmp_path, monkeypatch):
+    """Tasks C and D fit their runs on the benchmark's backend (worker processes with ``--jobs``) before they are
+    scored here; a finished run is left out. The simulator's sets are replaced by synthetic ones of the same
+    modalities, and the scoring that would follow is not run."""
+    from nfmp.data.synthetic import grid_points, surface_dataset
+    from nfmp.eval import benchmark, multi_valued, surface
+    from nfmp.eval.backends import run_units
+    from nfmp.eval.runner import fit_unit
+
+    images, surfaces = grid_dataset(3, sides=(0, 1)), surface_dataset(grid_points(2), near=300, uniform=100)
+    for task, first, dataset in (("pick-place-wall", "train_3", images), ("tilted-box", "train", surfaces)):
+        write_dataset(dataset, tmp_path / "data" / task / first)
+    monkeypatch.setattr(multi_valued, "generated_sets", lambda out, task, sets, size, progress: {"train_3": images})
+    monkeypatch.setattr(surface, "generated_sets", lambda out, task, sets, size, progress: {"train": surfaces})
+    finished = tmp_path / "runs" / "pick-place-wall" / "nfmp-explicit" / "seed_1" / "model.safetensors"
+    finished.parent.mkdir(parents=True)
+    finished.write_bytes(b"")
+    submitted = []
+
+    def capture(units, backend, progress):
+        submitted.extend(units)
+        raise InterruptedError
+
+    monkeypatch.setattr(benchmark, "run_units", capture)
+    config = BenchmarkConfig(
+        tasks=("pick-place-wall", "tilted-box"), methods=("nfmp", "diffusion-policy", "diffusion-policy-3d"), seeds=2, diffusion_steps=2, image_size=32
+    )
+    with pytest.raises(InterruptedError):
+        run_benchmark(tmp_path, config, progress=False, backend=Backend(jobs=2))
+    assert [unit.label for unit in submitted] == [
+        "pick-place-wall nfmp-implicit seed 0", "pick-place-wall nfmp-implicit seed 1", "pick-place-wall nfmp-explicit seed 0",
+        "tilted-box nfmp seed 0", "tilted-box nfmp seed 1",
+        "pick-place-wall diffusion-policy seed 0", "pick-place-wall diffusion-policy seed 1",
+        "tilted-box diffusion-policy-3d seed 0", "tilted-box diffusion-policy-3d seed 1",
+    ]  # fmt: skip
+    assert all(unit.function is fit_unit for unit in submitted)
+    diffusion = [unit for unit in submitted if "diffusion" in unit.label]
+    assert [unit.inputs["train"].name for unit in diffusion] == ["train_3", "train_3", "train", "train"]
+    assert all(unit.args[0].config.steps == 2 for unit in diffusion)
+    assert submitted[0].args[0].config.model.motion.name == "implicit" and submitted[2].args[0].config.model.motion.name == "explicit"
+    # the two image-policy fits, for real, in two worker processes
+    run_units(diffusion[:2], Backend(jobs=2), progress=False)
+    runs = [load_method(unit.output) for unit in diffusion[:2]]
+    assert [run.training["steps"] for run in runs] == [2, 2] and [run.training["seed"] for run in runs] == [0, 1]

@@ -7,12 +7,14 @@
 A scene with several demonstrated trajectories (more than one right motion) is scored against the one nearest
 the prediction in joint error (:func:`nearest_trajectories`); with one trajectory per scene that is the plain error.
 Where a method gives several modes, :func:`match_modes` pairs them one to one with the demonstrated trajectories.
+Whether an unseen scene asks a method to interpolate or to extrapolate is :func:`inside_convex_hull` of its task
+parameters among the training scenes'.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from scipy.optimize import linear_sum_assignment, linprog
 
 _TO_DEGREES = {"rad": 180.0 / np.pi, "deg": 1.0}
 
@@ -62,3 +64,25 @@ def nearest_trajectories(predicted: np.ndarray, groups: list[np.ndarray]) -> np.
         _check_shapes(np.broadcast_to(prediction, group.shape), group)
         chosen.append(group[joint_error(np.broadcast_to(prediction, group.shape), group).argmin()])
     return np.stack(chosen)
+
+
+def inside_convex_hull(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Whether each of ``points (M, m)`` lies in the convex hull of ``vertices (N, m)`` (its boundary included):
+    ``(M,)`` bools.
+
+    Each point is tested exactly, as the feasibility of convex weights over the vertices that reproduce it (a
+    linear programme), so a hull of fewer than ``m + 1`` vertices or of vertices on one line or plane is handled as
+    the flat set it is. Coordinates are scaled by the vertices' range per dimension first, so that parameters in
+    different units weigh alike.
+    """
+    points, vertices = np.asarray(points, dtype=np.float64), np.asarray(vertices, dtype=np.float64)
+    if points.ndim != 2 or vertices.ndim != 2 or points.shape[1] != vertices.shape[1] or len(vertices) == 0:
+        raise ValueError(f"expected points (M, m) and at least one vertex (N, m), got {points.shape} and {vertices.shape}")
+    if not (np.isfinite(points).all() and np.isfinite(vertices).all()):
+        raise ValueError("points and vertices must be finite")
+    low, span = vertices.min(axis=0), np.ptp(vertices, axis=0)
+    scale = np.where(span > 0, span, 1.0)
+    points, vertices = (points - low) / scale, (vertices - low) / scale
+    equalities = np.vstack([vertices.T, np.ones(len(vertices))])  # (m + 1, N): sum_j w_j v_j = p, sum_j w_j = 1
+    costs = np.zeros(len(vertices))
+    return np.array([linprog(costs, A_eq=equalities, b_eq=np.append(point, 1.0), bounds=(0, None), method="highs").status == 0 for point in points])

@@ -33,6 +33,7 @@ from pathlib import Path
 from nfmp.data import DemonstrationSet
 from nfmp.errors import ConfigError
 from nfmp.eval.backends import Backend, Unit, run_units
+from nfmp.eval.multi_valued import planned_runs as multi_valued_runs
 from nfmp.eval.multi_valued import run_multi_valued
 from nfmp.eval.report import error_bars, format_table, scene_figures, set_label
 from nfmp.eval.runner import (
@@ -41,12 +42,14 @@ from nfmp.eval.runner import (
     build_method,
     claim_folder,
     fit_or_reuse,
+    fit_unit,
     generated_dataset,
     is_scored,
     score_sets,
     simulator_world,
 )
 from nfmp.eval.statistics import machine, seed_statistics
+from nfmp.eval.surface import planned_runs as surface_runs
 from nfmp.eval.surface import run_surface
 from nfmp.methods import METHODS, Method, load_method
 
@@ -178,8 +181,9 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
     """Run (or continue) the benchmark in ``out``; write ``results.json``, ``table.md`` and ``figures/``.
 
     The ``backend`` (this process, local worker processes or Ray tasks: :mod:`nfmp.eval.backends`) fits and scores
-    the runs of the generalisation tasks (one per task, method and seed) before the results are gathered here; the
-    multi-valued and surface tasks run in this process. Returns the content of ``results.json``.
+    the runs of the generalisation tasks (one per task, method and seed) and fits those of the multi-valued and
+    surface tasks, costliest first, before the results are gathered here (the multi-valued and surface runs are
+    scored in this process). Returns the content of ``results.json``.
     """
     started = time.perf_counter()
     config.validate()
@@ -189,7 +193,16 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
     out = Path(out)
     claim_folder(out, SETTINGS_FILE, config.settings(), "benchmark")
     all_datasets = {task: _datasets(out / "data" / task, task, config, progress) for task in config.tasks if task not in (MULTI_VALUED_TASK, SURFACE_TASK)}
-    run_units(_units(out, config, device, progress and backend.in_process, progress, all_datasets), backend, progress)
+    bars = progress and backend.in_process
+    samplers = {name: config.method(name) for name in config.methods if METHODS[name].samples_modes}
+    base = config.method("nfmp") if "nfmp" in config.methods else None
+    planned = (multi_valued_runs(out, base, config.seeds, config.image_size, progress, samplers) if MULTI_VALUED_TASK in config.tasks else []) + (
+        surface_runs(out, config, progress) if SURFACE_TASK in config.tasks else []
+    )
+    ranked = _units(out, config, device, bars, progress, all_datasets) + [
+        (run.cost(), Unit(fit_unit, (run.fresh, run.seed, device, bars), {"train": run.train_dir}, run.run_dir, run.label)) for run in planned
+    ]
+    run_units([unit for _, unit in sorted(ranked, key=lambda item: item[0])], backend, progress)
     results: dict = {}
     sets: dict = {}
     for task, datasets in all_datasets.items():
@@ -217,8 +230,6 @@ def run_benchmark(out: str | os.PathLike, config: BenchmarkConfig, device: str =
             scene_figures(out / "figures", task, load_method(_run_dir(out, task, renderer, 0)), datasets)
     multi_valued = None
     if MULTI_VALUED_TASK in config.tasks:
-        samplers = {name: config.method(name) for name in config.methods if METHODS[name].samples_modes}
-        base = config.method("nfmp") if "nfmp" in config.methods else None
         multi_valued = run_multi_valued(out, base, config.seeds, config.image_size, machine(device), device, progress, samplers)
     surface = None
     if SURFACE_TASK in config.tasks:
@@ -287,19 +298,23 @@ def _seeds(name: str, config: BenchmarkConfig) -> range:
     return range(1 if METHODS[name].deterministic else config.seeds)
 
 
-def _units(out: Path, config: BenchmarkConfig, device: str, bars: bool, progress: bool, all_datasets: dict[str, dict[str, DemonstrationSet]]) -> list[Unit]:
+def _units(
+    out: Path, config: BenchmarkConfig, device: str, bars: bool, progress: bool, all_datasets: dict[str, dict[str, DemonstrationSet]]
+) -> list[tuple[tuple[int, int], Unit]]:
     """Every (task, method, seed) whose run is not fitted and scored yet, as a :class:`Unit` of :func:`_worker_run`
-    (``bars``: training progress bars; ``progress``: print the scores).
-
-    The costliest runs (by :attr:`nfmp.methods.Method.cost_rank`: NFMP, then C-CNMP, on the task with the most
-    training demos) come first so the workers finish close together.
+    (``bars``: training progress bars; ``progress``: print the scores), with its cost (as
+    :meth:`nfmp.eval.runner.PlannedRun.cost`: :attr:`nfmp.methods.Method.cost_rank`, then more training demos),
+    by which the costliest runs are started first so that parallel workers finish close together.
     """
-    keys = [(task, name, seed) for task, datasets in all_datasets.items() for name in methods_for(config, datasets) for seed in _seeds(name, config)]
-    keys.sort(key=lambda key: (METHODS[key[1]].cost_rank, -len(next(iter(all_datasets[key[0]].values())))))
     return [
-        Unit(_worker_run, (config, task, name, seed, device, bars, progress), {"data": out / "data" / task}, _run_dir(out, task, name, seed), f"{task} {name} seed {seed}")
-        for task, name, seed in keys
-        if not is_scored(_run_dir(out, task, name, seed), all_datasets[task])
+        (
+            (METHODS[name].cost_rank, -len(next(iter(datasets.values())))),
+            Unit(_worker_run, (config, task, name, seed, device, bars, progress), {"data": out / "data" / task}, _run_dir(out, task, name, seed), f"{task} {name} seed {seed}"),
+        )
+        for task, datasets in all_datasets.items()
+        for name in methods_for(config, datasets)
+        for seed in _seeds(name, config)
+        if not is_scored(_run_dir(out, task, name, seed), datasets)
     ]
 
 

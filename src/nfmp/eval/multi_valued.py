@@ -31,11 +31,12 @@ import numpy as np
 
 from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import bordered, image_grid, save_png
-from nfmp.eval.runner import fit_or_reuse, generated_dataset, simulator_world
+from nfmp.eval.runner import PlannedRun, fit_or_reuse, generated_sets, simulator_world
 from nfmp.eval.statistics import mean_std, seed_statistics
 from nfmp.methods import METHODS, Method, MethodPrediction, load_method
 from nfmp.metrics import match_modes
 from nfmp.predict import decode_motion
+from nfmp.runs import MODEL_FILE
 
 TASK = "pick-place-wall"
 SETS = {
@@ -271,6 +272,29 @@ def _figures(out: Path, task, unseen: dict[str, DemonstrationSet], steps: int) -
     scenes_figure(out / "figures" / f"{TASK}_scenes.png", runs["nfmp-implicit"], distractors, prediction)
 
 
+def _fresh_methods(base: Method | None, samplers: dict[str, Method] | None, train: DemonstrationSet) -> dict[str, Method]:
+    """Name -> fresh method of every run: the two NFMP variants of ``base`` and the ``samplers`` that read
+    ``train``'s scenes."""
+    sampling = {name: fresh for name, fresh in (samplers or {}).items() if fresh.accepts(train.scene_modality)}
+    return ({variant: variant_method(variant, base) for variant in VARIANTS} if base is not None else {}) | sampling
+
+
+def _runs(out: Path, base: Method | None, seeds: int, samplers: dict[str, Method] | None, train: DemonstrationSet) -> list[tuple[str, PlannedRun]]:
+    """Every run of the benchmark on the training set ``train``: (method name, run)."""
+    return [
+        (name, PlannedRun(f"{TASK} {name} seed {seed}", fresh, out / "data" / TASK / "train_3", len(train), out / "runs" / TASK / name / f"seed_{seed}", seed))
+        for name, fresh in _fresh_methods(base, samplers, train).items()
+        for seed in range(1 if fresh.deterministic else seeds)
+    ]
+
+
+def planned_runs(out: Path, base: Method | None, seeds: int, image_size: int, progress: bool, samplers: dict[str, Method] | None = None) -> list[PlannedRun]:
+    """The fits :func:`run_multi_valued` (same arguments) needs and has not made, generating the task's sets
+    first, so that a backend can run them in parallel beforehand."""
+    train = generated_sets(out, TASK, SETS, image_size, progress)["train_3"]
+    return [run for _, run in _runs(out, base, seeds, samplers, train) if not (run.run_dir / MODEL_FILE).exists()]
+
+
 def run_multi_valued(
     out: Path, base: Method | None, seeds: int, image_size: int, machine: str, device: str = "cpu", progress: bool = True, samplers: dict[str, Method] | None = None
 ) -> dict:
@@ -282,34 +306,31 @@ def run_multi_valued(
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
-    datasets = {name: generated_dataset(out / "data" / TASK / name, TASK, options, image_size, progress) for name, options in SETS.items()}
+    datasets = generated_sets(out, TASK, SETS, image_size, progress)
     train, unseen = datasets["train_3"], {name: d for name, d in datasets.items() if name != "train_3"}
     steps = train.metadata["trajectory_steps"]
-    sampling = {name: fresh for name, fresh in (samplers or {}).items() if fresh.accepts(train.scene_modality)}
-    fresh_methods = ({variant: variant_method(variant, base) for variant in VARIANTS} if base is not None else {}) | sampling
-    results: dict = {name: {} for name in (*fresh_methods, "nearest")}
+    runs = _runs(out, base, seeds, samplers, train)
+    results: dict = {name: {} for name in (*dict(runs), "nearest")}
     world = simulator_world(TASK)
     try:
-        for name, fresh in fresh_methods.items():
-            for seed in range(1 if fresh.deterministic else seeds):
-                run_dir = out / "runs" / TASK / name / f"seed_{seed}"
-                method = fit_or_reuse(fresh, train, run_dir, seed, device, progress)
-                path = run_dir / "evaluation.json"
-                done = json.loads(path.read_text()) if path.exists() else {}
-                for set_name, dataset in unseen.items():
-                    if set_name not in done:
-                        if name in sampling:
-                            modes, seconds = sampled_modes(method, dataset, steps)
-                            done[set_name] = score_modes(modes, dataset, world, steps, seconds, MODE_SAMPLES)
-                        else:
-                            modes, seconds, starts, _ = predicted_modes(method, dataset, steps)
-                            done[set_name] = score_modes(modes, dataset, world, steps, seconds, starts)
-                        path.write_text(json.dumps(done, indent=2) + "\n")
-                    results[name].setdefault(set_name, {})[f"seed_{seed}"] = done[set_name]
-                if progress:
-                    print(f"{TASK} {name} seed {seed}: " + ", ".join(
-                        f"{s} best {100 * v['success_best']:.0f} %, both {100 * v['both_succeed']:.0f} %, {v['position_error_mm']:.1f} mm"
-                        for s, v in ((s, done[s]) for s in unseen)), flush=True)
+        for name, run in runs:
+            method = fit_or_reuse(run.fresh, train, run.run_dir, run.seed, device, progress)
+            path = run.run_dir / "evaluation.json"
+            done = json.loads(path.read_text()) if path.exists() else {}
+            for set_name, dataset in unseen.items():
+                if set_name not in done:
+                    if run.fresh.samples_modes:
+                        modes, seconds = sampled_modes(method, dataset, steps)
+                        done[set_name] = score_modes(modes, dataset, world, steps, seconds, MODE_SAMPLES)
+                    else:
+                        modes, seconds, starts, _ = predicted_modes(method, dataset, steps)
+                        done[set_name] = score_modes(modes, dataset, world, steps, seconds, starts)
+                    path.write_text(json.dumps(done, indent=2) + "\n")
+                results[name].setdefault(set_name, {})[f"seed_{run.seed}"] = done[set_name]
+            if progress:
+                print(f"{run.label}: " + ", ".join(
+                    f"{s} best {100 * v['success_best']:.0f} %, both {100 * v['both_succeed']:.0f} %, {v['position_error_mm']:.1f} mm"
+                    for s, v in ((s, done[s]) for s in unseen)), flush=True)
         for set_name, dataset in unseen.items():
             results["nearest"][set_name] = {"seed_0": score_modes(nearest_modes(train, dataset, steps), dataset, world, steps)}
     finally:

@@ -1,9 +1,10 @@
 """The benchmark runner: what the generalisation, multi-valued and surface benchmarks and the sweep share.
 
-Build a method (:func:`build_method`), generate or reuse a dataset (:func:`generated_dataset`), fit a method in a
+Build a method (:func:`build_method`), generate or reuse a dataset (:func:`generated_dataset`, :func:`generated_sets`), fit a method in a
 run folder or reuse the run there (:func:`fit_or_reuse`), score it on sets of scenes and keep the scores beside the
 run (:func:`score_sets`, :func:`is_scored`), claim an output folder for one set of settings (:func:`claim_folder`)
-and open a simulator world (:func:`simulator_world`). A run folder of a benchmark holds the run
+and open a simulator world (:func:`simulator_world`); a benchmark's :class:`PlannedRun` is fitted on a backend by
+:func:`fit_unit`. A run folder of a benchmark holds the run
 (:mod:`nfmp.runs`) and :data:`EVALUATION_FILE`: per set, its scores.
 """
 
@@ -13,6 +14,7 @@ import json
 import shutil
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from nfmp.data import DemonstrationSet, load_dataset
@@ -64,6 +66,11 @@ def generated_dataset(folder: Path, task: str, options: dict, image_size: int, p
     return generate(task, folder, image_size=image_size, progress=progress, **options)
 
 
+def generated_sets(out: Path, task: str, sets: dict[str, dict], image_size: int, progress: bool) -> dict[str, DemonstrationSet]:
+    """:func:`generated_dataset` of every set of ``sets`` (name -> options) in ``out/data/TASK/NAME``."""
+    return {name: generated_dataset(out / "data" / task / name, task, options, image_size, progress) for name, options in sets.items()}
+
+
 def simulator_world(task: str):
     """One simulator world (:class:`nfmp.sim.world.World`) for all replays of ``task``."""
     from nfmp.sim.tasks import get_task
@@ -92,6 +99,29 @@ def fit_or_reuse(fresh: Method, train_set: DemonstrationSet, run_dir: Path, seed
     return method
 
 
+@dataclass(frozen=True)
+class PlannedRun:
+    """One fit a benchmark needs: ``fresh`` (unfitted) fitted with ``seed`` on the dataset of ``demos`` demos in
+    ``train_dir`` into ``run_dir``; ``label`` names it in progress lines."""
+
+    label: str
+    fresh: Method
+    train_dir: Path
+    demos: int
+    run_dir: Path
+    seed: int
+
+    def cost(self) -> tuple[int, int]:
+        """Sort key, costliest first: :attr:`nfmp.methods.Method.cost_rank`, then more training demos."""
+        return (self.fresh.cost_rank, -self.demos)
+
+
+def fit_unit(inputs: dict[str, Path], run_dir: Path, fresh: Method, seed: int, device: str, bars: bool) -> None:
+    """A :class:`nfmp.eval.backends.Unit` of a :class:`PlannedRun`: :func:`fit_or_reuse` on the dataset in
+    ``inputs["train"]`` (``bars``: the training progress bar)."""
+    fit_or_reuse(fresh, load_dataset(inputs["train"]), run_dir, seed, device, bars)
+
+
 def is_scored(run_dir: Path, datasets: dict[str, DemonstrationSet]) -> bool:
     """Whether ``run_dir`` holds a finished run scored on every set of ``datasets``."""
     path = run_dir / EVALUATION_FILE
@@ -109,14 +139,15 @@ def score_sets(method: Method, datasets: dict[str, DemonstrationSet], task: str 
     return {name: done[name] for name in datasets}
 
 
-def score(method: Method, dataset: DemonstrationSet, task: str | None, world=None) -> dict:
+def score(method: Method, dataset: DemonstrationSet, task: str | None, world=None, per_scene: bool = False) -> dict:
     """Predict every scene of ``dataset`` at the training resolution, score it against the expert and replay it in
     the simulated ``task`` (``None``: no replay).
 
     Returns ``joint_error_deg`` and ``joint_mae_deg`` (means over scenes, and joints for the MAE; against the nearest
     demonstrated trajectory of a scene that has several; degrees for angles, the dataset's units otherwise),
     ``success_rate`` (fraction of scenes the replayed prediction solves; only with a ``task``) and
-    ``predict_seconds`` (the whole set, TTO included).
+    ``predict_seconds`` (the whole set, TTO included); with ``per_scene`` also ``scenes``, one dict per scene of
+    ``dataset`` in its order: ``joint_error_deg`` and (with a ``task``) ``success``.
     """
     steps = method.dataset.trajectory_steps
     started = time.perf_counter()
@@ -124,9 +155,14 @@ def score(method: Method, dataset: DemonstrationSet, task: str | None, world=Non
     seconds = time.perf_counter() - started
     expected = nearest_trajectories(predicted, dataset.trajectory_groups(steps))
     factor, _ = unit_factor(dataset.units)
-    scores = {"joint_error_deg": float(joint_error(predicted, expected).mean() * factor), "joint_mae_deg": float(joint_mae(predicted, expected).mean() * factor)}
+    errors = joint_error(predicted, expected)  # (S,)
+    scores = {"joint_error_deg": float(errors.mean() * factor), "joint_mae_deg": float(joint_mae(predicted, expected).mean() * factor)}
+    scenes = [{"joint_error_deg": float(error * factor)} for error in errors]
     if task is not None:
         from nfmp.sim.execute import execute_trajectories
 
-        scores["success_rate"] = execute_trajectories(task, dataset, predicted, world=world).success_rate
-    return {**scores, "predict_seconds": seconds}
+        report = execute_trajectories(task, dataset, predicted, world=world)
+        scores["success_rate"] = report.success_rate
+        for scene, result in zip(scenes, report.scenes):
+            scene["success"] = result.success
+    return {**scores, "predict_seconds": seconds} | ({"scenes": scenes} if per_scene else {})

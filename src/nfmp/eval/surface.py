@@ -36,10 +36,11 @@ from nfmp.codecs import scene_codec
 from nfmp.codecs.mesh import SurfaceMesh, chamfer_distance, distance_to_mesh
 from nfmp.data import DemonstrationSet
 from nfmp.eval.figures import image_grid, plot_trajectories, save_png
-from nfmp.eval.runner import fit_or_reuse, generated_dataset, score_sets, simulator_world
+from nfmp.eval.runner import PlannedRun, fit_or_reuse, generated_sets, score_sets, simulator_world
 from nfmp.eval.statistics import mean_std, seed_statistics
 from nfmp.methods import METHODS, Method, load_method
 from nfmp.metrics import unit_factor
+from nfmp.runs import MODEL_FILE
 from nfmp.scenes.sdf import BoxFrame
 
 TASK = "tilted-box"
@@ -220,6 +221,23 @@ def _figures(out: Path, task, world, datasets: dict[str, DemonstrationSet], meth
     )
 
 
+def _runs(out: Path, config, train: DemonstrationSet) -> list[tuple[str, PlannedRun]]:
+    """Every run of the benchmark ``config``'s methods that take ``train``'s scenes: (method name, run)."""
+    return [
+        (name, PlannedRun(f"{TASK} {name} seed {seed}", config.method(name), out / "data" / TASK / "train", len(train), out / "runs" / TASK / name / f"seed_{seed}", seed))
+        for name in config.methods
+        if METHODS[name].accepts(train.scene_modality)
+        for seed in range(1 if METHODS[name].deterministic else config.seeds)
+    ]
+
+
+def planned_runs(out: Path, config, progress: bool = True) -> list[PlannedRun]:
+    """The fits :func:`run_surface` (same ``out`` and ``config``) needs and has not made, generating the task's
+    sets first, so that a backend can run them in parallel beforehand."""
+    train = generated_sets(out, TASK, SETS, config.image_size, progress)["train"]
+    return [run for _, run in _runs(out, config, train) if not (run.run_dir / MODEL_FILE).exists()]
+
+
 def run_surface(out: Path, config, machine: str, device: str = "cpu", progress: bool = True) -> dict:
     """Run (or continue) the surface benchmark in ``out`` (the generalisation benchmark's folder) for the methods
     of the benchmark ``config`` (a :class:`nfmp.eval.benchmark.BenchmarkConfig`, which builds them) that take
@@ -229,27 +247,25 @@ def run_surface(out: Path, config, machine: str, device: str = "cpu", progress: 
     from nfmp.sim.tasks import get_task
 
     task = get_task(TASK)
-    datasets = {name: generated_dataset(out / "data" / TASK / name, TASK, options, config.image_size, progress) for name, options in SETS.items()}
-    methods = [name for name in config.methods if METHODS[name].accepts(datasets["train"].scene_modality)]
+    datasets = generated_sets(out, TASK, SETS, config.image_size, progress)
+    runs = _runs(out, config, datasets["train"])
+    methods = list(dict(runs))
     renderer = next((name for name in methods if METHODS[name].renders_scenes), None)
     results: dict = {name: {} for name in methods}
     surface: dict = {}
     world = simulator_world(TASK)
     try:
         fusion = {name: _fusion_scores(task, world, d, out / "data" / TASK / name) for name, d in datasets.items()}
-        for name in methods:
-            for seed in range(1 if METHODS[name].deterministic else config.seeds):
-                run_dir = out / "runs" / TASK / name / f"seed_{seed}"
-                method = fit_or_reuse(config.method(name), datasets["train"], run_dir, seed, device, progress)
-                scores = score_sets(method, datasets, TASK, world, run_dir)
-                for set_name, score in scores.items():
-                    results[name].setdefault(set_name, {})[f"seed_{seed}"] = {**score, "train_seconds": method.training["seconds"]}
-                if name == renderer:
-                    for set_name in list(SETS)[1:]:
-                        surface.setdefault(set_name, {})[f"seed_{seed}"] = _surface_scores(method, set_name, datasets[set_name], task, world, run_dir)
-                if progress:
-                    print(f"{TASK} {name} seed {seed}: " + ", ".join(
-                        f"{s} {v['joint_error_deg']:.2f} deg {100 * v['success_rate']:.0f} %" for s, v in scores.items()), flush=True)
+        for name, run in runs:
+            method = fit_or_reuse(run.fresh, datasets["train"], run.run_dir, run.seed, device, progress)
+            scores = score_sets(method, datasets, TASK, world, run.run_dir)
+            for set_name, score in scores.items():
+                results[name].setdefault(set_name, {})[f"seed_{run.seed}"] = {**score, "train_seconds": method.training["seconds"]}
+            if name == renderer:
+                for set_name in list(SETS)[1:]:
+                    surface.setdefault(set_name, {})[f"seed_{run.seed}"] = _surface_scores(method, set_name, datasets[set_name], task, world, run.run_dir)
+            if progress:
+                print(f"{run.label}: " + ", ".join(f"{s} {v['joint_error_deg']:.2f} deg {100 * v['success_rate']:.0f} %" for s, v in scores.items()), flush=True)
         if renderer is not None:
             _figures(out, task, world, datasets, load_method(out / "runs" / TASK / renderer / "seed_0"))
     finally:
