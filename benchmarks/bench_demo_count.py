@@ -11,10 +11,12 @@ For every count N: N random scenes of the task (drawn with seed 11, not the test
 (``BENCH/data/TASK/train_3``: 9 demos on peg-in-hole, 27 on wall-avoidance), ``grid_G`` a grid of G values per
 task parameter (``G ** m`` demos, in ``DIR/data/TASK/grid_G``). The ``--method`` is trained on each with its
 ``demo`` preset, then scored on the benchmark's unseen sets of ``BENCH/data/TASK`` (test grids and random scenes:
-joint error and simulated success, :func:`nfmp.eval.runner.score`), per scene too, with whether the scene's task
+joint error and simulated success, :func:`nfmp.eval.runner.score`), per scene too, with whether the scene is a
+training scene (test grids share some with training grids: ``grid_5`` is the 5x5 test grid) and whether its task
 parameters lie inside the convex hull of the training scenes' (:func:`nfmp.metrics.inside_convex_hull`; inside, a
 method interpolates; outside, it must extrapolate, which NFMP's test-time optimisation on the hull of its training
-embeddings cannot); a record from before the per-scene scores is scored again. NFMP's budget is ``--passes``
+embeddings cannot); the table's hull columns count the scenes that are not training scenes. A record from before
+these per-scene scores is scored again (its fitted run reused). NFMP's budget is ``--passes``
 (``train.steps``, its default ``train.demos_per_step``, so N > 9 demos take ``passes * N / 9`` optimiser steps and
 every demo is trained on as often as in a 9-demo run; runs in ``DIR/runs/TASK/passes_P/NAME/seed_S``); another
 method's is ``--steps`` optimiser steps whatever N (default: its preset's; runs in
@@ -120,9 +122,11 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
         for test in TEST_SETS:
             dataset = load_dataset(bench / "data" / task / test)
             record["sets"][test] = score(method, dataset, task, world, per_scene=True)
-            inside = inside_convex_hull(dataset.task_parameter_matrix(), train_set.task_parameter_matrix())
-            for scene, interpolated in zip(record["sets"][test]["scenes"], inside):
-                scene["inside_hull"] = bool(interpolated)
+            tested, trained = dataset.task_parameter_matrix(), train_set.task_parameter_matrix()
+            inside = inside_convex_hull(tested, trained)
+            seen = np.isclose(tested[:, None, :], trained[None, :, :], rtol=0.0, atol=1e-9).all(axis=-1).any(axis=1)
+            for scene, interpolated, trained_on in zip(record["sets"][test]["scenes"], inside, seen):
+                scene["inside_hull"], scene["seen"] = bool(interpolated), bool(trained_on)
     finally:
         world.close()
     return record
@@ -137,35 +141,43 @@ def key(record: dict) -> tuple:
 
 def has_scenes(record: dict) -> bool:
     """Whether ``record`` holds per-scene scores (records from before 2026-12-24 do not)."""
-    return all("scenes" in record["sets"][s] for s in TEST_SETS)
+    return all("scenes" in record["sets"][s] and all("seen" in scene for scene in record["sets"][s]["scenes"]) for s in TEST_SETS)
 
 
 def hull_success(record: dict, inside: bool) -> tuple[int, float | None]:
-    """The scenes of every unseen set inside (or outside) the convex hull of the training scenes' task parameters,
-    and the fraction of them the run solves (``None`` for none)."""
-    solved = [scene["success"] for s in TEST_SETS for scene in record["sets"][s]["scenes"] if scene["inside_hull"] == inside]
+    """The scenes of the test sets that are not training scenes (a test grid shares some with a training grid)
+    inside (or outside) the convex hull of the training scenes' task parameters, and the fraction of them the run
+    solves (``None`` for none)."""
+    solved = [scene["success"] for s in TEST_SETS for scene in record["sets"][s]["scenes"] if scene["inside_hull"] == inside and not scene["seen"]]
     return len(solved), (float(np.mean(solved)) if solved else None)
+
+
+def seen_scenes(record: dict) -> int:
+    """How many scenes of the test sets are training scenes of ``record``'s run."""
+    return sum(scene["seen"] for s in TEST_SETS for scene in record["sets"][s]["scenes"])
 
 
 def table(records: list[dict]) -> str:
     header = "| method | training demos | seed | optimiser steps | train s | ms / step | " + " | ".join(f"{s} error (deg) / success" for s in TEST_SETS)
-    rows = [header + " | inside the training hull: success (scenes) | outside |", "|---|---|---|---|---|---|" + "---|" * (len(TEST_SETS) + 2)]
+    rows = [header + " | unseen, inside the training hull: success (scenes) | unseen, outside | seen scenes |", "|---|---|---|---|---|---|" + "---|" * (len(TEST_SETS) + 3)]
     for r in sorted(records, key=lambda r: (r["count"], r.get("draw", "random"), r["seed"])):
         cells = [f"{r['sets'][s]['joint_error_deg']:.2f} / {100 * r['sets'][s]['success_rate']:.0f} %" for s in TEST_SETS]
         for inside in (True, False):
             count, rate = hull_success(r, inside) if has_scenes(r) else (0, None)
             cells.append(f"{100 * rate:.0f} % ({count})" if rate is not None else f"- ({count})")
+        cells.append(str(seen_scenes(r)) if has_scenes(r) else "-")
         demos = f"{r['count']} ({r.get('draw', 'random')})"
         rows.append(f"| {r.get('method', 'nfmp')} | {demos} | {r['seed']} | {r['optimiser_steps']} | {r['train_s']:.0f} | {r['median_step_ms']:.0f} | " + " | ".join(cells) + " |")
     first = records[0]
     budget = f"{first['passes']} passes over the demos" if first.get("method", "nfmp") == "nfmp" else f"{first['optimiser_steps']} steps whatever the count"
-    return "\n".join(rows) + f"\n\n{budget}; machine: {first['machine']}."
+    return "\n".join(rows) + f"\n\n{budget}; the test sets' columns include the seen scenes; machine: {first['machine']}."
 
 
 def plot(folders: list[Path], out: Path) -> None:
     """Success and joint error (mean over :data:`TEST_SETS`) against the number of training demos, one line per
     method, budget and draw (random: line, grid: marker), mean and range over seeds, and dotted the success on the
-    unseen scenes inside the convex hull of the training scenes' task parameters; one row per task."""
+    test scenes that are not training scenes and lie inside the convex hull of the training scenes' task
+    parameters; one row per task."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -199,7 +211,7 @@ def plot(folders: list[Path], out: Path) -> None:
                 axis.vlines(counts, [v.min() for v in values], [v.max() for v in values], color=colour, alpha=0.5)
             inside = [np.nanmean([v[2] for v in by_count[c]]) if any(np.isfinite(v[2]) for v in by_count[c]) else np.nan for c in counts]
             if np.isfinite(inside).any():
-                row[0].plot(counts, inside, color=colour, linestyle=":", marker="x" if draw == "grid" else ".", label=f"{label}: scenes inside the training hull")
+                row[0].plot(counts, inside, color=colour, linestyle=":", marker="x" if draw == "grid" else ".", label=f"{label}: unseen scenes inside the training hull")
         row[0].set_ylabel(f"{task}\nsuccess on unseen sets (%)")
         row[0].set_ylim(-3, 103)
         row[1].set_ylabel("joint error (deg)")
