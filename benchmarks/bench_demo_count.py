@@ -259,6 +259,7 @@ def main() -> None:
         return {key(r): r for r in json.loads(scores_path.read_text())} if scores_path.exists() else {}
 
     done = stored()
+    mine: dict[tuple, dict] = {}
     budget = args.passes if args.method == "nfmp" else args.steps
 
     def unit_key(unit: str) -> tuple:
@@ -283,8 +284,10 @@ def main() -> None:
             earlier = done.get(key(record))
             if earlier is not None:  # re-scored: the training measurements stay those of the fit
                 record |= {name: earlier[name] for name in ("generate_s", "date") if name in earlier}
-            # read again before writing: another invocation on the same --out may have added records since
-            done = {**stored(), **done, key(record): record}
+            mine[key(record)] = record
+            # read again before writing: another invocation on the same --out may have added or re-scored records
+            # since; of those, only the ones this invocation made replace the file's
+            done = {**stored(), **mine}
             scores_path.write_text(json.dumps(sorted(done.values(), key=lambda r: tuple(map(str, key(r)))), indent=2) + "\n")
             print(f"{args.method} {record['count']} demos ({record['draw']}, seed {record['seed']}): {record['train_s']:.0f} s", flush=True)
     text = table([r for k, r in done.items() if k[:2] == (args.method, budget) and r.get("task", args.task) == args.task])
