@@ -83,7 +83,7 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
     from nfmp.eval.runner import build_method, score
     from nfmp.eval.statistics import machine
     from nfmp.methods import load_method
-    from nfmp.metrics import inside_convex_hull
+    from nfmp.metrics import inside_convex_hull, same_scenes
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
 
@@ -123,8 +123,7 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
             dataset = load_dataset(bench / "data" / task / test)
             record["sets"][test] = score(method, dataset, task, world, per_scene=True)
             tested, trained = dataset.task_parameter_matrix(), train_set.task_parameter_matrix()
-            inside = inside_convex_hull(tested, trained)
-            seen = np.isclose(tested[:, None, :], trained[None, :, :], rtol=0.0, atol=1e-9).all(axis=-1).any(axis=1)
+            inside, seen = inside_convex_hull(tested, trained), same_scenes(tested, trained)
             for scene, interpolated, trained_on in zip(record["sets"][test]["scenes"], inside, seen):
                 scene["inside_hull"], scene["seen"] = bool(interpolated), bool(trained_on)
     finally:

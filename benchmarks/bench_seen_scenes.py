@@ -27,25 +27,15 @@ import numpy as np
 import torch
 from bench_demo_count import training_grid
 
-SHARED_TOLERANCE = 1e-6
-"""Task parameters closer than this (per parameter, in the task's units) name the same scene."""
-
-
-def shared_with_training(test_parameters: np.ndarray, train_parameters: np.ndarray) -> np.ndarray:
-    """``(S,)`` bool: which of the ``(S, m)`` test scenes have the task parameters of one of the ``(N, m)`` training
-    scenes."""
-    gaps = np.abs(test_parameters[:, None, :] - train_parameters[None, :, :]).max(axis=-1)  # (S, N)
-    return gaps.min(axis=1) < SHARED_TOLERANCE
-
 
 def score_runs(bench: Path, task: str, methods: list[str], sets: list[str], sampling_seeds: list[int | None]) -> list[dict]:
     """One record per method, set, seed and sampling seed (``None``: the run's own): ``successes`` on the shared
     and the other scenes, their counts and the set's joint error (degrees)."""
     from nfmp.data import load_dataset
     from nfmp.errors import ConfigError
+    from nfmp.eval.runner import score
     from nfmp.methods import load_method
-    from nfmp.metrics import joint_error, nearest_trajectories, unit_factor
-    from nfmp.sim.execute import execute_trajectories
+    from nfmp.metrics import same_scenes
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
 
@@ -65,18 +55,16 @@ def score_runs(bench: Path, task: str, methods: list[str], sets: list[str], samp
                         method.configure_inference([f"sampling_seed={sampling_seed}"])
                     except ConfigError as err:
                         raise SystemExit(f"--sampling-seeds: {err}") from None
-                steps = method.dataset.trajectory_steps
                 for set_name in sets:
                     dataset = load_dataset(data / set_name)
-                    predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps).trajectories
-                    success = np.array([scene.success for scene in execute_trajectories(task, dataset, predicted, world=world).scenes])
-                    shared = shared_with_training(dataset.task_parameter_matrix(), train_parameters)
-                    error = joint_error(predicted, nearest_trajectories(predicted, dataset.trajectory_groups(steps))).mean() * unit_factor(dataset.units)[0]
+                    scores = score(method, dataset, task, world, per_scene=True)
+                    success = np.array([scene["success"] for scene in scores["scenes"]])
+                    shared = same_scenes(dataset.task_parameter_matrix(), train_parameters)
                     records.append({
                         "method": method_name, "set": set_name, "seed": model.parent.name, "sampling_seed": sampling_seed,
                         "shared": int(shared.sum()), "shared_successes": int(success[shared].sum()),
                         "others": int((~shared).sum()), "other_successes": int(success[~shared].sum()),
-                        "joint_error_deg": float(error),
+                        "joint_error_deg": scores["joint_error_deg"],
                     })  # fmt: skip
                     print(f"{method_name} {model.parent.name} {set_name}: {records[-1]}", flush=True)
     finally:

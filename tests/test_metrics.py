@@ -9,7 +9,7 @@ from scipy.spatial import Delaunay
 from nfmp.data.synthetic import grid_dataset
 from nfmp.eval.runner import score
 from nfmp.methods import METHODS
-from nfmp.metrics import inside_convex_hull, joint_error
+from nfmp.metrics import inside_convex_hull, joint_error, same_scenes
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
 
@@ -34,6 +34,12 @@ def test_the_hull_test_agrees_with_a_delaunay_triangulation_and_ignores_units():
     assert (inside_convex_hull(points, vertices) == expected).all()
     scale = np.array([1000.0, 1.0, 0.001])  # millimetres, metres, kilometres: the same scenes
     assert (inside_convex_hull(points * scale, vertices * scale) == expected).all()
+
+
+def test_same_scenes_are_the_training_scenes_up_to_rounding():
+    training = np.array([[0.55, -0.2], [0.7, 0.0], [0.85, 0.2]])
+    tested = np.array([[0.55, -0.2], [0.7 + 1e-9, 0.0], [0.7, 0.001], [0.85, -0.2]])
+    assert same_scenes(tested, training).tolist() == [True, True, False, False]
 
 
 @pytest.mark.parametrize(

@@ -7,8 +7,8 @@
 A scene with several demonstrated trajectories (more than one right motion) is scored against the one nearest
 the prediction in joint error (:func:`nearest_trajectories`); with one trajectory per scene that is the plain error.
 Where a method gives several modes, :func:`match_modes` pairs them one to one with the demonstrated trajectories.
-Whether an unseen scene asks a method to interpolate or to extrapolate is :func:`inside_convex_hull` of its task
-parameters among the training scenes'.
+Whether a test scene is a training scene is :func:`same_scenes` of their task parameters, whether it asks a method
+to interpolate or to extrapolate :func:`inside_convex_hull` of its task parameters among the training scenes'.
 """
 
 from __future__ import annotations
@@ -64,6 +64,17 @@ def nearest_trajectories(predicted: np.ndarray, groups: list[np.ndarray]) -> np.
         _check_shapes(np.broadcast_to(prediction, group.shape), group)
         chosen.append(group[joint_error(np.broadcast_to(prediction, group.shape), group).argmin()])
     return np.stack(chosen)
+
+
+SAME_SCENE_TOLERANCE = 1e-6
+"""Task parameters closer than this (per parameter, in the task's units) name the same scene."""
+
+
+def same_scenes(points: np.ndarray, training: np.ndarray) -> np.ndarray:
+    """``(M,)`` bools: which of the ``(M, m)`` task parameters ``points`` are those of one of the ``(N, m)``
+    ``training`` scenes (within :data:`SAME_SCENE_TOLERANCE`; a test grid shares some scenes with a training grid)."""
+    gaps = np.abs(np.asarray(points, dtype=np.float64)[:, None, :] - np.asarray(training, dtype=np.float64)[None, :, :]).max(axis=-1)  # (M, N)
+    return gaps.min(axis=1) < SAME_SCENE_TOLERANCE
 
 
 def inside_convex_hull(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
