@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> None:
         def monitor(step: int, method) -> None:
             curve["step"].append(step)
             for name, dataset in sets.items():
-                predicted = method.predict(dataset.scenes(), dataset.task_parameter_matrix(), steps).trajectories
+                predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps).trajectories
                 curve[name].append(float(joint_error(predicted, expected[name]).mean() * factor))
             print(f"seed {seed} step {step}: train {curve['train'][-1]:.2f} deg, {args.test} {curve['test'][-1]:.2f} deg", flush=True)
 
