@@ -22,7 +22,8 @@ every demo is trained on as often as in a 9-demo run; runs in ``DIR/runs/TASK/pa
 method's is ``--steps`` optimiser steps whatever N (default: its preset's; runs in
 ``DIR/runs/TASK/METHOD/steps_S/NAME/seed_S``). Each count is one unit, run in ``--jobs`` processes of one torch
 thread (largest count first); finished units (method, budget, draw, count and seed) are reused from
-``DIR/scores.json`` (which invocations running at once on one ``DIR`` share). Writes ``DIR/table_passes_P.md``
+``DIR/scores.json`` (which invocations running at once on one ``DIR`` share); a finished run without a record is
+scored again, an unfinished one (a killed invocation's) started over (:func:`nfmp.eval.runner.fit_or_reuse`). Writes ``DIR/table_passes_P.md``
 (NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders'
 records (mean and range over seeds, the mean over the unseen sets; dotted, the success inside the hull).
 """
@@ -80,9 +81,8 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
     training set, train on it and score; returns its record."""
     torch.set_num_threads(1)
     from nfmp.data import load_dataset
-    from nfmp.eval.runner import build_method, score
+    from nfmp.eval.runner import build_method, fit_or_reuse, score
     from nfmp.eval.statistics import machine
-    from nfmp.methods import load_method
     from nfmp.metrics import inside_convex_hull, same_scenes
     from nfmp.sim.tasks import get_task
     from nfmp.sim.world import World
@@ -92,12 +92,8 @@ def run_count(bench: Path, out: Path, task: str, method_name: str, unit: str, pa
     name, train_set = training_set(bench, out, task, unit)
     generate_s = time.perf_counter() - started
     run_dir = out / "runs" / task / folder / name / f"seed_{seed}"
-    if (run_dir / "model.safetensors").exists():
-        method = load_method(run_dir)
-    else:
-        overrides = [] if budget is None else [f"train.steps={budget}" if method_name == "nfmp" else f"steps={budget}"]
-        method = build_method(method_name, "demo", overrides)
-        method.fit(train_set, run_dir, seed=seed, show_progress=False)
+    overrides = [] if budget is None else [f"train.steps={budget}" if method_name == "nfmp" else f"steps={budget}"]
+    method = fit_or_reuse(build_method(method_name, "demo", overrides), train_set, run_dir, seed, "cpu", False)
     log = run_dir / "log.jsonl"
     step_s = [json.loads(line)["step_s"] for line in log.read_text().splitlines()] if log.exists() else [method.training["seconds"] / method.training["steps"]]
     record = {
