@@ -218,8 +218,9 @@ def plot(folders: list[Path], out: Path) -> None:
             axis.grid(alpha=0.3, which="both")
     for axis in axes[-1]:
         axis.set_xlabel("training demos")
-    axes[0][0].legend(fontsize=7)
-    figure.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=2, fontsize=7, frameon=False)
+    figure.tight_layout(rect=(0, 0.03 * (1 + len(labels) // 2) / len(tasks), 1, 1))  # room for the legend below the panels
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, dpi=110)
     print(f"wrote {out}")
