@@ -23,8 +23,8 @@ method's is ``--steps`` optimiser steps whatever N (default: its preset's; runs 
 ``DIR/runs/TASK/METHOD/steps_S/NAME/seed_S``). Each count is one unit, run in ``--jobs`` processes of one torch
 thread (largest count first); finished units (method, budget, draw, count and seed) are reused from
 ``DIR/scores.json`` (which invocations running at once on one ``DIR`` share); a finished run without a record is
-scored again, an unfinished one (a killed invocation's) started over (:func:`nfmp.eval.runner.fit_or_reuse`). Writes ``DIR/table_passes_P.md``
-(NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders'
+scored again, an unfinished one (a killed invocation's) started over (:func:`nfmp.eval.runner.fit_or_reuse`).
+Writes ``DIR/table_passes_P.md`` (NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders'
 records (mean and range over seeds, the mean over the unseen sets; dotted, the success inside the hull).
 """
 
