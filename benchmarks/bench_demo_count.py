@@ -24,8 +24,9 @@ method's is ``--steps`` optimiser steps whatever N (default: its preset's; runs 
 thread (largest count first); finished units (method, budget, draw, count and seed) are reused from
 ``DIR/scores.json`` (which invocations running at once on one ``DIR`` share); a finished run without a record is
 scored again, an unfinished one (a killed invocation's) started over (:func:`nfmp.eval.runner.fit_or_reuse`).
-Writes ``DIR/table_passes_P.md`` (NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every method and draw of the given folders'
-records (mean and range over seeds, the mean over the unseen sets; dotted, the success inside the hull).
+Writes ``DIR/table_passes_P.md`` (NFMP) or ``DIR/table_METHOD_steps_S.md`` and prints it; ``plot`` draws every
+method and draw of the given folders' records (mean and range over seeds, the mean over the unseen sets; dotted,
+the success inside the hull).
 """
 
 from __future__ import annotations
