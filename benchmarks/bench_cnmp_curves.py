@@ -5,15 +5,18 @@ and diffusion presets and the curves in docs/baselines.md come from this script.
     # a task's datasets as `nfmp benchmark` writes them (DATA/train_3, DATA/test_4, ...)
     .venv/bin/python benchmarks/bench_cnmp_curves.py run --data BENCH/data/peg-in-hole --method tp-cnmp \\
         --preset demo [--set lr_decay=none --set steps=30000] [--seeds 3] [--threads 1] [--test test_4] \\
-        [--every 1000] [--keep RUNS] --out curves/peg-tp.json
+        [--every 1000] [--execute] [--keep RUNS] --out curves/peg-tp.json
     # one figure from several runs (one panel per file, three per row, train dashed, test solid, mean and range over seeds)
     .venv/bin/python benchmarks/bench_cnmp_curves.py plot curves/*.json --out docs/baselines_curves.png
 
 ``run`` prints the mean and the worst seed at every check and writes everything to ``--out`` (JSON). With the
 preset's cosine decay only the last row is what that budget gives (the learning rate is still high earlier); for a
 CNMP curve of the error against the budget, run with ``--set lr_decay=none``. A diffusion baseline's checks use its
-EMA weights (what a run of that many steps would keep, but for the learning rate's decay). ``--keep RUNS`` keeps each
-seed's final run in ``RUNS/seed_S`` (to score it further, e.g. ``nfmp evaluate RUNS/seed_0 --data ... --execute``).
+EMA weights (what a run of that many steps would keep, but for the learning rate's decay). ``--execute`` also replays
+every check's predictions in the simulated task and records the success rates beside the errors: the budget of a
+baseline is where its success levels off, which its joint error need not show (DP3 on task D: unseen-pose error
+level from 16k steps, success 0 % at 20k, 42 % at 40k). ``--keep RUNS`` keeps each seed's final run in
+``RUNS/seed_S`` (to score it further, e.g. ``nfmp evaluate RUNS/seed_0 --data ... --execute``).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ from nfmp.metrics import joint_error, unit_factor
 
 def run(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
+    if args.execute:
+        from nfmp.sim.execute import execute_trajectories
     train_set = load_dataset(args.data / args.train)
     test_set = load_dataset(args.data / args.test)
     method_cls = METHODS[args.method]
@@ -47,14 +52,17 @@ def run(args: argparse.Namespace) -> None:
     expected = {name: dataset.trajectories(steps) for name, dataset in sets.items()}
     seeds: dict[str, dict] = {}
     for seed in range(args.seeds):
-        curve: dict[str, list[float]] = {"step": [], "train": [], "test": []}
+        curve: dict[str, list[float]] = {"step": [], "train": [], "test": []} | ({"train_success": [], "test_success": []} if args.execute else {})
 
         def monitor(step: int, method) -> None:
             curve["step"].append(step)
             for name, dataset in sets.items():
                 predicted = method.predict(dataset.scene_list(), dataset.task_parameter_matrix(), steps).trajectories
                 curve[name].append(float(joint_error(predicted, expected[name]).mean() * factor))
-            print(f"seed {seed} step {step}: train {curve['train'][-1]:.2f} deg, {args.test} {curve['test'][-1]:.2f} deg", flush=True)
+                if args.execute:
+                    curve[f"{name}_success"].append(execute_trajectories(dataset.task, dataset, predicted).success_rate)
+            executed = f" (success {100 * curve['train_success'][-1]:.0f} % / {100 * curve['test_success'][-1]:.0f} %)" if args.execute else ""
+            print(f"seed {seed} step {step}: train {curve['train'][-1]:.2f} deg, {args.test} {curve['test'][-1]:.2f} deg{executed}", flush=True)
 
         started = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
@@ -76,12 +84,19 @@ def run(args: argparse.Namespace) -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=1) + "\n")
     print(f"{report['label']} ({report['machine']})")
-    print(f"| step | train mean | train max | {args.test} mean | {args.test} max |")
-    print("|---|---|---|---|---|")
+    executed = [f"{name} success mean | {name} success min" for name in ("train", args.test)] if args.execute else []
+    print(" | ".join([f"| step | train mean | train max | {args.test} mean | {args.test} max", *executed]) + " |")
+    print("|---|---|---|---|---|" + "---|---|" * len(executed))
     for row, step in enumerate(next(iter(seeds.values()))["step"]):
-        train = np.array([s["train"][row] for s in seeds.values()])
-        test = np.array([s["test"][row] for s in seeds.values()])
-        print(f"| {step} | {train.mean():.2f} | {train.max():.2f} | {test.mean():.2f} | {test.max():.2f} |")
+        cells = [f"{step}"]
+        for name in ("train", "test"):
+            errors = np.array([s[name][row] for s in seeds.values()])
+            cells += [f"{errors.mean():.2f}", f"{errors.max():.2f}"]
+        if args.execute:
+            for name in ("train_success", "test_success"):
+                rates = 100 * np.array([s[name][row] for s in seeds.values()])
+                cells += [f"{rates.mean():.0f} %", f"{rates.min():.0f} %"]
+        print("| " + " | ".join(cells) + " |")
 
 
 def plot(args: argparse.Namespace) -> None:
@@ -131,6 +146,7 @@ def main() -> None:
     runner.add_argument("--train", default="train_3")
     runner.add_argument("--test", default="test_4")
     runner.add_argument("--every", type=int, help="check every N steps (default: the config's validate_every)")
+    runner.add_argument("--execute", action="store_true", help="also replay every check's predictions in simulation and record the success rates (the sim extra; simulated datasets)")
     runner.add_argument("--keep", type=Path, metavar="RUNS", help="keep each seed's run in RUNS/seed_S (default: thrown away)")
     runner.add_argument("--label")
     runner.add_argument("--out", type=Path, required=True)
