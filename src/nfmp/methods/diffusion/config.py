@@ -105,12 +105,13 @@ class DiffusionPolicyConfig:
 
 
 PRESETS = {
-    "demo": DiffusionPolicyConfig(preset="demo", resnet_width=32, unet_width=32, batch_size=32, steps=20_000, validate_every=2000),
+    "demo": DiffusionPolicyConfig(preset="demo", resnet_width=32, unet_width=32, batch_size=32, steps=40_000, validate_every=4000),
     "paper": DiffusionPolicyConfig(preset="paper"),
 }
 """``paper``: Diffusion Policy's CNN sizes (U-Net 256-512-1024, ResNet-18 of width 64, 96 px images cropped to 84)
 and a budget of 50k steps of 64 (not measured here: hours on one CPU core). ``demo``: the sizes two CPU cores afford
 (BENCHMARKS.md, "Diffusion Policy baseline"): the ResNet-18 at half its width, the U-Net at an eighth (32-64-128),
-batches of 32, and the budget its learning curves ask for: 20k steps, where the unseen-scene error has stopped
-falling on peg-in-hole (flat from 8k) and falls by 2 % over the last 4k on wall-avoidance, while the training
-demos' error still falls (it fits them ever closer, it does not generalise better)."""
+batches of 32, and the budget its success curves ask for: 40k steps. Its unseen-scene joint error stops falling
+by 8k-16k (peg-in-hole, task D), but success goes on rising past 20k: DP3 on task D 0-8 % at 20k, 42 / 92 % at 40k
+(two seeds); the image policy on peg-in-hole gains there only on its training scenes (78 -> 100 %, unseen 0 %).
+The tables recorded at 20k (BENCHMARKS.md) name that override."""
